@@ -1,0 +1,1 @@
+"""Hardware abstraction layer: device roles (arm, force sensor, pedals, clock) and backends."""

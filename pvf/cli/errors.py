@@ -1,0 +1,40 @@
+"""Turn expected failures into one error line and a non-zero exit code."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import TypeVar
+
+import typer
+from pydantic import ValidationError
+
+T = TypeVar("T")
+
+
+class CLIError(Exception):
+    """A failure whose message is meant for the operator, printed as is."""
+
+
+def run_guarded(fn: Callable[[], T]) -> T:
+    """Run ``fn``; on an expected error print ``error: ...`` and exit with code 2.
+
+    Set ``PVF_DEBUG=1`` to see the traceback instead.
+    """
+    try:
+        return fn()
+    except (CLIError, ValidationError, ValueError, OSError, TimeoutError) as exc:
+        if os.environ.get("PVF_DEBUG"):
+            raise
+        typer.echo(f"error: {_one_line(exc)}", err=True)
+        raise typer.Exit(code=2) from None
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, ValidationError):
+        parts = []
+        for e in exc.errors():
+            loc = ".".join(str(p) for p in e["loc"]) or "<root>"
+            parts.append(f"{loc}: {e['msg']}")
+        return "invalid configuration: " + "; ".join(parts)
+    return " ".join(str(exc).split()) or type(exc).__name__

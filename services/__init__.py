@@ -1,0 +1,1 @@
+"""The four passive-vf services: each a pure step core plus a thin Zenoh node."""

@@ -1,0 +1,58 @@
+"""The affine teleoperation map between master and slave positions (dVRK, SPEC §7).
+
+    x_slave = x_slave_0 + scale · R_sm (x_master − x_master_0)  =  A x_master + b
+
+with A = scale · R_sm. R_sm rotates master-base directions into slave-base directions
+(the registration of the two arms through the camera). A clutch changes the anchors
+(x_master_0, x_slave_0) but not A, so a fixture held in the slave frame stays on the tissue.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.vf_engine.errors import InvalidInputError
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TeleopMap:
+    """Master ↔ slave position map.
+
+    Attributes:
+        scale: Motion scale (dVRK default 0.2), > 0.
+        rotation_slave_from_master: R_sm (3, 3).
+        master_anchor_m: x_master_0 (3,), master base frame, in [m].
+        slave_anchor_m: x_slave_0 (3,), slave base frame, in [m].
+    """
+
+    scale: float = 0.2
+    rotation_slave_from_master: Mat3 = field(default_factory=lambda: np.eye(3))
+    master_anchor_m: Vec3 = field(default_factory=lambda: np.zeros(3))
+    slave_anchor_m: Vec3 = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.scale) and self.scale > 0.0):
+            raise InvalidInputError(f"scale = {self.scale!r} is out of range; valid: (0, inf)")
+        R = np.asarray(self.rotation_slave_from_master, dtype=np.float64)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+            raise InvalidInputError("rotation_slave_from_master must be a (3, 3) rotation matrix")
+
+    def to_slave(self, x_master_m: Vec3) -> Vec3:
+        """Slave-frame position (3,) of a master-frame position (3,), in [m]."""
+        R = self.rotation_slave_from_master
+        return self.slave_anchor_m + self.scale * (R @ (x_master_m - self.master_anchor_m))
+
+    def to_master(self, x_slave_m: Vec3) -> Vec3:
+        """Master-frame position (3,) of a slave-frame position (3,), in [m]."""
+        R = self.rotation_slave_from_master
+        return self.master_anchor_m + (R.T @ (x_slave_m - self.slave_anchor_m)) / self.scale
+
+    def direction_to_master(self, d_slave: Vec3) -> Vec3:
+        """Master-frame direction (3,) of a slave-frame direction (3,); lengths kept."""
+        return self.rotation_slave_from_master.T @ d_slave

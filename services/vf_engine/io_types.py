@@ -1,0 +1,120 @@
+"""Typed inputs and outputs of one VF engine tick (pure data, no I/O)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.tank import PortSample
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+
+class Mode(StrEnum):
+    """Operating modes of SPEC §3.6."""
+
+    OFF = "off"
+    POSE = "pose"
+    GEOMETRY = "geometry"
+
+
+class Phase(StrEnum):
+    """Where the engine is in its fixture life cycle."""
+
+    NO_FIXTURE = "no_fixture"
+    RECORDING = "recording"  # geometry mode, pedal held
+    SWITCHING = "switching"  # waiting for zero stiffness before changing fixture
+    ACTIVE = "active"
+
+
+@dataclass(frozen=True)
+class EngineInputs:
+    """Everything one VF tick needs; the caller owns the clock.
+
+    Attributes:
+        t_s: Time of this tick, in [s] (the simulator's or the robot's clock).
+        mode: Requested mode.
+        coag_pressed: Coag pedal held (hold-to-redraw in geometry mode).
+        master_ticks: Master reports since the previous tick, oldest first.
+        master_velocity_m_per_s: Newest handle velocity (3,), master frame, in [m/s].
+        slave_tip_m: Slave tool-tip position (3,), slave frame, in [m].
+        contact: Tool–tissue interaction detected (‖f‖ > δ, debounced).
+        contact_force_n: Tissue force on the tool (3,), slave frame, in [N].
+        teleop: The current master ↔ slave map.
+        inputs_fresh: False when any input stream is stale: no fixture force is then computed.
+    """
+
+    t_s: float
+    mode: Mode
+    coag_pressed: bool
+    master_ticks: tuple[PortSample, ...]
+    master_velocity_m_per_s: Vec3
+    slave_tip_m: Vec3
+    contact: bool
+    contact_force_n: Vec3
+    teleop: TeleopMap
+    inputs_fresh: bool = True
+
+
+@dataclass(frozen=True)
+class FixtureCommand:
+    """What the master renders until the next command: f = k P (x_d − x) − 2 sqrt(m k) P ẋ.
+
+    Attributes:
+        t_s: Time the command was computed, in [s].
+        x_d_m: Attraction point (3,), master frame, in [m].
+        projector: P (3, 3) onto the constrained axes, master frame.
+        stiffness_n_per_m: k in [N/m].
+        damping_n_s_per_m: Critical damping 2 sqrt(m k) in [N s/m].
+    """
+
+    t_s: float
+    x_d_m: Vec3
+    projector: Mat3
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+
+    @property
+    def K(self) -> Mat3:
+        """K_vf = k P (3, 3) in [N/m]."""
+        return self.stiffness_n_per_m * self.projector
+
+    @property
+    def D(self) -> Mat3:
+        """D_vf = d P (3, 3) in [N s/m]."""
+        return self.damping_n_s_per_m * self.projector
+
+
+@dataclass(frozen=True)
+class EngineState:
+    """Telemetry of one tick (no arrays the size of the point set)."""
+
+    t_s: float
+    mode: Mode
+    phase: Phase
+    fixture_version: int
+    s_nearest: float
+    distance_m: float  # constrained distance ρ, master space
+    beta_space: float
+    beta_time: float
+    k_desired_n_per_m: float
+    k_n_per_m: float
+    stiffness_held: bool  # the tank held or lowered the stiffness this tick
+    motion_scale: float  # fraction of the pose-tracking step the tank allowed
+    tank_energy_j: float
+    tank_underflows: int
+    n_points: int
+    last_error: str
+
+
+@dataclass(frozen=True)
+class EngineOutput:
+    """A command for the master and the engine's telemetry."""
+
+    command: FixtureCommand
+    state: EngineState

@@ -1,0 +1,124 @@
+"""The VF engine core in closed loop: tank bounds and the passivity inequality (SPEC §3.5).
+
+The master trajectories here are prescribed (random, smooth) rather than reactive, which
+is the adversarial case: the operator does not yield to the fixture, so every joule the
+controller injects has to come out of the tank.
+"""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.core import VFEngineCore
+from services.vf_engine.io_types import EngineInputs, FixtureCommand, Mode, Phase
+from services.vf_engine.line import LineFixture
+from services.vf_engine.passivity import PassivityLedger
+from services.vf_engine.render import render_fixture_force
+from services.vf_engine.tank import PortSample, TankLaw
+
+DT = 0.001
+MARGIN_TOL_J = 1e-12  # round-off of summing ~1e4 products of size ~1e-4 J
+
+
+def smooth_random_trajectory(rng, duration_s, amp_m, max_hz):
+    """x(t), v(t) as sums of 6 random sinusoids per axis below ``max_hz``."""
+    f = rng.uniform(0.05, max_hz, size=(6, 3))
+    a = rng.uniform(0, amp_m, size=(6, 3)) / 3
+    ph = rng.uniform(0, 2 * np.pi, size=(6, 3))
+    t = np.arange(int(duration_s / DT))[:, None, None] * DT
+    arg = 2 * np.pi * f * t + ph
+    return (a * np.sin(arg)).sum(axis=1), (a * 2 * np.pi * f * np.cos(arg)).sum(axis=1)
+
+
+def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0):
+    """Run the prescribed trajectory; return the ledger, the states and the commands."""
+    ledger = PassivityLedger()
+    ledger.start(core.tank.energy_j)
+    cmd = FixtureCommand(0.0, x[0], np.zeros((3, 3)), 0.0, 0.0)
+    batch, states = [], []
+    for k in range(len(x)):
+        t = k * DT
+        r = render_fixture_force(x[k], v[k], cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 1.5, core.config.limits)
+        s = PortSample(x[k], r.force_n, r.spring_energy_j, r.damping_power_w, DT)
+        ledger.add(s)
+        batch.append(s)
+        if k % 5 == 0:
+            tip = teleop.to_slave(x[k])
+            f = np.array([0.0, 0.0, tissue_k * max(0.0, -tip[2])])
+            out = core.step(EngineInputs(t, mode_at(t), coag_at(t), tuple(batch), v[k], tip, f[2] > 0.5, f, teleop))
+            batch = []
+            cmd = out.command
+            ledger.close(core.tank.energy_j)
+            states.append(out.state)
+    return ledger, states
+
+
+def pose_scenario(seed, law=TankLaw.PORT):
+    rng = np.random.default_rng(seed)
+    x, v = smooth_random_trajectory(rng, 12.0, amp_m=0.03, max_hz=1.5)
+    x[:, 2] -= 0.004  # master 4 mm below the anchor → slave tip 0.8 mm in the tissue
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+    return drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False) + (core,)
+
+
+@given(seed=st.integers(0, 2**31 - 1))
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_port_tank_keeps_bounds_and_passivity_in_pose_mode(seed):
+    ledger, states, core = pose_scenario(seed)
+    energies = [s.tank_energy_j for s in states]
+    assert min(energies) >= core.config.tank_lower_j - 1e-12
+    assert max(energies) <= core.config.tank_upper_j + 1e-15
+    assert core.tank.stats.underflows == 0
+    assert ledger.margin_min_j >= -MARGIN_TOL_J
+    assert max(s.k_n_per_m for s in states) > 0.0  # the fixture was really on
+
+
+def test_pose_mode_moves_the_fixture_and_the_tank_pays(seed=11):
+    ledger, states, core = pose_scenario(seed)
+    assert core.fixture is not None
+    assert not np.allclose(core.fixture.geometry.origin_m, [0.001, 0.0, 0.0], atol=1e-4)
+    assert min(s.tank_energy_j for s in states) < core.config.tank_upper_j - 1e-4
+
+
+def test_no_tank_baseline_violates_passivity():
+    # Constructed: the operator holds still 8 mm (master) off the line while the fixture
+    # fades in; the spring energy ½ k ρ² appears from nowhere.
+    n = 4000
+    # The line sits at slave x = 1 mm, i.e. master x = 5 mm at scale 0.2; hold at 13 mm.
+    x = np.tile([0.013, 0.0, -0.004], (n, 1))
+    v = np.zeros_like(x)
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    results = {}
+    for law in (TankLaw.NONE, TankLaw.PORT):
+        core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+        ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
+        results[law] = (ledger.margin_min_j, max(s.k_n_per_m for s in states))
+    margin_none, k_none = results[TankLaw.NONE]
+    margin_port, k_port = results[TankLaw.PORT]
+    assert k_none > 100.0 and margin_none < -1e-3  # ≈ −½·k·(8 mm)² of created energy
+    assert margin_port >= -MARGIN_TOL_J
+    assert k_port < k_none  # ours held the stiffness when the tank ran low
+
+
+def test_paper_law_goes_negative_when_the_fixture_moves():
+    worst = min(pose_scenario(seed, TankLaw.PAPER)[0].margin_min_j for seed in (11, 12, 13))
+    assert worst < -MARGIN_TOL_J
+
+
+def test_stale_inputs_give_a_zero_command():
+    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    tm = TeleopMap()
+    s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, DT)
+    args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
+    for i in range(1000):
+        core.step(EngineInputs(i * 0.005, Mode.POSE, False, (s,), *args))
+    assert core.step(EngineInputs(5.0, Mode.POSE, False, (s,), *args)).command.stiffness_n_per_m > 0
+    out = core.step(EngineInputs(5.005, Mode.POSE, False, (s,), *args, inputs_fresh=False))
+    assert out.command.stiffness_n_per_m == 0.0 and out.state.last_error == "inputs stale"
+    assert out.state.phase is Phase.ACTIVE

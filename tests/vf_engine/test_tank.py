@@ -1,0 +1,80 @@
+"""The discrete energy tank: bounds, exact balance, and the baselines' behaviour."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.vf_engine.errors import InvalidInputError
+from services.vf_engine.render import SpringLimits, render_fixture_force, spring_energy
+from services.vf_engine.tank import EnergyTank, PortSample, TankLaw, TankParams
+
+
+def _sample(x, f, v=0.0, p=0.0):
+    return PortSample(np.asarray(x, float), np.asarray(f, float), v, p, 0.001)
+
+
+def test_starts_full_and_validates_thresholds():
+    assert EnergyTank().energy_j == 0.01
+    with pytest.raises(InvalidInputError, match="lower_j"):
+        TankParams(upper_j=0.001, lower_j=0.002)
+    with pytest.raises(InvalidInputError, match="initial_j"):
+        TankParams(initial_j=0.5)
+
+
+def test_port_law_is_an_exact_energy_balance():
+    # A spring stretched while the user pulls: energy moves from the user into V, not T.
+    tank = EnergyTank(params=TankParams(initial_j=0.005))
+    tank.account(_sample([0, 0, 0], [1.0, 0, 0], v=0.0))
+    tank.account(_sample([0.001, 0, 0], [0.0, 0, 0], v=0.0005))
+    # T1 = T0 + V0 − V1 − f0·Δx = 0.005 + 0 − 0.0005 − 0.001
+    assert tank.energy_j == pytest.approx(0.005 - 0.0005 - 0.001, abs=1e-15)
+    assert tank.stats.port_work_j == pytest.approx(0.001, abs=1e-15)
+
+
+def test_port_law_discards_above_upper_threshold():
+    tank = EnergyTank()
+    tank.account(_sample([0, 0, 0], [-1.0, 0, 0]))
+    tank.account(_sample([0.001, 0, 0], [0, 0, 0]))  # the user did 1 mJ of work on it
+    assert tank.energy_j == 0.01
+    assert tank.stats.discarded_j == pytest.approx(0.001, abs=1e-15)
+
+
+def test_underflow_is_counted_not_hidden():
+    tank = EnergyTank(params=TankParams(initial_j=0.0025))
+    tank.account(_sample([0, 0, 0], [1.0, 0, 0]))
+    tank.account(_sample([0.001, 0, 0], [0, 0, 0]))
+    assert tank.energy_j < 0.002 and tank.stats.underflows == 1
+
+
+def test_paper_law_harvests_damping_and_pays_stiffness_only():
+    tank = EnergyTank(params=TankParams(initial_j=0.004), law=TankLaw.PAPER)
+    tank.account(_sample([0, 0, 0], [0, 0, 0], p=2.0))
+    tank.account(_sample([0.01, 0, 0], [5.0, 0, 0]))  # port work is ignored by this law
+    assert tank.energy_j == pytest.approx(0.004 + 2.0 * 0.001, abs=1e-15)
+    tank.on_stiffness_change(0.5 * 0.01**2, 20.0)  # ½ x̃ᵀ ΔK x̃ = 1 mJ
+    assert tank.energy_j == pytest.approx(0.005, abs=1e-15)
+    assert tank.budget_j() == math.inf
+
+
+def test_saturated_spring_energy_is_the_potential_of_the_applied_force():
+    # Finite-difference check, h = 1e-7 m, tolerance 1e-5 N: −dV/dρ equals the force.
+    lim = SpringLimits(max_spring_force_n=3.0)
+    for k in (100.0, 600.0):
+        for rho in (0.001, 0.004, 0.01, 0.02):
+            h = 1e-7
+            dv = (spring_energy(k, rho + h, 3.0) - spring_energy(k, rho - h, 3.0)) / (2 * h)
+            f = render_fixture_force(np.zeros(3), np.zeros(3), np.array([rho, 0, 0]), np.eye(3), k, 1.5, lim)
+            assert dv == pytest.approx(np.linalg.norm(f.force_n), abs=1e-5)
+
+
+def test_render_damping_only_dissipates_and_respects_limits():
+    lim = SpringLimits(max_spring_force_n=2.0, max_damping_force_n=1.0)
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        x, xd, v = rng.normal(scale=0.02, size=(3, 3))
+        P = np.diag(rng.integers(0, 2, size=3).astype(float))
+        r = render_fixture_force(x, v, xd, P, rng.uniform(0, 600), 1.5, lim)
+        assert r.damping_power_w >= 0.0
+        assert np.linalg.norm(r.force_n) <= 3.0 + 1e-12
+        assert np.allclose((np.eye(3) - P) @ r.force_n, 0.0)  # free axes get no force
