@@ -1,0 +1,54 @@
+"""Teleoperation state machine: align before follow, scale, clutch re-anchoring, presence."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.slave.teleop import TeleopCore, TeleopState
+from services.vf_engine.so3 import exp_so3
+
+I3 = np.eye(3)
+
+
+def step(core, mtm_p, psm_p, mtm_R=I3, psm_R=I3, clutch=False, present=True, fresh=True):
+    return core.update(np.asarray(mtm_p, float), mtm_R, np.asarray(psm_p, float), psm_R, clutch, present, fresh)
+
+
+def test_follows_at_the_scale_after_alignment():
+    core = TeleopCore()
+    out = step(core, [0, 0, 0], [0.1, 0.0, -0.1], mtm_R=exp_so3(np.array([0, 0, math.radians(10)])))
+    assert out.state is TeleopState.ALIGNING and out.target_position_m is None
+    out = step(core, [0, 0, 0], [0.1, 0.0, -0.1])
+    assert out.state is TeleopState.FOLLOWING
+    out = step(core, [0.05, -0.02, 0.01], [0.1, 0.0, -0.1])
+    assert np.allclose(out.target_position_m, [0.1 + 0.01, -0.004, -0.1 + 0.002], atol=1e-15)
+
+
+def test_clutch_holds_and_reanchors():
+    core = TeleopCore()
+    step(core, [0, 0, 0], [0, 0, 0])
+    step(core, [0.05, 0, 0], [0.01, 0, 0])
+    out = step(core, [0.10, 0, 0], [0.01, 0, 0], clutch=True)
+    assert out.state is TeleopState.CLUTCHED and out.target_position_m is None
+    out = step(core, [-0.2, 0, 0], [0.01, 0, 0])  # released far away: no jump
+    assert out.state is TeleopState.FOLLOWING
+    assert np.allclose(out.target_position_m, [0.01, 0, 0], atol=1e-15)
+    m = out.teleop_map
+    assert m.scale == pytest.approx(0.2) and np.allclose(m.master_anchor_m, [-0.2, 0, 0])
+
+
+def test_operator_absent_or_stale_master_disables():
+    core = TeleopCore()
+    step(core, [0, 0, 0], [0, 0, 0])
+    assert step(core, [0.01, 0, 0], [0, 0, 0], present=False).state is TeleopState.DISABLED
+    assert step(core, [0.01, 0, 0], [0, 0, 0], fresh=False).target_position_m is None
+    assert step(core, [0.01, 0, 0], [0, 0, 0]).state is TeleopState.FOLLOWING
+
+
+def test_map_round_trip():
+    core = TeleopCore(rotation_slave_from_master=exp_so3(np.array([0.1, 0.2, 0.3])))
+    out = step(core, [0.01, 0.02, 0.03], [0.1, 0.1, 0.1], psm_R=core.rotation_slave_from_master)
+    rng = np.random.default_rng(5)
+    for x in rng.normal(size=(20, 3)):
+        assert np.allclose(out.teleop_map.to_master(out.teleop_map.to_slave(x)), x, atol=1e-12)
