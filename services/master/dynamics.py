@@ -1,0 +1,87 @@
+"""Joint-space dynamics and tool-point kinematics of the MTM, from pinocchio.
+
+The same robot description feeds the simulator, so model and plant agree up to what the
+description leaves out on purpose (joint friction, which the observer then sees).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from hal.models.description import ArmDescription
+from hal.models.pinocchio_model import build_model, frame_ids
+
+Vec = NDArray[np.float64]
+Mat = NDArray[np.float64]
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class DynamicsTerms:
+    """Everything one control tick needs, at (q, q̇), in the arm base frame.
+
+    Attributes:
+        B: Joint-space inertia (n, n) in [kg m²] / [kg].
+        nle: C(q, q̇) q̇ + g(q) (n,) in [N m].
+        g: Gravity torque g(q) (n,) in [N m].
+        coriolis_T_qd: Cᵀ(q, q̇) q̇ (n,), for the momentum observer.
+        J: Position Jacobian of the tool point (3, n), base frame.
+        Jdot_qd: J̇ q̇ (3,) in [m/s²].
+        x_m: Tool-point position (3,) in [m].
+        xdot_m_per_s: Tool-point velocity (3,) in [m/s].
+        R: Tool-frame rotation (3, 3).
+    """
+
+    B: Mat
+    nle: Vec
+    g: Vec
+    coriolis_T_qd: Vec
+    J: Mat
+    Jdot_qd: Vec
+    x_m: Vec
+    xdot_m_per_s: Vec
+    R: Mat
+
+
+class ArmDynamics:
+    """Pinocchio model of one arm with its tool frame; :meth:`terms` evaluates a state."""
+
+    def __init__(self, desc: ArmDescription):
+        self.desc = desc
+        self.model = build_model(desc)
+        self.data = self.model.createData()
+        _, self.tool_id = frame_ids(self.model, desc.n_joints)
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return int(self.model.nv)
+
+    def terms(self, q: Vec, qd: Vec) -> DynamicsTerms:
+        """All dynamic and kinematic terms at joint position ``q`` (n,), velocity ``qd`` (n,)."""
+        m, d = self.model, self.data
+        pin.computeAllTerms(m, d, q, qd)  # B (upper triangle), nle, g, J, kinematics
+        pin.computeCoriolisMatrix(m, d, q, qd)
+        B = np.triu(d.M) + np.triu(d.M, 1).T
+        J6 = pin.getFrameJacobian(m, d, self.tool_id, LWA)
+        pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
+        pin.updateFramePlacements(m, d)
+        a_bias = pin.getFrameClassicalAcceleration(m, d, self.tool_id, LWA).linear  # J̇ q̇
+        v = pin.getFrameVelocity(m, d, self.tool_id, LWA).linear
+        oMf = d.oMf[self.tool_id]
+        return DynamicsTerms(
+            B=B,
+            nle=d.nle.copy(),
+            g=d.g.copy(),
+            coriolis_T_qd=d.C.T @ qd,
+            J=J6[:3].copy(),
+            Jdot_qd=np.array(a_bias),
+            x_m=oMf.translation.copy(),
+            xdot_m_per_s=np.array(v),
+            R=oMf.rotation.copy(),
+        )

@@ -1,0 +1,66 @@
+"""Model-based impedance rendering on the MTM, eqs. (2)–(4) of the paper.
+
+Target behaviour at the handle: M ẍ + D ẋ = f_h + f_vf (M = 1.5 I kg, D = 0). With robot
+dynamics B q̈ + n(q, q̇) = τ + Jᵀ f_h the law
+
+    a_d = M⁻¹ (f̂_h + f_vf − D ẋ)
+    v   = J^# (a_d − J̇ q̇) + (I − J^# J) v_0
+    τ   = B v + n − Jᵀ f̂_h
+
+makes q̈ = v when f̂_h = f_h, hence ẍ = a_d. The null-space acceleration v_0 damps the
+joints that do not move the handle point (the MTM wrist) so they stay where the hand
+holds them; their gravity is compensated through n.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.master.dynamics import DynamicsTerms
+
+Vec = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ImpedanceParams:
+    """Rendered impedance.
+
+    Attributes:
+        mass_kg: m of M = m I, in [kg] (paper: 1.5).
+        damping_n_s_per_m: d of D = d I, in [N s/m] (paper: 0).
+        null_damping_per_s: Decay rate of the null-space joint velocities, in [1/s].
+        pinv_damping: Damping of the Jacobian pseudo-inverse near singularities, in [m²].
+    """
+
+    mass_kg: float = 1.5
+    damping_n_s_per_m: float = 0.0
+    null_damping_per_s: float = 20.0
+    pinv_damping: float = 1e-6
+
+
+def impedance_torque(
+    terms: DynamicsTerms,
+    qd: Vec,
+    f_h_hat_n: Vec,
+    f_vf_n: Vec,
+    params: ImpedanceParams,
+) -> Vec:
+    """Joint torque (n,) in [N m] rendering the target impedance at the handle point.
+
+    Args:
+        terms: Dynamics at the measured state.
+        qd: Measured joint velocity (n,).
+        f_h_hat_n: Estimated hand force (3,) in [N], base frame.
+        f_vf_n: Fixture force (3,) in [N], base frame.
+        params: The rendered impedance.
+    """
+    J = terms.J  # (3, n)
+    a_d = (f_h_hat_n + f_vf_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
+    JJt = J @ J.T + params.pinv_damping * np.eye(3)
+    J_pinv = J.T @ np.linalg.inv(JJt)  # (n, 3)
+    null = np.eye(J.shape[1]) - J_pinv @ J
+    v = J_pinv @ (a_d - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
+    return terms.B @ v + terms.nle - J.T @ f_h_hat_n

@@ -1,0 +1,93 @@
+"""MTM core on the pinocchio model as the plant: observer convergence, rendered impedance.
+
+The plant here is pinocchio's own forward dynamics (ABA) with friction off, so the tests
+isolate the control law; the MuJoCo plant is exercised in the simulator tests.
+"""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from hal.models.description import load_arm
+from services.master.dynamics import ArmDynamics
+from services.master.impedance import ImpedanceParams, impedance_torque
+from services.master.observer import MomentumObserver
+
+DT = 0.001
+Q0 = np.array([0.0, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def mtm():
+    return ArmDynamics(load_arm("mtm"))
+
+
+def plant_step(dyn, q, qd, tau, f_ext):
+    """Semi-implicit Euler of ABA with τ + Jᵀ f_ext, armature included."""
+    t = dyn.terms(q, qd)
+    qdd = pin.aba(dyn.model, dyn.data, q, qd, tau + t.J.T @ f_ext)
+    qd = qd + DT * qdd
+    return q + DT * qd, qd
+
+
+def test_observer_converges_to_the_external_torque(mtm):
+    # K_I = 100 /s; after 0.2 s the first-order error is e^(−20) of the step. A stiff joint
+    # PD keeps the arm near Q0 so τ_ext = Jᵀ f barely changes; tolerance 2e-3 N·m.
+    obs = MomentumObserver(100.0, mtm.n)
+    q, qd = Q0.copy(), np.zeros(mtm.n)
+    f_ext = np.array([0.5, -0.3, 0.8])
+    tau = np.zeros(mtm.n)
+    for _ in range(200):
+        terms = mtm.terms(q, qd)
+        r = obs.update(terms, qd, tau, DT)
+        tau = terms.g + np.diag(terms.B) * (400.0 * (Q0 - q) - 40.0 * qd)  # ω = 20 rad/s
+        q, qd = plant_step(mtm, q, qd, tau, f_ext)
+    terms = mtm.terms(q, qd)
+    assert np.allclose(r, terms.J.T @ f_ext, atol=2e-3)
+    f_hat = MomentumObserver.cartesian_force(terms, r)
+    assert np.allclose(f_hat, f_ext, atol=0.02)
+
+
+def test_rendered_mass_under_a_constant_hand_force(mtm):
+    # 1 N on the 1.5 kg rendered mass: ẍ = F/M ≈ 0.667 m/s² along the force once the
+    # observer (K_I = 300 /s, lag ≈ 3 ms) has converged; the acceleration is read from a
+    # quadratic fit of x(t) over [0.05, 0.15] s. Tolerance 5 %.
+    obs = MomentumObserver(300.0, mtm.n)
+    params = ImpedanceParams()
+    q, qd = Q0.copy(), np.zeros(mtm.n)
+    f_h = np.array([1.0, 0.0, 0.0])
+    tau = mtm.terms(q, qd).g.copy()
+    xs = []
+    for _ in range(150):
+        terms = mtm.terms(q, qd)
+        xs.append(terms.x_m)
+        r = obs.update(terms, qd, tau, DT)
+        f_hat = MomentumObserver.cartesian_force(terms, r)
+        tau = impedance_torque(terms, qd, f_hat, np.zeros(3), params)
+        q, qd = plant_step(mtm, q, qd, tau, f_h)
+    xs = np.array(xs)
+    t = np.arange(150) * DT
+    late = t >= 0.05
+    acc = [2.0 * np.polyfit(t[late], xs[late, i], 2)[0] for i in range(3)]
+    assert acc[0] == pytest.approx(1.0 / 1.5, rel=0.05)
+    assert np.linalg.norm(acc[1:]) < 0.05 / 1.5
+
+
+def test_fixture_force_is_rendered_as_a_spring(mtm):
+    # No hand: f_vf = −k x̃ pulls the handle back; with M = 1.5 kg and k = 150 N/m the
+    # rendered system oscillates at ω = 10 rad/s: after half a period the offset reverses.
+    obs = MomentumObserver(300.0, mtm.n)
+    params = ImpedanceParams()
+    q, qd = Q0.copy(), np.zeros(mtm.n)
+    x_d = mtm.terms(q, qd).x_m + np.array([0.0, 0.005, 0.0])
+    tau = mtm.terms(q, qd).g.copy()
+    ys = []
+    for _ in range(int(np.pi / 10.0 / DT)):
+        terms = mtm.terms(q, qd)
+        r = obs.update(terms, qd, tau, DT)
+        f_hat = MomentumObserver.cartesian_force(terms, r)
+        tau = impedance_torque(terms, qd, f_hat, 150.0 * (x_d - terms.x_m), params)
+        q, qd = plant_step(mtm, q, qd, tau, np.zeros(3))
+        ys.append(terms.x_m[1] - x_d[1])
+    assert ys[0] == pytest.approx(-0.005, abs=1e-6)
+    assert ys[-1] == pytest.approx(0.005, abs=5e-4)
