@@ -72,12 +72,13 @@ def run_demo(seed: int, duration_s: float) -> None:
     if fx is not None:
         typer.echo(f"  fitted curve length         : {fx.geometry.length * 1e3:.1f} mm (slave)")
     typer.echo(f"  stiffness max               : {max(log.k_n_per_m):.0f} N/m")
-    typer.echo(f"  tank min / max              : {min(log.tank_j) * 1e3:.2f} / {max(log.tank_j) * 1e3:.2f} mJ")
+    lo, hi = min(log.tank_j) * 1e3, max(log.tank_j) * 1e3
+    typer.echo(f"  tank min / max              : {lo:.2f} / {hi:.2f} mJ")
     typer.echo(f"  passivity margin (min)      : {ledger.margin_min_j * 1e3:+.4f} mJ (must be ≥ 0)")
     typer.echo(f"  ticks with stiffness held   : {sum(log.held)}")
     typer.echo(
-        f"  lateral error RMS / max     : {_rms(err_on) * 1e3:.2f} / {err_on.max() * 1e3:.2f} mm with fixture, "
-        f"{_rms(err_off) * 1e3:.2f} / {err_off.max() * 1e3:.2f} mm without"
+        f"  lateral error RMS / max     : {_rms(err_on) * 1e3:.2f} / {err_on.max() * 1e3:.2f} mm "
+        f"with fixture, {_rms(err_off) * 1e3:.2f} / {err_off.max() * 1e3:.2f} mm without"
     )
     typer.echo(f"  wall time                   : {wall:.2f} s ({duration_s / wall:.1f}× real time)")
 

@@ -96,15 +96,23 @@ class TeleopCore:
         elif clutch:
             self.state = TeleopState.CLUTCHED if prev is not TeleopState.DISABLED else prev
         elif prev in (TeleopState.DISABLED, TeleopState.ALIGNING):
-            aligned = not self.config.align_orientation or align_err < self.config.align_tolerance_rad
+            aligned = (
+                not self.config.align_orientation or align_err < self.config.align_tolerance_rad
+            )
             self.state = TeleopState.FOLLOWING if aligned else TeleopState.ALIGNING
         elif prev is TeleopState.CLUTCHED:
             self.state = TeleopState.FOLLOWING
         if self.state is TeleopState.FOLLOWING and prev is not TeleopState.FOLLOWING:
             # (Re-)anchor: the PSM starts from where it is, the MTM from where it is.
-            self._map = TeleopMap(self.config.scale, R_sm, mtm_position_m.copy(), psm_position_m.copy())
+            self._map = TeleopMap(
+                self.config.scale, R_sm, mtm_position_m.copy(), psm_position_m.copy()
+            )
         if self._map is None:
-            self._map = TeleopMap(self.config.scale, R_sm, mtm_position_m.copy(), psm_position_m.copy())
+            self._map = TeleopMap(
+                self.config.scale, R_sm, mtm_position_m.copy(), psm_position_m.copy()
+            )
         if self.state is TeleopState.FOLLOWING:
-            return TeleopOutput(self.state, self._map.to_slave(mtm_position_m), target_R, self._map, align_err)
+            return TeleopOutput(
+                self.state, self._map.to_slave(mtm_position_m), target_R, self._map, align_err
+            )
         return TeleopOutput(self.state, None, None, self._map, align_err)

@@ -104,7 +104,11 @@ class VFEngineCore:
         self._record(inp)
         self._update_phase(inp)
         cand = self._candidate(x_m, inp, motion_scale=1.0)
-        beta_s = 0.0 if cand is None else spatial_beta(cand.rho_m, self.config.full_radius_m, self.config.vanish_radius_m)
+        beta_s = (
+            0.0
+            if cand is None
+            else spatial_beta(cand.rho_m, self.config.full_radius_m, self.config.vanish_radius_m)
+        )
         beta_t = self._beta_time(inp.t_s)
         k_d = beta_s * beta_t * self.config.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
@@ -116,7 +120,9 @@ class VFEngineCore:
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
         self._command = self._make_command(inp.t_s, cand, self._k, x_m)
-        return EngineOutput(self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale))
+        return EngineOutput(
+            self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale)
+        )
 
     # ------------------------------------------------------------- phases
     def _record(self, inp: EngineInputs) -> None:
@@ -176,14 +182,18 @@ class VFEngineCore:
             return None
         self._last_error = ""
         self._versions += 1
-        return Fixture(FixtureKind.CURVE, curve, self._drawing.mean_normal(), c.free_normal, self._versions)
+        return Fixture(
+            FixtureKind.CURVE, curve, self._drawing.mean_normal(), c.free_normal, self._versions
+        )
 
     def _initial_line_fixture(self) -> Fixture | None:
         line = self._initial_line
         if line is None:
             return None
         self._versions += 1
-        return Fixture(FixtureKind.LINE, line, line.R[:, 2], self.config.free_normal, self._versions)
+        return Fixture(
+            FixtureKind.LINE, line, line.R[:, 2], self.config.free_normal, self._versions
+        )
 
     def _adapt_pose_target(self) -> None:
         """Refit the line on the newest n_p points; start a fixture from the first fit."""
@@ -210,7 +220,11 @@ class VFEngineCore:
     def _beta_time(self, t: float) -> float:
         c = self.config
         if self._phase in (Phase.SWITCHING, Phase.RECORDING):
-            return fade_out(t, self._t_fade_out, c.fade_out_s) if math.isfinite(self._t_fade_out) else 0.0
+            return (
+                fade_out(t, self._t_fade_out, c.fade_out_s)
+                if math.isfinite(self._t_fade_out)
+                else 0.0
+            )
         if self._phase is Phase.ACTIVE and self._mode is not Mode.OFF:
             return fade_in(t, self._t_fade_in, c.fade_in_s)
         return 0.0
@@ -238,8 +252,13 @@ class VFEngineCore:
             return fx
         c = self.config
         origin, R = track_pose(
-            line.origin_m, line.R, target[0], target[1],
-            c.pose_gain_position_per_s, c.pose_gain_orientation_per_s, self._dt * motion_scale,
+            line.origin_m,
+            line.R,
+            target[0],
+            target[1],
+            c.pose_gain_position_per_s,
+            c.pose_gain_orientation_per_s,
+            self._dt * motion_scale,
         )
         moved = LineFixture(origin, R, line.length_m)
         return Fixture(fx.kind, moved, R[:, 2], fx.free_normal, fx.version)
@@ -307,12 +326,16 @@ class VFEngineCore:
         return spring_energy(cmd.stiffness_n_per_m, rho, self.config.max_spring_force_n)
 
     # ------------------------------------------------------------- outputs
-    def _make_command(self, t: float, cand: _Candidate | None, k: float, x_m: Vec3) -> FixtureCommand:
+    def _make_command(
+        self, t: float, cand: _Candidate | None, k: float, x_m: Vec3
+    ) -> FixtureCommand:
         if cand is None or k <= 0.0:
             P = np.zeros((3, 3)) if cand is None else cand.projector
             x_d = np.array(x_m, dtype=np.float64) if cand is None else cand.x_d_m
             return FixtureCommand(t, x_d, P, 0.0, 0.0)
-        return FixtureCommand(t, cand.x_d_m, cand.projector, k, damping_gain(k, self.config.mass_kg))
+        return FixtureCommand(
+            t, cand.x_d_m, cand.projector, k, damping_gain(k, self.config.mass_kg)
+        )
 
     def _zero_output(self, inp: EngineInputs, reason: str) -> EngineOutput:
         # Dropping the stiffness releases spring energy: always passive, never stale.
@@ -324,8 +347,14 @@ class VFEngineCore:
         return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _state(
-        self, inp: EngineInputs, cand: _Candidate | None, beta_s: float, beta_t: float,
-        k_d: float, k_cand: float, scale: float,
+        self,
+        inp: EngineInputs,
+        cand: _Candidate | None,
+        beta_s: float,
+        beta_t: float,
+        k_d: float,
+        k_cand: float,
+        scale: float,
     ) -> EngineState:
         return EngineState(
             t_s=inp.t_s,

@@ -96,15 +96,21 @@ def run_synthetic(
     ledger.start(core.tank.energy_j)
     log = SyntheticLog()
     batch: list[PortSample] = []
-    n = int(round(duration_s / dt_s))
+    n = round(duration_s / dt_s)
     for k in range(n):
         t = k * dt_s
         p = plan(t)
         wander = hand.wander_m * np.sin(2 * np.pi * hand.wander_hz * t + phase[0]) * wander_dir
         tremor = hand.tremor_n * np.sin(2 * np.pi * hand.tremor_hz * t + phase)
-        f_h = hand.stiffness_n_per_m * (p.target_m + wander - x) - hand.damping_n_s_per_m * v + tremor
-        rendered = render_fixture_force(x, v, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, mass, limits)
-        sample = PortSample(x.copy(), rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w, dt_s)
+        f_h = (
+            hand.stiffness_n_per_m * (p.target_m + wander - x) - hand.damping_n_s_per_m * v + tremor
+        )
+        rendered = render_fixture_force(
+            x, v, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, mass, limits
+        )
+        sample = PortSample(
+            x.copy(), rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w, dt_s
+        )
         ledger.add(sample)
         batch.append(sample)
         if k % ticks_per_vf == 0:
@@ -113,9 +119,15 @@ def run_synthetic(
             f_tissue = np.array([0.0, 0.0, tissue_stiffness_n_per_m * depth])
             out = core.step(
                 EngineInputs(
-                    t_s=t, mode=p.mode, coag_pressed=p.coag, master_ticks=tuple(batch),
-                    master_velocity_m_per_s=v.copy(), slave_tip_m=tip,
-                    contact=bool(f_tissue[2] > 0.5), contact_force_n=f_tissue, teleop=tm,
+                    t_s=t,
+                    mode=p.mode,
+                    coag_pressed=p.coag,
+                    master_ticks=tuple(batch),
+                    master_velocity_m_per_s=v.copy(),
+                    slave_tip_m=tip,
+                    contact=bool(f_tissue[2] > 0.5),
+                    contact_force_n=f_tissue,
+                    teleop=tm,
                 )
             )
             batch = []

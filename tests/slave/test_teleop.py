@@ -12,7 +12,9 @@ I3 = np.eye(3)
 
 
 def step(core, mtm_p, psm_p, mtm_R=I3, psm_R=I3, clutch=False, present=True, fresh=True):
-    return core.update(np.asarray(mtm_p, float), mtm_R, np.asarray(psm_p, float), psm_R, clutch, present, fresh)
+    return core.update(
+        np.asarray(mtm_p, float), mtm_R, np.asarray(psm_p, float), psm_R, clutch, present, fresh
+    )
 
 
 def test_follows_at_the_scale_after_alignment():

@@ -6,7 +6,6 @@ controller injects has to come out of the tank.
 """
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -41,14 +40,20 @@ def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0):
     batch, states = [], []
     for k in range(len(x)):
         t = k * DT
-        r = render_fixture_force(x[k], v[k], cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 1.5, core.config.limits)
+        r = render_fixture_force(
+            x[k], v[k], cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 1.5, core.config.limits
+        )
         s = PortSample(x[k], r.force_n, r.spring_energy_j, r.damping_power_w, DT)
         ledger.add(s)
         batch.append(s)
         if k % 5 == 0:
             tip = teleop.to_slave(x[k])
             f = np.array([0.0, 0.0, tissue_k * max(0.0, -tip[2])])
-            out = core.step(EngineInputs(t, mode_at(t), coag_at(t), tuple(batch), v[k], tip, f[2] > 0.5, f, teleop))
+            out = core.step(
+                EngineInputs(
+                    t, mode_at(t), coag_at(t), tuple(batch), v[k], tip, f[2] > 0.5, f, teleop
+                )
+            )
             batch = []
             cmd = out.command
             ledger.close(core.tank.energy_j)
@@ -63,7 +68,7 @@ def pose_scenario(seed, law=TankLaw.PORT):
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
-    return drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False) + (core,)
+    return (*drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False), core)
 
 
 @given(seed=st.integers(0, 2**31 - 1))
@@ -78,8 +83,8 @@ def test_port_tank_keeps_bounds_and_passivity_in_pose_mode(seed):
     assert max(s.k_n_per_m for s in states) > 0.0  # the fixture was really on
 
 
-def test_pose_mode_moves_the_fixture_and_the_tank_pays(seed=11):
-    ledger, states, core = pose_scenario(seed)
+def test_pose_mode_moves_the_fixture_and_the_tank_pays():
+    _, states, core = pose_scenario(11)
     assert core.fixture is not None
     assert not np.allclose(core.fixture.geometry.origin_m, [0.001, 0.0, 0.0], atol=1e-4)
     assert min(s.tank_energy_j for s in states) < core.config.tank_upper_j - 1e-4

@@ -51,10 +51,10 @@ def test_fade_boundaries():
     assert fade_in(1.25, 0.0, 2.5) == pytest.approx(0.5, abs=1e-15)
 
 
-@pytest.mark.parametrize(("d", "l"), [(0.02, 0.005), (-0.001, 0.01), (0.01, 0.01)])
-def test_bad_radii_raise(d, l):
+@pytest.mark.parametrize(("d", "vanish"), [(0.02, 0.005), (-0.001, 0.01), (0.01, 0.01)])
+def test_bad_radii_raise(d, vanish):
     with pytest.raises(InvalidInputError, match="d_m"):
-        spatial_beta(0.0, d, l)
+        spatial_beta(0.0, d, vanish)
 
 
 @pytest.mark.parametrize("dur", [0.0, -1.0, math.nan, math.inf])

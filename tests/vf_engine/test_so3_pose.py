@@ -1,5 +1,7 @@
 """Pose fit (SPEC §3.4) recovers a known line, never flips; SO(3) tracking (17) converges."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -41,7 +43,9 @@ def test_fit_never_flips_against_the_previous_direction():
     rng = np.random.default_rng(2)
     prev = np.array([0.0, 1.0, 0.0])
     for _ in range(100):
-        pts = np.column_stack([rng.normal(scale=1e-3, size=20), rng.normal(scale=0.02, size=20), np.zeros(20)])
+        pts = np.column_stack(
+            [rng.normal(scale=1e-3, size=20), rng.normal(scale=0.02, size=20), np.zeros(20)]
+        )
         rng.shuffle(pts)  # the order of points must not decide the sign
         _, R = fit_line_pose(pts, [0, 0, 1], previous_direction=prev)
         assert R[:, 1] @ prev > 0.0
@@ -68,7 +72,7 @@ def test_tracking_converges_on_so3():
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.norm(o - o_d) < 1e-9  # 0.0245 m · e^(−2·10) ≈ 5e-11 m
     assert errs[-1] < 1e-6
-    assert all(b <= a + 1e-15 for a, b in zip(errs, errs[1:], strict=False))
+    assert all(b <= a + 1e-15 for a, b in itertools.pairwise(errs))
 
 
 def test_line_nearest_is_the_projection_clamped_to_the_segment():

@@ -64,7 +64,9 @@ def test_saturated_spring_energy_is_the_potential_of_the_applied_force():
         for rho in (0.001, 0.004, 0.01, 0.02):
             h = 1e-7
             dv = (spring_energy(k, rho + h, 3.0) - spring_energy(k, rho - h, 3.0)) / (2 * h)
-            f = render_fixture_force(np.zeros(3), np.zeros(3), np.array([rho, 0, 0]), np.eye(3), k, 1.5, lim)
+            f = render_fixture_force(
+                np.zeros(3), np.zeros(3), np.array([rho, 0, 0]), np.eye(3), k, 1.5, lim
+            )
             assert dv == pytest.approx(np.linalg.norm(f.force_n), abs=1e-5)
 
 
