@@ -1,0 +1,151 @@
+"""The project's own message schemas (SPEC §1), one module, versioned.
+
+Every message is a frozen pydantic model carried as compact JSON (pydantic-core's
+encoder and parser; ~µs per message at these sizes). Parsing validates types, array
+lengths and finiteness (``allow_inf_nan=False``), so a subscriber that decodes with
+:func:`decode` never acts on a malformed or non-finite sample. The JSON Schema of each
+model is what the MCAP recorder registers, so Foxglove and the mcap CLI read the logs.
+
+Bump ``SCHEMA_VERSION`` on any incompatible change; decoders reject other versions.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+SCHEMA_VERSION = 1
+
+Vec3 = Annotated[tuple[float, float, float], Field(description="(3,)")]
+Mat3 = Annotated[
+    tuple[float, float, float, float, float, float, float, float, float],
+    Field(description="(3, 3) row-major"),
+]
+
+
+class MessageError(ValueError):
+    """A sample that does not parse as its schema (wrong shape, type, version, non-finite)."""
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    v: Literal[1] = SCHEMA_VERSION
+    t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
+    seq: int = Field(ge=0, description="per-publisher sequence number")
+
+
+class MasterState(_Msg):
+    """Master → VF engine, every master tick (1 kHz), master base frame."""
+
+    x_m: Vec3
+    xdot_m_per_s: Vec3
+    f_h_hat_n: Vec3 = Field(description="momentum-observer estimate of the hand force [N]")
+    f_vf_n: Vec3 = Field(description="fixture force actually applied this tick [N]")
+    spring_energy_j: float = Field(ge=0.0, description="V of the rendered spring [J]")
+    damping_power_w: float = Field(ge=0.0, description="power dissipated by the damper [W]")
+    dt_s: float = Field(gt=0.0, description="tick period [s]")
+    command_seq: int = Field(ge=-1, description="seq of the fixture command used (-1: none)")
+    command_fresh: bool = Field(description="False while the fixture command is stale")
+
+
+class FixtureCommandMsg(_Msg):
+    """VF engine → master (200 Hz): f = k P (x_d − x) − 2 sqrt(m k) P ẋ, master frame."""
+
+    x_d_m: Vec3
+    projector: Mat3
+    stiffness_n_per_m: float = Field(ge=0.0)
+    damping_n_s_per_m: float = Field(ge=0.0)
+
+
+class TrocarState(_Msg):
+    """Trocar sensor service → VF engine: filtered tissue force on the tool, slave frame."""
+
+    force_n: Vec3
+    norm_n: float = Field(ge=0.0)
+    contact: bool
+    taring: bool
+    rejected: int = Field(ge=0)
+
+
+class SlaveState(_Msg):
+    """Slave → VF engine: teleoperation state, tool tip and the master ↔ slave map."""
+
+    teleop_state: Literal["disabled", "aligning", "following", "clutched"]
+    tip_m: Vec3 = Field(description="PSM tool tip, slave base frame [m]")
+    scale: float = Field(gt=0.0)
+    rotation_slave_from_master: Mat3
+    master_anchor_m: Vec3
+    slave_anchor_m: Vec3
+
+
+class ModeCommand(_Msg):
+    """Operator → VF engine: requested mode."""
+
+    mode: Literal["off", "pose", "geometry"]
+
+
+class VFState(_Msg):
+    """VF engine telemetry (200 Hz)."""
+
+    mode: Literal["off", "pose", "geometry"]
+    phase: Literal["no_fixture", "recording", "switching", "active"]
+    fixture_version: int = Field(ge=0)
+    beta_space: float = Field(ge=0.0, le=1.0)
+    beta_time: float = Field(ge=0.0, le=1.0)
+    k_desired_n_per_m: float = Field(ge=0.0)
+    k_n_per_m: float = Field(ge=0.0)
+    stiffness_held: bool
+    motion_scale: float = Field(ge=0.0, le=1.0)
+    tank_energy_j: float
+    tank_underflows: int = Field(ge=0)
+    n_points: int = Field(ge=0)
+    distance_m: float | None = None
+    last_error: str = ""
+
+
+class SimTick(_Msg):
+    """Simulator lockstep clock: the world has been stepped to ``tick``."""
+
+    tick: int = Field(ge=0)
+
+
+class SimTruth(_Msg):
+    """Ground truth from the simulator, for tests, audits and plots."""
+
+    hand_force_n: Vec3 = Field(description="true hand force on the MTM handle, MTM base [N]")
+    contact_force_n: Vec3 = Field(description="true tissue force on the tool, PSM base [N]")
+    phantom_position_m: Vec3
+    psm_tip_m: Vec3
+    mtm_handle_m: Vec3
+
+
+M = TypeVar("M", bound=_Msg)
+
+
+def encode(msg: _Msg) -> bytes:
+    """The wire bytes of ``msg`` (compact JSON)."""
+    return msg.__pydantic_serializer__.to_json(msg)
+
+
+def decode(model: type[M], payload: bytes | bytearray | memoryview) -> M:
+    """Parse and validate ``payload`` as ``model``; raise :class:`MessageError` if it is not one."""
+    try:
+        return model.model_validate_json(bytes(payload))
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"]) or "<root>"
+        raise MessageError(f"{model.__name__}: {loc}: {first['msg']}") from None
+
+
+ALL_MESSAGES: tuple[type[_Msg], ...] = (
+    MasterState,
+    FixtureCommandMsg,
+    TrocarState,
+    SlaveState,
+    ModeCommand,
+    VFState,
+    SimTick,
+    SimTruth,
+)
