@@ -65,5 +65,5 @@ class MomentumObserver:
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
         J = terms.J
-        f: Vec = np.linalg.solve(J @ J.T + damping * np.eye(3), J @ residual)
-        return f
+        f = np.linalg.solve(J @ J.T + damping * np.eye(3), J @ residual)
+        return np.asarray(f, dtype=np.float64)

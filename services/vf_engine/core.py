@@ -92,12 +92,11 @@ class VFEngineCore:
 
     def step(self, inp: EngineInputs) -> EngineOutput:
         """Advance one VF tick and return the command the master should render."""
-        for sample in inp.master_ticks:
-            self.tank.account(sample)
+        self.tank.account(inp.master)
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt
-        last = self.tank.last_sample
+        last = self.tank.last_report
         if not inp.inputs_fresh or last is None:
             return self._zero_output(inp, "inputs stale" if last is not None else "")
         x_m = last.x_m
@@ -203,7 +202,7 @@ class VFEngineCore:
             self._pose_target = None
             return
         pts = self._pose_points.points(last=c.pose_points)
-        prev = None if self._fixture is None else self._fixture.geometry.tangent(0.0)
+        prev = None if self._fixture is None else self._fixture.geometry.d1(0.0)
         try:
             origin, R = fit_line_pose(pts, self._pose_points.mean_normal(last=c.pose_points), prev)
         except VFError as exc:
@@ -341,7 +340,7 @@ class VFEngineCore:
         # Dropping the stiffness releases spring energy: always passive, never stale.
         self._k = 0.0
         self._k_d_prev = 0.0
-        x = np.zeros(3) if self.tank.last_sample is None else self.tank.last_sample.x_m
+        x = np.zeros(3) if self.tank.last_report is None else self.tank.last_report.x_m
         self._command = FixtureCommand(inp.t_s, x, np.zeros((3, 3)), 0.0, 0.0)
         self._last_error = reason
         return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))

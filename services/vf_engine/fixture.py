@@ -29,11 +29,11 @@ class FixtureKind(StrEnum):
 
 
 class Geometry(Protocol):
-    """What a fixture geometry offers: the nearest point and the tangent."""
+    """What a fixture geometry offers: the nearest point and the derivative dΓ/ds."""
 
     def nearest(self, x_m: NDArray[np.float64], s0: float | None = None) -> NearestPoint: ...
 
-    def tangent(self, s: float) -> Vec3: ...
+    def d1(self, s: float) -> Vec3: ...
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class Fixture:
 
     def constrained_projector(self, s: float) -> Mat3:
         """Projector P (3, 3) onto the constrained axes at curve parameter ``s``, slave frame."""
-        t = self.geometry.tangent(s)
+        t = np.asarray(self.geometry.d1(s), dtype=np.float64).reshape(3)
         t = t / np.linalg.norm(t)
         if not self.free_normal:
             return np.eye(3) - np.outer(t, t)

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.slave.teleop_map import TeleopMap
-from services.vf_engine.tank import PortSample
+from services.vf_engine.port import PortReport
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -40,7 +40,7 @@ class EngineInputs:
         t_s: Time of this tick, in [s] (the simulator's or the robot's clock).
         mode: Requested mode.
         coag_pressed: Coag pedal held (hold-to-redraw in geometry mode).
-        master_ticks: Master reports since the previous tick, oldest first.
+        master: The newest port report of the master (running sums; see ``port.py``).
         master_velocity_m_per_s: Newest handle velocity (3,), master frame, in [m/s].
         slave_tip_m: Slave tool-tip position (3,), slave frame, in [m].
         contact: Tool–tissue interaction detected (‖f‖ > δ, debounced).
@@ -52,7 +52,7 @@ class EngineInputs:
     t_s: float
     mode: Mode
     coag_pressed: bool
-    master_ticks: tuple[PortSample, ...]
+    master: PortReport
     master_velocity_m_per_s: Vec3
     slave_tip_m: Vec3
     contact: bool

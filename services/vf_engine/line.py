@@ -50,11 +50,13 @@ class LineFixture:
         half = 0.5 * self.length_m
         u = float(np.clip(self.direction @ (x - self.origin_m), -half, half))
         point = self.origin_m + u * self.direction
-        return NearestPoint(s=(u + half) / self.length_m, point=point, distance_m=float(np.linalg.norm(x - point)))
+        return NearestPoint(
+            s=(u + half) / self.length_m, point=point, distance_m=float(np.linalg.norm(x - point))
+        )
 
-    def tangent(self, s: float) -> Vec3:
-        """Unit tangent (3,) at ``s``: constant along a line."""
-        return self.direction
+    def d1(self, s: ArrayLike) -> Vec3:
+        """dΓ/ds (3,) at ``s``, in [m]: the direction times the length, constant on a line."""
+        return self.length_m * self.direction
 
 
 def fit_line_pose(

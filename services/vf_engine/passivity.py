@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from services.vf_engine.tank import PortSample
+from services.vf_engine.port import PortSample
 
 
 @dataclass

@@ -19,8 +19,8 @@ from services.slave.teleop_map import TeleopMap
 from services.vf_engine.core import VFEngineCore
 from services.vf_engine.io_types import EngineInputs, FixtureCommand, Mode
 from services.vf_engine.passivity import PassivityLedger
+from services.vf_engine.port import PortMeter, PortSample
 from services.vf_engine.render import SpringLimits, render_fixture_force
-from services.vf_engine.tank import PortSample
 
 Vec3 = NDArray[np.float64]
 
@@ -95,7 +95,7 @@ def run_synthetic(
     ledger = PassivityLedger()
     ledger.start(core.tank.energy_j)
     log = SyntheticLog()
-    batch: list[PortSample] = []
+    meter = PortMeter()
     n = round(duration_s / dt_s)
     for k in range(n):
         t = k * dt_s
@@ -112,7 +112,7 @@ def run_synthetic(
             x.copy(), rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w, dt_s
         )
         ledger.add(sample)
-        batch.append(sample)
+        report = meter.add(sample)
         if k % ticks_per_vf == 0:
             tip = tm.to_slave(x)
             depth = max(0.0, -tip[2])
@@ -122,7 +122,7 @@ def run_synthetic(
                     t_s=t,
                     mode=p.mode,
                     coag_pressed=p.coag,
-                    master_ticks=tuple(batch),
+                    master=report,
                     master_velocity_m_per_s=v.copy(),
                     slave_tip_m=tip,
                     contact=bool(f_tissue[2] > 0.5),
@@ -130,7 +130,6 @@ def run_synthetic(
                     teleop=tm,
                 )
             )
-            batch = []
             cmd = out.command
             log.t_s.append(t)
             log.x_m.append(x.copy())

@@ -1,11 +1,11 @@
 """The energy tank in discrete time (SPEC §3.5), with the paper's law and no tank as baselines.
 
-Our law (``TankLaw.PORT``) is an exact energy balance at the master's physical port. For
-every master tick k the master reports the force it actually applied f_k, its position
-x_k and the energy V_k of the spring it rendered with the command it used at that tick.
-The tank is then
+Our law (``TankLaw.PORT``) is an exact energy balance at the master's physical port. The
+master meters every tick k (:mod:`services.vf_engine.port`): the force it actually applied
+f_k, its position x_k and the energy V_k of the spring it rendered with the command it used
+at that tick. Between two reports a and b the tank is then
 
-    T_{k+1} = min(T̄, T_k + V_k − V_{k+1} − f_kᵀ (x_{k+1} − x_k)),
+    T_b = min(T̄, T_a + V_a − V_b − Σ_{a≤k<b} f_kᵀ (x_{k+1} − x_k)),
 
 so the storage S = V + T obeys S_{k+1} ≤ S_k − f_kᵀ Δx_k by construction, whatever the
 engine does to the stiffness or the fixture pose in between (the energy they inject shows
@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.vf_engine.errors import InvalidInputError
+from services.vf_engine.port import PortReport, PortSample
 
 Vec3 = NDArray[np.float64]
 
@@ -66,25 +67,6 @@ class TankParams:
             )
 
 
-@dataclass(frozen=True)
-class PortSample:
-    """One master tick as reported by the master, in the master base frame.
-
-    Attributes:
-        x_m: Handle position (3,) in [m] at the tick.
-        force_n: Fixture force (3,) in [N] applied from this tick to the next (zero-order hold).
-        spring_energy_j: V of the rendered spring at x_m with the command in use, in [J].
-        damping_power_w: Power the damper dissipated at this tick, ≥ 0, in [W].
-        dt_s: Tick period in [s].
-    """
-
-    x_m: Vec3
-    force_n: Vec3
-    spring_energy_j: float
-    damping_power_w: float
-    dt_s: float
-
-
 @dataclass
 class TankStats:
     """Running totals, for telemetry and audits (all in [J] unless stated)."""
@@ -100,7 +82,8 @@ class TankStats:
 class EnergyTank:
     """Discrete-time energy tank; see the module docstring for the laws.
 
-    Feed it every master tick with :meth:`account` (in order, none skipped); ask
+    Feed it the master's port reports with :meth:`account` (newest wins; a dropped one
+    loses nothing, as reports carry running sums); ask
     :meth:`budget_j` before raising the spring energy; call :meth:`on_stiffness_change`
     when the stiffness changes (only the paper's law uses it).
     """
@@ -109,7 +92,7 @@ class EnergyTank:
     law: TankLaw = TankLaw.PORT
     energy_j: float = math.nan
     stats: TankStats = field(default_factory=TankStats)
-    _last: PortSample | None = field(default=None, init=False, repr=False)
+    _last: PortReport | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if math.isnan(self.energy_j):
@@ -120,22 +103,27 @@ class EnergyTank:
         self._observe()
 
     @property
-    def last_sample(self) -> PortSample | None:
-        """The newest master tick accounted, or ``None`` before the first."""
+    def last_report(self) -> PortReport | None:
+        """The newest port report accounted, or ``None`` before the first."""
         return self._last
 
-    def account(self, sample: PortSample) -> None:
-        """Account one master tick (the work of the previous tick closes with this one)."""
+    def account(self, report: PortReport) -> None:
+        """Account the master's port from the previous report to ``report``.
+
+        Reports that are not newer than the last one (duplicates, reordering) are ignored.
+        """
         prev = self._last
-        self._last = sample
+        if prev is not None and report.ticks <= prev.ticks:
+            return
+        self._last = report
         if prev is None:
             return
-        work = float(prev.force_n @ (sample.x_m - prev.x_m))
+        work = report.work_j - prev.work_j
         self.stats.port_work_j += work
         if self.law is TankLaw.PORT:
-            self._add(prev.spring_energy_j - sample.spring_energy_j - work)
+            self._add(prev.spring_energy_j - report.spring_energy_j - work)
         elif self.law is TankLaw.PAPER:
-            self._add(prev.damping_power_w * prev.dt_s)  # φ: harvest, capped at T̄
+            self._add(report.dissipated_j - prev.dissipated_j)  # φ: harvest, capped at T̄
         self._observe()
 
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:
@@ -182,3 +170,6 @@ class EnergyTank:
         s.max_energy_j = max(s.max_energy_j, self.energy_j)
         if self.law is not TankLaw.NONE and self.energy_j < self.params.lower_j - 1e-12:
             s.underflows += 1
+
+
+__all__ = ["EnergyTank", "PortReport", "PortSample", "TankLaw", "TankParams", "TankStats"]

@@ -15,8 +15,9 @@ from services.vf_engine.core import VFEngineCore
 from services.vf_engine.io_types import EngineInputs, FixtureCommand, Mode, Phase
 from services.vf_engine.line import LineFixture
 from services.vf_engine.passivity import PassivityLedger
+from services.vf_engine.port import PortMeter, PortSample
 from services.vf_engine.render import render_fixture_force
-from services.vf_engine.tank import PortSample, TankLaw
+from services.vf_engine.tank import TankLaw
 
 DT = 0.001
 MARGIN_TOL_J = 1e-12  # round-off of summing ~1e4 products of size ~1e-4 J
@@ -32,12 +33,15 @@ def smooth_random_trajectory(rng, duration_s, amp_m, max_hz):
     return (a * np.sin(arg)).sum(axis=1), (a * 2 * np.pi * f * np.cos(arg)).sum(axis=1)
 
 
-def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0):
-    """Run the prescribed trajectory; return the ledger, the states and the commands."""
+def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0, tips=None):
+    """Run the prescribed trajectory; return the ledger and the states.
+
+    ``tips`` (N, 3) overrides the slave tip (default: the teleoperated image of x).
+    """
     ledger = PassivityLedger()
     ledger.start(core.tank.energy_j)
     cmd = FixtureCommand(0.0, x[0], np.zeros((3, 3)), 0.0, 0.0)
-    batch, states = [], []
+    meter, states = PortMeter(), []
     for k in range(len(x)):
         t = k * DT
         r = render_fixture_force(
@@ -45,16 +49,13 @@ def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0):
         )
         s = PortSample(x[k], r.force_n, r.spring_energy_j, r.damping_power_w, DT)
         ledger.add(s)
-        batch.append(s)
+        report = meter.add(s)
         if k % 5 == 0:
-            tip = teleop.to_slave(x[k])
+            tip = teleop.to_slave(x[k]) if tips is None else tips[k]
             f = np.array([0.0, 0.0, tissue_k * max(0.0, -tip[2])])
             out = core.step(
-                EngineInputs(
-                    t, mode_at(t), coag_at(t), tuple(batch), v[k], tip, f[2] > 0.5, f, teleop
-                )
+                EngineInputs(t, mode_at(t), coag_at(t), report, v[k], tip, f[2] > 0.5, f, teleop)
             )
-            batch = []
             cmd = out.command
             ledger.close(core.tank.energy_j)
             states.append(out.state)
@@ -111,19 +112,41 @@ def test_no_tank_baseline_violates_passivity():
     assert k_port < k_none  # ours held the stiffness when the tank ran low
 
 
-def test_paper_law_goes_negative_when_the_fixture_moves():
-    worst = min(pose_scenario(seed, TankLaw.PAPER)[0].margin_min_j for seed in (11, 12, 13))
-    assert worst < -MARGIN_TOL_J
+def test_paper_law_misses_the_energy_of_a_moving_fixture():
+    # Constructed: the master holds still 9 mm (master) off the origin while the slave tip
+    # reports interaction points along x_s = 0. The line starts at x_s = +1 mm (master 5 mm)
+    # and is refitted onto the points, i.e. it moves away from the still operator: the
+    # spring energy grows with no stiffness increase, which the paper's law does not see.
+    n = 6000
+    x = np.tile([0.009, 0.0, 0.0], (n, 1))
+    v = np.zeros_like(x)
+    t = np.arange(n) * DT
+    tips = np.column_stack([0 * t, 0.01 * np.sin(2 * np.pi * 0.5 * t), np.full(n, -0.002)])
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    margins, offsets = {}, {}
+    for law in (TankLaw.PAPER, TankLaw.PORT):
+        core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+        ledger, _ = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False, tips=tips)
+        margins[law] = ledger.margin_min_j
+        offsets[law] = core.fixture.geometry.origin_m[0]
+        assert core.tank.stats.underflows == 0 or law is TankLaw.PAPER
+    assert offsets[TankLaw.PAPER] < 2e-4  # the paper's fixture went all the way to the points
+    assert margins[TankLaw.PAPER] < -1e-3  # and created energy doing it
+    assert margins[TankLaw.PORT] >= -MARGIN_TOL_J
+    assert offsets[TankLaw.PORT] > offsets[TankLaw.PAPER]  # ours held the motion it could not pay
 
 
 def test_stale_inputs_give_a_zero_command():
     core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
     tm = TeleopMap()
+    meter = PortMeter()
     s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, DT)
     args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
     for i in range(1000):
-        core.step(EngineInputs(i * 0.005, Mode.POSE, False, (s,), *args))
-    assert core.step(EngineInputs(5.0, Mode.POSE, False, (s,), *args)).command.stiffness_n_per_m > 0
-    out = core.step(EngineInputs(5.005, Mode.POSE, False, (s,), *args, inputs_fresh=False))
+        core.step(EngineInputs(i * 0.005, Mode.POSE, False, meter.add(s), *args))
+    out = core.step(EngineInputs(5.0, Mode.POSE, False, meter.add(s), *args))
+    assert out.command.stiffness_n_per_m > 0
+    out = core.step(EngineInputs(5.005, Mode.POSE, False, meter.add(s), *args, inputs_fresh=False))
     assert out.command.stiffness_n_per_m == 0.0 and out.state.last_error == "inputs stale"
     assert out.state.phase is Phase.ACTIVE

@@ -6,12 +6,54 @@ import numpy as np
 import pytest
 
 from services.vf_engine.errors import InvalidInputError
+from services.vf_engine.port import PortMeter, PortSample
 from services.vf_engine.render import SpringLimits, render_fixture_force, spring_energy
-from services.vf_engine.tank import EnergyTank, PortSample, TankLaw, TankParams
+from services.vf_engine.tank import EnergyTank, TankLaw, TankParams
 
 
-def _sample(x, f, v=0.0, p=0.0):
-    return PortSample(np.asarray(x, float), np.asarray(f, float), v, p, 0.001)
+class _Feed:
+    """Meter samples and hand each report to the tank, as the master and engine do."""
+
+    def __init__(self, tank):
+        self.tank, self.meter = tank, PortMeter()
+
+    def __call__(self, x, f, v=0.0, p=0.0):
+        s = PortSample(np.asarray(x, float), np.asarray(f, float), v, p, 0.001)
+        self.tank.account(self.meter.add(s))
+
+
+def test_stale_or_repeated_reports_are_ignored():
+    tank = EnergyTank(params=TankParams(initial_j=0.005))
+    meter = PortMeter()
+    r0 = meter.add(PortSample(np.zeros(3), np.array([1.0, 0, 0]), 0.0, 0.0, 0.001))
+    r1 = meter.add(PortSample(np.array([0.001, 0, 0]), np.zeros(3), 0.0, 0.0, 0.001))
+    tank.account(r0)
+    tank.account(r1)
+    tank.account(r1)
+    tank.account(r0)
+    assert tank.energy_j == pytest.approx(0.004, abs=1e-15)
+
+
+def test_dropped_reports_lose_no_energy():
+    # Seed 6: the tank fed every 7th report ends where the tank fed all of them, to 1e-15 J,
+    # when nothing is discarded above T̄.
+    rng = np.random.default_rng(6)
+    full, sparse = (
+        EnergyTank(params=TankParams(initial_j=0.006)),
+        EnergyTank(params=TankParams(initial_j=0.006)),
+    )
+    meter = PortMeter()
+    for k in range(701):
+        r = meter.add(
+            PortSample(
+                rng.normal(scale=1e-3, size=3), rng.normal(scale=1e-3, size=3), 0.0, 0.0, 0.001
+            )
+        )
+        full.account(r)
+        if k % 7 == 0:
+            sparse.account(r)
+    assert full.stats.discarded_j == 0.0
+    assert sparse.energy_j == pytest.approx(full.energy_j, abs=1e-15)
 
 
 def test_starts_full_and_validates_thresholds():
@@ -25,8 +67,9 @@ def test_starts_full_and_validates_thresholds():
 def test_port_law_is_an_exact_energy_balance():
     # A spring stretched while the user pulls: energy moves from the user into V, not T.
     tank = EnergyTank(params=TankParams(initial_j=0.005))
-    tank.account(_sample([0, 0, 0], [1.0, 0, 0], v=0.0))
-    tank.account(_sample([0.001, 0, 0], [0.0, 0, 0], v=0.0005))
+    feed = _Feed(tank)
+    feed([0, 0, 0], [1.0, 0, 0], v=0.0)
+    feed([0.001, 0, 0], [0.0, 0, 0], v=0.0005)
     # T1 = T0 + V0 − V1 − f0·Δx = 0.005 + 0 − 0.0005 − 0.001
     assert tank.energy_j == pytest.approx(0.005 - 0.0005 - 0.001, abs=1e-15)
     assert tank.stats.port_work_j == pytest.approx(0.001, abs=1e-15)
@@ -34,23 +77,26 @@ def test_port_law_is_an_exact_energy_balance():
 
 def test_port_law_discards_above_upper_threshold():
     tank = EnergyTank()
-    tank.account(_sample([0, 0, 0], [-1.0, 0, 0]))
-    tank.account(_sample([0.001, 0, 0], [0, 0, 0]))  # the user did 1 mJ of work on it
+    feed = _Feed(tank)
+    feed([0, 0, 0], [-1.0, 0, 0])
+    feed([0.001, 0, 0], [0, 0, 0])  # the user did 1 mJ of work on it
     assert tank.energy_j == 0.01
     assert tank.stats.discarded_j == pytest.approx(0.001, abs=1e-15)
 
 
 def test_underflow_is_counted_not_hidden():
     tank = EnergyTank(params=TankParams(initial_j=0.0025))
-    tank.account(_sample([0, 0, 0], [1.0, 0, 0]))
-    tank.account(_sample([0.001, 0, 0], [0, 0, 0]))
+    feed = _Feed(tank)
+    feed([0, 0, 0], [1.0, 0, 0])
+    feed([0.001, 0, 0], [0, 0, 0])
     assert tank.energy_j < 0.002 and tank.stats.underflows == 1
 
 
 def test_paper_law_harvests_damping_and_pays_stiffness_only():
     tank = EnergyTank(params=TankParams(initial_j=0.004), law=TankLaw.PAPER)
-    tank.account(_sample([0, 0, 0], [0, 0, 0], p=2.0))
-    tank.account(_sample([0.01, 0, 0], [5.0, 0, 0]))  # port work is ignored by this law
+    feed = _Feed(tank)
+    feed([0, 0, 0], [0, 0, 0], p=2.0)
+    feed([0.01, 0, 0], [5.0, 0, 0])  # port work is ignored by this law
     assert tank.energy_j == pytest.approx(0.004 + 2.0 * 0.001, abs=1e-15)
     tank.on_stiffness_change(0.5 * 0.01**2, 20.0)  # ½ x̃ᵀ ΔK x̃ = 1 mJ
     assert tank.energy_j == pytest.approx(0.005, abs=1e-15)
