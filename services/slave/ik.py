@@ -1,0 +1,100 @@
+"""PSM inverse kinematics: tool-tip pose → joint positions, with joint and rate limits.
+
+Damped least squares on pinocchio's frame Jacobian, warm-started from the current joints
+(at 1 kHz the target moves little, so one to three iterations converge). The result is
+clamped to the joint limits and to a maximum joint step per tick, so a jump of the
+target never becomes a jump of the arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from hal.models.description import ArmDescription
+from hal.models.pinocchio_model import build_model, frame_ids
+
+Vec = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Joint solution and how good it is.
+
+    Attributes:
+        q: Joint positions (n,) after limits, [rad] / [m].
+        position_error_m: ‖p(q) − p_target‖ in [m].
+        rotation_error_rad: Angle of R(q)ᵀ R_target in [rad].
+        limited: True if a joint or rate limit changed the solution.
+    """
+
+    q: Vec
+    position_error_m: float
+    rotation_error_rad: float
+    limited: bool
+
+
+class PsmIK:
+    """Tool-tip IK for one arm description (PSM: 6 joints for a 6-D pose).
+
+    Args:
+        desc: Arm description (the same the simulator uses).
+        max_joint_speed: Joint rate limit (n,) in [rad/s] / [m/s].
+        orientation_weight: Weight in [m/rad] of orientation error against position error.
+    """
+
+    def __init__(
+        self,
+        desc: ArmDescription,
+        max_joint_speed: Vec | None = None,
+        orientation_weight: float = 0.05,
+    ):
+        self.desc = desc
+        self.model = build_model(desc)
+        self.data = self.model.createData()
+        _, self.tool_id = frame_ids(self.model, desc.n_joints)
+        n = desc.n_joints
+        self.max_speed = (
+            np.full(n, 2.0) if max_joint_speed is None else np.asarray(max_joint_speed, float)
+        )
+        self.w_rot = orientation_weight
+        self.qmin, self.qmax = desc.qmin, desc.qmax
+
+    def forward(self, q: Vec) -> tuple[Vec, Mat3]:
+        """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        T = self.data.oMf[self.tool_id]
+        return T.translation.copy(), T.rotation.copy()
+
+    def solve(
+        self,
+        q_current: Vec,
+        p_target_m: Vec,
+        R_target: Mat3,
+        dt_s: float,
+        iterations: int = 4,
+        damping: float = 1e-6,
+    ) -> IKResult:
+        """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick."""
+        q = np.array(q_current, dtype=np.float64)
+        W = np.diag([1.0, 1.0, 1.0, self.w_rot, self.w_rot, self.w_rot])
+        for _ in range(iterations):
+            p, R = self.forward(q)
+            e = np.concatenate([p_target_m - p, R @ pin.log3(R.T @ R_target)])  # (6,) world
+            if np.linalg.norm(e[:3]) < 1e-9 and np.linalg.norm(e[3:]) < 1e-9:
+                break
+            J = W @ pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA)
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), W @ e)
+            q = q + dq
+        step = self.max_speed * dt_s
+        q_lim = np.clip(np.clip(q, q_current - step, q_current + step), self.qmin, self.qmax)
+        limited = bool(np.any(np.abs(q_lim - q) > 1e-12))
+        p, R = self.forward(q_lim)
+        rot_err = float(np.linalg.norm(pin.log3(R.T @ R_target)))
+        return IKResult(q_lim, float(np.linalg.norm(p - p_target_m)), rot_err, limited)

@@ -1,0 +1,39 @@
+"""PSM IK: reaches reachable poses, respects joint and rate limits."""
+
+import numpy as np
+import pytest
+
+from hal.models.description import load_arm
+from services.slave.ik import PsmIK
+
+
+@pytest.fixture(scope="module")
+def ik():
+    return PsmIK(load_arm("psm"), max_joint_speed=np.full(6, 100.0))
+
+
+def test_reaches_random_reachable_poses(ik):
+    # Seed 8: targets are FK of random q inside the limits (away from the wrist limits);
+    # start 0.05 rad / 5 mm away; 8 iterations reach 1e-7 m and 1e-6 rad.
+    rng = np.random.default_rng(8)
+    lo, hi = ik.qmin * 0.7, ik.qmax * 0.7
+    lo[2], hi[2] = 0.08, 0.2
+    for _ in range(30):
+        q_true = rng.uniform(lo, hi)
+        p, R = ik.forward(q_true)
+        q0 = q_true + rng.normal(scale=0.05, size=6) * np.array([1, 1, 0.1, 1, 1, 1])
+        res = ik.solve(q0, p, R, dt_s=1.0, iterations=8)
+        assert res.position_error_m < 1e-7
+        assert res.rotation_error_rad < 1e-6
+
+
+def test_rate_and_joint_limits(ik):
+    slow = PsmIK(load_arm("psm"), max_joint_speed=np.full(6, 1.0))
+    q0 = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
+    p, R = slow.forward(np.array([0.5, 0.3, 0.15, 0.2, 0.1, 0.0]))
+    res = slow.solve(q0, p, R, dt_s=0.001)
+    assert res.limited
+    assert np.all(np.abs(res.q - q0) <= 1.0 * 0.001 + 1e-12)
+    far = ik.solve(q0, np.array([0.0, 0.0, -1.0]), R, dt_s=1.0)  # beyond the insertion limit
+    assert np.all(far.q >= ik.qmin - 1e-12) and np.all(far.q <= ik.qmax + 1e-12)
+    assert far.position_error_m > 0.1
