@@ -318,6 +318,10 @@ class VFEngineCore:
         return ticks * 0.5 * k_cand * step * step + df * speed_m_per_s * horizon_s + 1e-6
 
     def _command_energy(self, x_m: Vec3) -> float:
+        """V now, as the master rendered it (after its own fades and saturation)."""
+        report = self.tank.last_report
+        if report is not None:
+            return report.spring_energy_j
         cmd = self._command
         if cmd is None:
             return 0.0

@@ -91,3 +91,20 @@ def test_fixture_force_is_rendered_as_a_spring(mtm):
         ys.append(terms.x_m[1] - x_d[1])
     assert ys[0] == pytest.approx(-0.005, abs=1e-6)
     assert ys[-1] == pytest.approx(0.005, abs=5e-4)
+
+
+def test_stale_command_fades_out_and_is_then_ignored():
+    from services.master.core import MasterConfig, MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+
+    core = MasterCore(load_arm("mtm"), MasterConfig(command_timeout_s=0.03, stale_fade_s=0.2))
+    q, qd = Q0.copy(), np.zeros(7)
+    x = core.dynamics.terms(q, qd).x_m
+    cmd = FixtureCommand(0.0, x + np.array([0.004, 0, 0]), np.eye(3), 500.0, 0.0)
+    ks = [core.step(t, q, qd, cmd).stiffness_n_per_m for t in np.arange(0.0, 0.4, 0.001)]
+    assert ks[0] == 500.0 and ks[30] == 500.0  # fresh up to the 30 ms watchdog
+    assert all(b <= a for a, b in zip(ks[30:], ks[31:], strict=False))  # then only falls
+    assert 0.0 < ks[130] < 500.0
+    assert ks[235] == 0.0  # past timeout + fade: ignored
+    last = core.step(0.4, q, qd, cmd)
+    assert not last.command_fresh and np.all(last.f_vf_n == 0.0)

@@ -1,0 +1,164 @@
+"""The thin Zenoh shell every service shares: session, typed inboxes, publishers, liveliness.
+
+A service's node owns one :class:`Node`; its control loop takes decoded samples from
+:class:`Inbox` es (never from inside a Zenoh callback) and publishes through typed helpers.
+Every inbox validates what it decodes and counts what it rejects, so a malformed or
+non-finite sample never reaches a core.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Generic, Self, TypeVar
+
+import zenoh
+
+from pvf.keys import Keys
+from pvf.zenoh_session import (
+    LatestSample,
+    ZenohSettings,
+    build_config,
+    declare_alive_token,
+    declare_control_publisher,
+    declare_data_publisher,
+)
+
+T = TypeVar("T")
+Decoder = Callable[[bytes], T]
+
+
+@dataclass
+class Inbox(Generic[T]):
+    """Newest valid sample of one topic, decoded on the control thread.
+
+    Attributes:
+        key: Key expression subscribed to.
+        decoder: Bytes → value; raises ``ValueError`` (or a subclass) on bad input.
+        value: Newest valid value, or ``None`` before the first.
+        received_mono_s: ``time.monotonic()`` when ``value`` arrived, in [s].
+        rejected: Samples that failed to decode.
+        last_error: Message of the newest rejection.
+    """
+
+    key: str
+    decoder: Decoder[T]
+    channel: LatestSample = field(default_factory=LatestSample)
+    value: T | None = None
+    received_mono_s: float = -float("inf")
+    rejected: int = 0
+    accepted: int = 0
+    last_error: str = ""
+
+    def poll(self) -> T | None:
+        """Decode the newest pending sample, if any; return the newest valid value."""
+        raw = self.channel.take()
+        if raw is not None:
+            self._accept(raw.payload, raw.received_ns)
+        return self.value
+
+    def wait(self, predicate: Callable[[T], bool], timeout_s: float) -> T | None:
+        """Wait up to ``timeout_s`` [s] for a valid value satisfying ``predicate``."""
+        deadline = time.monotonic() + timeout_s
+        self.poll()
+        while self.value is None or not predicate(self.value):
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                return None
+            raw = self.channel.wait_take(left)
+            if raw is not None:
+                self._accept(raw.payload, raw.received_ns)
+        return self.value
+
+    def age_s(self, now_mono_s: float | None = None) -> float:
+        """Seconds since the newest valid value arrived (inf before the first)."""
+        now = time.monotonic() if now_mono_s is None else now_mono_s
+        return now - self.received_mono_s
+
+    def _accept(self, payload: bytes, received_ns: int) -> None:
+        try:
+            value = self.decoder(payload)
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_error = str(exc)
+            return
+        self.value = value
+        self.accepted += 1
+        self.received_mono_s = received_ns * 1e-9
+
+
+class Node:
+    """One service's Zenoh session with its liveliness token; use as a context manager."""
+
+    def __init__(self, service: str, settings: ZenohSettings, keys: Keys):
+        self.service = service
+        self.settings = settings
+        self.keys = keys
+        self._session: zenoh.Session | None = None
+        self._token: zenoh.LivelinessToken | None = None
+        self._subscribers: list[zenoh.Subscriber[None]] = []
+        self.inboxes: list[Inbox[object]] = []
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The open session (raises if the node is not open)."""
+        if self._session is None:
+            raise RuntimeError(f"node {self.service!r} is not open; use it as a context manager")
+        return self._session
+
+    def open(self) -> None:
+        """Open the session and declare ``<ns>/pvf/alive/<service>``."""
+        self._session = zenoh.open(build_config(self.settings))
+        self._token = declare_alive_token(self._session, self.keys, self.service)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._session is None:
+            return
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._subscribers.clear()
+        if self._token is not None:
+            self._token.undeclare()
+        self._session.close()
+        self._session = None
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def inbox(self, key: str, decoder: Decoder[T]) -> Inbox[T]:
+        """Subscribe to ``key`` and return the inbox its samples land in."""
+        box: Inbox[T] = Inbox(key, decoder)
+        self._subscribers.append(self.session.declare_subscriber(key, box.channel.on_sample))
+        self.inboxes.append(box)  # type: ignore[arg-type]
+        return box
+
+    def control_publisher(self, key: str, lockstep: bool = False) -> zenoh.Publisher:
+        """Publisher for a command stream; in lockstep it blocks rather than drops."""
+        if lockstep:
+            return self.session.declare_publisher(
+                key,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+        return declare_control_publisher(self.session, key)
+
+    def data_publisher(self, key: str) -> zenoh.Publisher:
+        """Publisher for state and telemetry."""
+        return declare_data_publisher(self.session, key)
+
+    def rejected_total(self) -> int:
+        """Samples rejected by every inbox of this node."""
+        return sum(box.rejected for box in self.inboxes)

@@ -1,0 +1,130 @@
+"""One master tick (1 kHz): observer, fixture force, impedance torque, port metering.
+
+Pure: measured joints and the newest fixture command in, joint torque and the port
+report out. The fixture force is never computed from a stale command: past
+``command_timeout_s`` the stiffness fades to zero over ``stale_fade_s`` (fading releases
+spring energy, so the fade itself is passive), and a command is ignored outright once
+older than ``command_timeout_s + stale_fade_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from hal.models.description import ArmDescription
+from services.master.dynamics import ArmDynamics
+from services.master.impedance import ImpedanceParams, impedance_torque
+from services.master.observer import MomentumObserver
+from services.vf_engine.io_types import FixtureCommand
+from services.vf_engine.port import PortMeter, PortReport, PortSample
+from services.vf_engine.render import SpringLimits, render_fixture_force
+
+Vec = NDArray[np.float64]
+
+
+class MasterConfig(BaseModel):
+    """Master service parameters."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mass_kg: float = Field(1.5, gt=0.05, le=20.0, description="rendered mass m [kg]")
+    damping_n_s_per_m: float = Field(0.0, ge=0.0, le=100.0, description="rendered D [N s/m]")
+    observer_gain_per_s: float = Field(300.0, gt=0.0, le=2000.0, description="K_I [1/s]")
+    null_damping_per_s: float = Field(20.0, ge=0.0, le=500.0, description="wrist decay [1/s]")
+    max_stiffness_n_per_m: float = Field(800.0, gt=0.0, le=3000.0)
+    max_spring_force_n: float = Field(8.0, gt=0.0, le=30.0)
+    max_damping_force_n: float = Field(4.0, gt=0.0, le=30.0)
+    command_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="watchdog [s]")
+    stale_fade_s: float = Field(0.2, gt=0.0, le=5.0, description="fade-out when stale [s]")
+
+    @property
+    def limits(self) -> SpringLimits:
+        """Saturations of the rendered fixture spring."""
+        return SpringLimits(
+            self.max_spring_force_n, self.max_damping_force_n, self.max_stiffness_n_per_m
+        )
+
+
+@dataclass(frozen=True)
+class MasterTick:
+    """What one tick produced.
+
+    Attributes:
+        tau: Joint torque (n,) to command, [N m].
+        x_m, xdot_m_per_s: Handle position and velocity (3,), MTM base frame.
+        f_h_hat_n: Estimated hand force (3,) [N].
+        f_vf_n: Fixture force rendered this tick (3,) [N].
+        report: Port report (running sums) after this tick.
+        command_fresh: False if the command was stale (fading or ignored).
+        stiffness_n_per_m: Stiffness actually rendered (after fade and saturation).
+    """
+
+    tau: Vec
+    x_m: Vec
+    xdot_m_per_s: Vec
+    f_h_hat_n: Vec
+    f_vf_n: Vec
+    report: PortReport
+    command_fresh: bool
+    stiffness_n_per_m: float
+
+
+class MasterCore:
+    """The master's control law around one MTM description."""
+
+    def __init__(self, desc: ArmDescription, config: MasterConfig | None = None):
+        self.config = config or MasterConfig()
+        c = self.config
+        self.dynamics = ArmDynamics(desc)
+        self.observer = MomentumObserver(c.observer_gain_per_s, self.dynamics.n)
+        self.impedance = ImpedanceParams(c.mass_kg, c.damping_n_s_per_m, c.null_damping_per_s)
+        self.meter = PortMeter()
+        self._tau = np.zeros(self.dynamics.n)
+        self._t_prev: float | None = None
+
+    def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
+        """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""
+        dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
+        self._t_prev = t_s
+        terms = self.dynamics.terms(q, qd)
+        r = self.observer.update(terms, qd, self._tau, dt)
+        f_h = MomentumObserver.cartesian_force(terms, r)
+        k, fresh = self._stiffness(t_s, command)
+        if command is not None and k > 0.0:
+            rendered = render_fixture_force(
+                terms.x_m,
+                terms.xdot_m_per_s,
+                command.x_d_m,
+                command.projector,
+                k,
+                self.config.mass_kg,
+                self.config.limits,
+            )
+            f_vf, v, p = rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w
+        else:
+            f_vf, v, p = np.zeros(3), 0.0, 0.0
+        self._tau = impedance_torque(terms, qd, f_h, f_vf, self.impedance)
+        report = self.meter.add(PortSample(terms.x_m, f_vf, v, p, dt))
+        return MasterTick(self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k)
+
+    def commanded(self, tau_sent: Vec) -> None:
+        """Tell the observer the torque actually sent after the device clamped it."""
+        self._tau = np.asarray(tau_sent, dtype=np.float64)
+
+    def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
+        if command is None:
+            return 0.0, False
+        c = self.config
+        k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
+        age = t_s - command.t_s
+        if age <= c.command_timeout_s:
+            return k, True
+        u = (age - c.command_timeout_s) / c.stale_fade_s
+        if u >= 1.0:
+            return 0.0, False
+        return k * 0.5 * (1.0 + math.cos(math.pi * u)), False
