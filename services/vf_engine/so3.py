@@ -21,9 +21,7 @@ def exp_so3(w: Vec3) -> Mat3:
     if theta < 1e-9:
         # Second-order series keeps the result orthogonal to ~1e-18 at tiny angles.
         return np.eye(3) + W + 0.5 * (W @ W)
-    return (
-        np.eye(3) + (np.sin(theta) / theta) * W + ((1.0 - np.cos(theta)) / theta**2) * (W @ W)
-    )
+    return np.eye(3) + (np.sin(theta) / theta) * W + ((1.0 - np.cos(theta)) / theta**2) * (W @ W)
 
 
 def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
@@ -33,7 +31,9 @@ def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
         R: Current fixture rotation (3, 3), columns n, s, a in the world frame.
         R_d: Desired fixture rotation (3, 3), same convention.
     """
-    return 0.5 * (np.cross(R[:, 0], R_d[:, 0]) + np.cross(R[:, 1], R_d[:, 1]) + np.cross(R[:, 2], R_d[:, 2]))
+    return 0.5 * (
+        np.cross(R[:, 0], R_d[:, 0]) + np.cross(R[:, 1], R_d[:, 1]) + np.cross(R[:, 2], R_d[:, 2])
+    )
 
 
 def track_pose(

@@ -8,7 +8,9 @@ from numpy.typing import ArrayLike, NDArray
 from services.vf_engine.errors import InvalidInputError
 
 
-def as_finite_array(value: ArrayLike, name: str, shape: tuple[int | None, ...]) -> NDArray[np.float64]:
+def as_finite_array(
+    value: ArrayLike, name: str, shape: tuple[int | None, ...]
+) -> NDArray[np.float64]:
     """Return ``value`` as a float64 array, checking its shape and finiteness.
 
     Args:
@@ -22,7 +24,9 @@ def as_finite_array(value: ArrayLike, name: str, shape: tuple[int | None, ...]) 
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name}: expected numbers of shape {_fmt(shape)}, got {value!r}") from exc
+        raise InvalidInputError(
+            f"{name}: expected numbers of shape {_fmt(shape)}, got {value!r}"
+        ) from exc
     if arr.ndim != len(shape) or any(
         want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
     ):
@@ -41,4 +45,9 @@ def check_range(value: float, name: str, low: float, high: float) -> float:
 
 
 def _fmt(shape: tuple[int | None, ...]) -> str:
-    return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    return (
+        "("
+        + ", ".join("N" if s is None else str(s) for s in shape)
+        + ("," if len(shape) == 1 else "")
+        + ")"
+    )

@@ -103,7 +103,7 @@ def test_stale_command_fades_out_and_is_then_ignored():
     cmd = FixtureCommand(0.0, x + np.array([0.004, 0, 0]), np.eye(3), 500.0, 0.0)
     ks = [core.step(t, q, qd, cmd).stiffness_n_per_m for t in np.arange(0.0, 0.4, 0.001)]
     assert ks[0] == 500.0 and ks[30] == 500.0  # fresh up to the 30 ms watchdog
-    assert all(b <= a for a, b in zip(ks[30:], ks[31:], strict=False))  # then only falls
+    assert np.all(np.diff(ks[30:]) <= 0.0)  # then only falls
     assert 0.0 < ks[130] < 500.0
     assert ks[235] == 0.0  # past timeout + fade: ignored
     last = core.step(0.4, q, qd, cmd)
