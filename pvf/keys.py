@@ -136,6 +136,18 @@ class FootpedalKeys:
 
 
 @dataclass(frozen=True)
+class SensorKeys:
+    """The trocar force sensor (``geometry_msgs/WrenchStamped``), as a force sensor driver
+    publishes it next to the dVRK."""
+
+    namespace: str
+
+    @property
+    def measured_cf(self) -> str:
+        return _join(self.namespace, "trocar/measured_cf")
+
+
+@dataclass(frozen=True)
 class PvfKeys:
     """The project's own topics (``<ns>/pvf/...``); schemas live with their owners."""
 
@@ -228,6 +240,10 @@ class Keys:
     def pvf(self) -> PvfKeys:
         return PvfKeys(self.namespace)
 
+    @property
+    def trocar(self) -> SensorKeys:
+        return SensorKeys(self.namespace)
+
     def alive(self, service: str) -> str:
         """Liveliness token key of a service: ``<ns>/pvf/alive/<service>``."""
         return _join(self.namespace, "pvf", "alive", validate_chunk(service, "service"))
@@ -244,6 +260,7 @@ class Keys:
             "psm": self.psm,
             "footpedals": self.footpedals,
             "pvf": self.pvf,
+            "trocar": self.trocar,
         }
         out: dict[str, str] = {}
         for group, obj in groups.items():

@@ -25,6 +25,7 @@ DEFAULT = {
     "footpedals.coag": "footpedals/coag",
     "footpedals.clutch": "footpedals/clutch",
     "footpedals.operator_present": "console/operator_present",
+    "trocar.measured_cf": "trocar/measured_cf",
     "pvf.vf_command": "pvf/vf/command",
     "pvf.vf_state": "pvf/vf/state",
     "pvf.master_state": "pvf/master/state",
