@@ -182,6 +182,16 @@ class PvfKeys:
         return self._key("trocar", "state")
 
     @property
+    def vf_fixture(self) -> str:
+        """VF engine: each new fixture's geometry and its interaction points."""
+        return self._key("vf", "fixture")
+
+    @property
+    def trocar_tare(self) -> str:
+        """Command to the trocar service: tare now."""
+        return self._key("trocar", "tare")
+
+    @property
     def mode(self) -> str:
         return self._key("mode")
 

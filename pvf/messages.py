@@ -45,6 +45,10 @@ class MasterState(_Msg):
     f_vf_n: Vec3 = Field(description="fixture force actually applied this tick [N]")
     spring_energy_j: float = Field(ge=0.0, description="V of the rendered spring [J]")
     damping_power_w: float = Field(ge=0.0, description="power dissipated by the damper [W]")
+    ticks: int = Field(ge=1, description="master ticks metered so far")
+    work_j: float = Field(description="running Σ f_vfᵀ Δx: energy given to the master [J]")
+    dissipated_j: float = Field(ge=0.0, description="running damper dissipation [J]")
+    stiffness_n_per_m: float = Field(ge=0.0, description="stiffness rendered this tick")
     dt_s: float = Field(gt=0.0, description="tick period [s]")
     command_seq: int = Field(ge=-1, description="seq of the fixture command used (-1: none)")
     command_fresh: bool = Field(description="False while the fixture command is stale")
@@ -105,6 +109,15 @@ class VFState(_Msg):
     last_error: str = ""
 
 
+class FixtureGeometry(_Msg):
+    """VF engine: a new fixture (on every fit), slave frame, for plots and logs."""
+
+    version: int = Field(ge=0)
+    kind: Literal["line", "curve"]
+    samples_m: tuple[Vec3, ...] = Field(description="points along Γ(s), s uniform in [0, 1]")
+    points_m: tuple[Vec3, ...] = Field(description="the interaction points it was fitted to")
+
+
 class SimTick(_Msg):
     """Simulator lockstep clock: the world has been stepped to ``tick``."""
 
@@ -146,6 +159,7 @@ ALL_MESSAGES: tuple[type[_Msg], ...] = (
     SlaveState,
     ModeCommand,
     VFState,
+    FixtureGeometry,
     SimTick,
     SimTruth,
 )

@@ -40,6 +40,11 @@ class TeleopConfig(BaseModel):
     scale: float = Field(0.2, gt=0.0, le=1.0, description="position scale")
     align_tolerance_rad: float = Field(math.radians(5.0), gt=0.0, le=math.pi)
     align_orientation: bool = Field(True, description="require alignment before following")
+    relative_orientation: bool = Field(
+        False,
+        description="take the alignment offset at each engage (dVRK 'align_mtm: false'), "
+        "instead of requiring the MTM to be aligned to the PSM",
+    )
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,9 @@ class TeleopCore:
     ) -> TeleopOutput:
         """One tick. Poses are measured ones, each in its own arm's base frame."""
         R_sm = self.rotation_slave_from_master
+        engaging = self.state in (TeleopState.DISABLED, TeleopState.CLUTCHED)
+        if self.config.relative_orientation and engaging:
+            self.alignment_offset = (R_sm @ mtm_rotation).T @ psm_rotation
         target_R = R_sm @ mtm_rotation @ self.alignment_offset
         align_err = rotation_angle(target_R.T @ psm_rotation)
         prev = self.state

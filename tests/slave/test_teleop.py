@@ -54,3 +54,16 @@ def test_map_round_trip():
     rng = np.random.default_rng(5)
     for x in rng.normal(size=(20, 3)):
         assert np.allclose(out.teleop_map.to_master(out.teleop_map.to_slave(x)), x, atol=1e-12)
+
+
+def test_relative_orientation_engages_without_alignment():
+    from services.slave.teleop import TeleopConfig
+
+    core = TeleopCore(config=TeleopConfig(relative_orientation=True))
+    R_m = exp_so3(np.array([0.0, 0.0, 0.7]))  # 40° away from the PSM
+    out = step(core, [0, 0, 0], [0, 0, 0], mtm_R=R_m)
+    assert out.state is TeleopState.FOLLOWING
+    twist = exp_so3(np.array([0.1, 0.0, 0.0]))
+    out = step(core, [0, 0, 0], [0, 0, 0], mtm_R=R_m @ twist)
+    # The PSM turns by the MTM's relative rotation, expressed through the offset.
+    assert np.allclose(out.target_rotation, R_m @ twist @ R_m.T, atol=1e-12)

@@ -28,6 +28,8 @@ DEFAULT = {
     "trocar.measured_cf": "trocar/measured_cf",
     "pvf.vf_command": "pvf/vf/command",
     "pvf.vf_state": "pvf/vf/state",
+    "pvf.vf_fixture": "pvf/vf/fixture",
+    "pvf.trocar_tare": "pvf/trocar/tare",
     "pvf.master_state": "pvf/master/state",
     "pvf.slave_state": "pvf/slave/state",
     "pvf.trocar_state": "pvf/trocar/state",
