@@ -11,7 +11,7 @@ Bump ``SCHEMA_VERSION`` on any incompatible change; decoders reject other versio
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -31,7 +31,7 @@ class MessageError(ValueError):
 class _Msg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    v: Literal[1] = SCHEMA_VERSION
+    v: Literal[1] = 1  # SCHEMA_VERSION
     t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
     seq: int = Field(ge=0, description="per-publisher sequence number")
 
@@ -135,6 +135,30 @@ class SimTruth(_Msg):
 
 
 M = TypeVar("M", bound=_Msg)
+
+
+def vec3(a: object) -> tuple[float, float, float]:
+    """A (3,) array as the wire's 3-tuple of floats."""
+    x: Any = a
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def mat3(a: object) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """A (3, 3) array as the wire's row-major 9-tuple of floats."""
+    import numpy as np
+
+    f = np.asarray(a, dtype=np.float64).reshape(9)
+    return (
+        float(f[0]),
+        float(f[1]),
+        float(f[2]),
+        float(f[3]),
+        float(f[4]),
+        float(f[5]),
+        float(f[6]),
+        float(f[7]),
+        float(f[8]),
+    )
 
 
 def encode(msg: _Msg) -> bytes:

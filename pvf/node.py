@@ -30,6 +30,16 @@ T = TypeVar("T")
 Decoder = Callable[[bytes], T]
 
 
+def crtk_stamp_s(value: object) -> float:
+    """Sample time in [s] of a decoded CRTK message (its header stamp)."""
+    return float(value.stamp_ns) * 1e-9  # type: ignore[attr-defined]
+
+
+def msg_stamp_s(value: object) -> float:
+    """Sample time in [s] of one of the project's own messages."""
+    return float(value.t_s)  # type: ignore[attr-defined]
+
+
 @dataclass
 class Inbox(Generic[T]):
     """Newest valid sample of one topic, decoded on the control thread.
@@ -45,6 +55,7 @@ class Inbox(Generic[T]):
 
     key: str
     decoder: Decoder[T]
+    stamp_s: Callable[[T], float] | None = None  # sample time of a value, in [s]
     channel: LatestSample = field(default_factory=LatestSample)
     value: T | None = None
     received_mono_s: float = -float("inf")
@@ -71,6 +82,20 @@ class Inbox(Generic[T]):
             if raw is not None:
                 self._accept(raw.payload, raw.received_ns)
         return self.value
+
+    def wait_stamp(self, at_least_s: float, timeout_s: float) -> T | None:
+        """Wait for a value stamped at or after ``at_least_s`` [s] (needs ``stamp_s``)."""
+        stamp = self.stamp_s
+        if stamp is None:
+            raise TypeError(f"inbox {self.key!r} has no stamp function")
+        return self.wait(lambda v: stamp(v) >= at_least_s, timeout_s)
+
+    def wait_newer(self, than_s: float, timeout_s: float) -> T | None:
+        """Wait for a value stamped strictly after ``than_s`` [s] (needs ``stamp_s``)."""
+        stamp = self.stamp_s
+        if stamp is None:
+            raise TypeError(f"inbox {self.key!r} has no stamp function")
+        return self.wait(lambda v: stamp(v) > than_s, timeout_s)
 
     def age_s(self, now_mono_s: float | None = None) -> float:
         """Seconds since the newest valid value arrived (inf before the first)."""
@@ -137,9 +162,14 @@ class Node:
     ) -> None:
         self.close()
 
-    def inbox(self, key: str, decoder: Decoder[T]) -> Inbox[T]:
-        """Subscribe to ``key`` and return the inbox its samples land in."""
-        box: Inbox[T] = Inbox(key, decoder)
+    def inbox(
+        self, key: str, decoder: Decoder[T], stamp_s: Callable[[T], float] | None = None
+    ) -> Inbox[T]:
+        """Subscribe to ``key`` and return the inbox its samples land in.
+
+        ``stamp_s`` gives a value's sample time in [s], for :meth:`Inbox.wait_stamp`.
+        """
+        box: Inbox[T] = Inbox(key, decoder, stamp_s)
         self._subscribers.append(self.session.declare_subscriber(key, box.channel.on_sample))
         self.inboxes.append(box)  # type: ignore[arg-type]
         return box

@@ -62,6 +62,7 @@ class MasterTick:
         report: Port report (running sums) after this tick.
         command_fresh: False if the command was stale (fading or ignored).
         stiffness_n_per_m: Stiffness actually rendered (after fade and saturation).
+        damping_power_w: Power dissipated by the fixture damper this tick, [W].
     """
 
     tau: Vec
@@ -72,6 +73,7 @@ class MasterTick:
     report: PortReport
     command_fresh: bool
     stiffness_n_per_m: float
+    damping_power_w: float
 
 
 class MasterCore:
@@ -110,7 +112,7 @@ class MasterCore:
             f_vf, v, p = np.zeros(3), 0.0, 0.0
         self._tau = impedance_torque(terms, qd, f_h, f_vf, self.impedance)
         report = self.meter.add(PortSample(terms.x_m, f_vf, v, p, dt))
-        return MasterTick(self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k)
+        return MasterTick(self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p)
 
     def commanded(self, tau_sent: Vec) -> None:
         """Tell the observer the torque actually sent after the device clamped it."""

@@ -1,0 +1,109 @@
+"""Master service: renders the fixture on the MTM at the rate of its measurements (1 kHz).
+
+measured_js in → servo_jf out, plus the master state (with the port's running sums) for
+the VF engine. In lockstep the master waits for the fixture command the engine computed
+at the previous VF tick, so a run is deterministic; in real time it renders the newest
+command, and the core's watchdog fades a stale one out.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from hal.crtk.codec import JointStateData, decode_joint_state, encode_joint_state
+from hal.models.description import load_arm
+from pvf.keys import Keys
+from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s
+from pvf.zenoh_session import ZenohSettings
+from services.master.core import MasterConfig, MasterCore
+from services.vf_engine.io_types import FixtureCommand
+
+SERVICE = "master"
+DT_S = 0.001
+VF_PERIOD_TICKS = 5
+
+
+def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
+    """The core's command from its wire form."""
+    return FixtureCommand(
+        msg.t_s,
+        np.array(msg.x_d_m),
+        np.array(msg.projector).reshape(3, 3),
+        msg.stiffness_n_per_m,
+        msg.damping_n_s_per_m,
+    )
+
+
+def required_command_tick(tick: int) -> int:
+    """Lockstep: the VF tick whose command the master must use at master ``tick``."""
+    return VF_PERIOD_TICKS * ((tick - 1) // VF_PERIOD_TICKS)
+
+
+def run_master(
+    settings: ZenohSettings,
+    keys: Keys,
+    stop: threading.Event,
+    config: MasterConfig | None = None,
+    lockstep: bool = False,
+    ready: threading.Event | None = None,
+    command_wait_s: float = 2.0,
+) -> None:
+    """Serve until ``stop`` is set."""
+    desc = load_arm("mtm")
+    core = MasterCore(desc, config)
+    ftmax = desc.ftmax
+    with Node(SERVICE, settings, keys) as node:
+        js_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s)
+        cmd_in = node.inbox(
+            keys.pvf.vf_command, lambda b: decode(FixtureCommandMsg, b), msg_stamp_s
+        )
+        jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
+        state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
+        names = list(desc.joint_names)
+        last_t, seq = -1.0, 0
+        cmd: FixtureCommand | None = None
+        cmd_seq = -1
+        if ready is not None:
+            ready.set()
+        while not stop.is_set():
+            js: JointStateData | None = js_in.wait_newer(last_t, timeout_s=0.1)
+            if js is None:
+                continue
+            t = last_t = crtk_stamp_s(js)
+            tick = round(t / DT_S)
+            if lockstep and tick > 0:
+                need_t = required_command_tick(tick) * DT_S - 0.5 * DT_S
+                cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
+            msg = cmd_in.poll()
+            if msg is not None and msg.seq != cmd_seq:
+                cmd, cmd_seq = command_from_msg(msg), msg.seq
+            out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), cmd)
+            tau = np.clip(out.tau, -ftmax, ftmax)
+            core.commanded(tau)
+            jf_pub.put(encode_joint_state(js.stamp_ns, names, [], [], tau))
+            r = out.report
+            state_pub.put(
+                encode(
+                    MasterState(
+                        t_s=t,
+                        seq=seq,
+                        x_m=vec3(out.x_m),
+                        xdot_m_per_s=vec3(out.xdot_m_per_s),
+                        f_h_hat_n=vec3(out.f_h_hat_n),
+                        f_vf_n=vec3(out.f_vf_n),
+                        spring_energy_j=r.spring_energy_j,
+                        damping_power_w=out.damping_power_w,
+                        ticks=r.ticks,
+                        work_j=r.work_j,
+                        dissipated_j=r.dissipated_j,
+                        stiffness_n_per_m=out.stiffness_n_per_m,
+                        dt_s=DT_S,
+                        command_seq=cmd_seq,
+                        command_fresh=out.command_fresh,
+                    )
+                )
+            )
+            seq += 1
