@@ -1,0 +1,140 @@
+"""Slave service: dVRK-style teleoperation of the PSM (scale, clutch, alignment, IK).
+
+MTM measured_cp and PSM measured_js in → PSM servo_jp out, plus the slave state (tool tip
+and the master ↔ slave map) for the VF engine. If the MTM pose goes stale, the operator
+leaves, or the clutch is pressed, the PSM holds its last commanded joints.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from hal.crtk.codec import (
+    JoyData,
+    PoseData,
+    decode_joint_state,
+    decode_joy,
+    decode_pose,
+    encode_joint_state,
+)
+from hal.models.description import load_arm
+from pvf.keys import Keys
+from pvf.messages import SlaveState, encode, mat3, vec3
+from pvf.node import Node, crtk_stamp_s
+from pvf.zenoh_session import ZenohSettings
+from services.slave.ik import PsmIK
+from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
+from services.slave.teleop_map import TeleopMap
+
+SERVICE = "slave"
+DT_S = 0.001
+
+
+class SlaveConfig(BaseModel):
+    """Slave service parameters."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    teleop: TeleopConfig = TeleopConfig(relative_orientation=True)
+    rotation_slave_from_master: tuple[float, ...] = Field(
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        min_length=9,
+        max_length=9,
+        description="R_sm row-major: MTM-base directions into PSM-base directions",
+    )
+    master_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="MTM pose watchdog [s]")
+    max_joint_speed: tuple[float, ...] = Field(
+        (2.0, 2.0, 0.3, 4.0, 4.0, 4.0), min_length=6, max_length=6, description="[rad/s], [m/s]"
+    )
+
+
+def pedal_pressed(joy: JoyData | None) -> bool:
+    """A dVRK pedal is pressed while buttons[0] is 1 (2 is a quick tap: press + release)."""
+    return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 1
+
+
+def run_slave(
+    settings: ZenohSettings,
+    keys: Keys,
+    stop: threading.Event,
+    config: SlaveConfig | None = None,
+    lockstep: bool = False,
+    ready: threading.Event | None = None,
+    input_wait_s: float = 2.0,
+) -> None:
+    """Serve until ``stop`` is set."""
+    cfg = config or SlaveConfig()
+    desc = load_arm("psm")
+    ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
+    R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
+    teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
+    names = list(desc.joint_names)
+    with Node(SERVICE, settings, keys) as node:
+        psm_in = node.inbox(keys.psm.measured_js, decode_joint_state, crtk_stamp_s)
+        mtm_in = node.inbox(keys.mtm.measured_cp, decode_pose, crtk_stamp_s)
+        clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
+        present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
+        jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
+        state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
+        last_t, seq = -1.0, 0
+        q_hold: np.ndarray | None = None
+        if ready is not None:
+            ready.set()
+        while not stop.is_set():
+            js = psm_in.wait_newer(last_t, timeout_s=0.1)
+            if js is None:
+                continue
+            t = last_t = crtk_stamp_s(js)
+            q = np.asarray(js.position)
+            if q_hold is None:
+                q_hold = q.copy()
+            mtm: PoseData | None = mtm_in.wait_stamp(t, input_wait_s) if lockstep else mtm_in.poll()
+            fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
+            p_psm, R_psm = ik.forward(q)
+            if mtm is None:
+                out = None
+            else:
+                out = teleop.update(
+                    np.asarray(mtm.position),
+                    mtm.rotation,
+                    p_psm,
+                    R_psm,
+                    clutch=pedal_pressed(clutch_in.poll()),
+                    operator_present=present_in.poll() is None or pedal_pressed(present_in.value),
+                    master_fresh=fresh,
+                )
+            if (
+                out is not None
+                and out.target_position_m is not None
+                and out.target_rotation is not None
+            ):
+                q_hold = ik.solve(q_hold, out.target_position_m, out.target_rotation, DT_S).q
+            jp_pub.put(encode_joint_state(js.stamp_ns, names, q_hold))
+            m = teleop_map_or_identity(out, p_psm, R_sm, cfg.teleop.scale)
+            state_pub.put(
+                encode(
+                    SlaveState(
+                        t_s=t,
+                        seq=seq,
+                        teleop_state=(out.state if out is not None else TeleopState.DISABLED).value,
+                        tip_m=vec3(p_psm),
+                        scale=m.scale,
+                        rotation_slave_from_master=mat3(m.rotation_slave_from_master),
+                        master_anchor_m=vec3(m.master_anchor_m),
+                        slave_anchor_m=vec3(m.slave_anchor_m),
+                    )
+                )
+            )
+            seq += 1
+
+
+def teleop_map_or_identity(
+    out: TeleopOutput | None, p_psm: np.ndarray, R_sm: np.ndarray, scale: float
+) -> TeleopMap:
+    """The map in force, or a map anchored at the PSM before the first MTM sample."""
+    if out is not None:
+        return out.teleop_map
+    return TeleopMap(scale, R_sm, np.zeros(3), p_psm)
