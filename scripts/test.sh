@@ -9,4 +9,4 @@ python -m pip install --quiet --upgrade pip
 python -m pip install --quiet -e '.[test]'
 echo "== ruff"; ruff check . && ruff format --check .
 echo "== mypy"; mypy
-echo "== pytest"; python -m pytest -q "$@"
+echo "== pytest"; OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1} python -m pytest -q "$@"
