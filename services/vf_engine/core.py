@@ -25,6 +25,7 @@ from services.vf_engine.io_types import (
     Phase,
 )
 from services.vf_engine.line import LineFixture, fit_line_pose
+from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.recorder import InteractionRecorder
 from services.vf_engine.render import damping_gain, spring_energy
 from services.vf_engine.shaping import fade_in, fade_out, spatial_beta
@@ -45,6 +46,7 @@ class _Candidate:
     x_d_m: Vec3  # (3,) master frame
     projector: Mat3  # (3, 3) master frame
     rho_m: float
+    near: NearestPoint
 
 
 class VFEngineCore:
@@ -70,7 +72,7 @@ class VFEngineCore:
         self._versions = 0
         self._k = 0.0
         self._k_d_prev = 0.0
-        self._s_prev: float | None = None
+        self._near_prev: NearestPoint | None = None  # warm start, with its certificate
         self._t_prev: float | None = None
         self._t_fade_in = -math.inf
         self._t_fade_out = math.inf
@@ -113,7 +115,7 @@ class VFEngineCore:
         k_cand = self._track_stiffness(k_d, dt)
         k_new, cand, scale = self._gate(x_m, inp, cand, k_cand)
         if cand is not None:
-            self._s_prev = cand.s
+            self._near_prev = cand.near
             if cand.fixture is not self._fixture and self._fixture is not None:
                 self._fixture = cand.fixture  # the tank accepted (part of) the pose step
         self._k = k_new if cand is not None else 0.0
@@ -142,7 +144,7 @@ class VFEngineCore:
         self._coag_prev = inp.coag_pressed
         if self._phase is Phase.SWITCHING and self._k <= 0.0 and self._beta_time(t) == 0.0:
             self._fixture, self._pending = self._pending, None
-            self._s_prev = None
+            self._near_prev = None
             self._phase = Phase.ACTIVE if self._fixture is not None else Phase.NO_FIXTURE
             self._t_fade_in, self._t_fade_out = t, math.inf
         if self._mode is Mode.POSE:
@@ -237,12 +239,12 @@ class VFEngineCore:
         if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self._pose_target is not None:
             fx = self._stepped_line(fx, motion_scale)
         tm = inp.teleop
-        near = fx.geometry.nearest(tm.to_slave(x_m), self._s_prev)
+        near = fx.geometry.nearest(tm.to_slave(x_m), self._near_prev)
         R = tm.rotation_slave_from_master
         P = R.T @ fx.constrained_projector(near.s) @ R  # (3, 3) master frame
         x_d = tm.to_master(near.point)
         rho = float(np.linalg.norm(P @ (x_d - x_m)))
-        return _Candidate(fx, near.s, x_d, P, rho)
+        return _Candidate(fx, near.s, x_d, P, rho, near)
 
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
         line = fx.geometry

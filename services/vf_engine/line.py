@@ -41,7 +41,7 @@ class LineFixture:
         """Unit line direction s = R[:, 1] (3,)."""
         return self.R[:, 1]
 
-    def nearest(self, x_m: ArrayLike, s0: float | None = None) -> NearestPoint:
+    def nearest(self, x_m: ArrayLike, s0: float | NearestPoint | None = None) -> NearestPoint:
         """Closest point of the segment to ``x_m`` (3,); ``s`` in [0, 1] runs along +y.
 
         ``s0`` is accepted for interface parity with curves; the answer is closed-form.
@@ -53,6 +53,11 @@ class LineFixture:
         return NearestPoint(
             s=(u + half) / self.length_m, point=point, distance_m=float(np.linalg.norm(x - point))
         )
+
+    def position(self, s: ArrayLike) -> Vec3:
+        """Γ(s) (3,) for a scalar ``s`` in [0, 1] (clamped), in [m]."""
+        u = min(max(float(np.asarray(s)), 0.0), 1.0)
+        return self.origin_m + (u - 0.5) * self.length_m * self.direction
 
     def d1(self, s: ArrayLike) -> Vec3:
         """dΓ/ds (3,) at ``s``, in [m]: the direction times the length, constant on a line."""

@@ -1,0 +1,201 @@
+"""VF engine service: the core at 200 Hz, paced by the master's 1 kHz state.
+
+Master state, slave state, trocar state, mode and coag pedal in → fixture command, engine
+state and (on each new fit) the fixture geometry out. A stale slave state gives a zero
+command (no force from a stale teleoperation map); a stale trocar state means no contact.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from hal.crtk.codec import decode_joy
+from pvf.keys import Keys
+from pvf.messages import (
+    FixtureCommandMsg,
+    FixtureGeometry,
+    MasterState,
+    ModeCommand,
+    SlaveState,
+    TrocarState,
+    VFState,
+    decode,
+    encode,
+    mat3,
+    vec3,
+)
+from pvf.node import Node, msg_stamp_s
+from pvf.zenoh_session import ZenohSettings
+from services.slave.node import pedal_pressed
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.core import VFEngineCore
+from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
+from services.vf_engine.line import LineFixture
+from services.vf_engine.port import PortReport
+
+SERVICE = "vf_engine"
+DT_MASTER_S = 0.001
+
+
+class EngineNodeConfig(BaseModel):
+    """VF engine service parameters."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    engine: EngineConfig = EngineConfig()
+    period_ticks: int = Field(5, ge=1, le=100, description="master ticks per VF tick")
+    initial_mode: Mode = Mode.OFF
+    initial_line_origin_m: tuple[float, float, float] | None = Field(
+        None, description="pose mode's predefined line centre, slave frame [m]"
+    )
+    initial_line_rotation: tuple[float, ...] = Field(
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), min_length=9, max_length=9
+    )
+    input_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="slave/trocar watchdog")
+    geometry_samples: int = Field(100, ge=2, le=2000, description="points sent per fixture")
+
+
+def _initial_line(cfg: EngineNodeConfig) -> LineFixture | None:
+    if cfg.initial_line_origin_m is None:
+        return None
+    R = np.array(cfg.initial_line_rotation).reshape(3, 3)
+    return LineFixture(np.array(cfg.initial_line_origin_m), R, cfg.engine.line_length_m)
+
+
+def run_vf_engine(
+    settings: ZenohSettings,
+    keys: Keys,
+    stop: threading.Event,
+    config: EngineNodeConfig | None = None,
+    lockstep: bool = False,
+    ready: threading.Event | None = None,
+    input_wait_s: float = 2.0,
+) -> None:
+    """Serve until ``stop`` is set."""
+    cfg = config or EngineNodeConfig()
+    core = VFEngineCore(cfg.engine, _initial_line(cfg))
+    with Node(SERVICE, settings, keys) as node:
+        master_in = node.inbox(keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s)
+        slave_in = node.inbox(keys.pvf.slave_state, lambda b: decode(SlaveState, b), msg_stamp_s)
+        trocar_in = node.inbox(keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s)
+        mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
+        coag_in = node.inbox(keys.footpedals.coag, decode_joy)
+        cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
+        state_pub = node.data_publisher(keys.pvf.vf_state)
+        geom_pub = node.data_publisher(keys.pvf.vf_fixture)
+        mode = cfg.initial_mode
+        last_t, seq, version = -1.0, 0, 0
+        if ready is not None:
+            ready.set()
+        while not stop.is_set():
+            ms = master_in.wait_newer(last_t, timeout_s=0.1)
+            if ms is None:
+                continue
+            last_t = ms.t_s
+            if round(ms.t_s / DT_MASTER_S) % cfg.period_ticks != 0:
+                continue
+            if lockstep:
+                slave_in.wait_stamp(ms.t_s, input_wait_s)
+                trocar_in.wait_stamp(ms.t_s, input_wait_s)
+            sl, tr = slave_in.poll(), trocar_in.poll()
+            m = mode_in.poll()
+            if m is not None:
+                mode = Mode(m.mode)
+            out = core.step(_inputs(ms, sl, tr, mode, pedal_pressed(coag_in.poll()), cfg))
+            cmd_pub.put(encode(_command_msg(out, seq)))
+            state_pub.put(encode(_state_msg(out, seq)))
+            fx = core.fixture
+            if fx is not None and fx.version != version:
+                version = fx.version
+                s = np.linspace(0.0, 1.0, cfg.geometry_samples)
+                samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
+                pts = core.drawing_points() if fx.kind.value == "curve" else np.zeros((0, 3))
+                geom_pub.put(
+                    encode(
+                        FixtureGeometry(
+                            t_s=ms.t_s,
+                            seq=version,
+                            version=version,
+                            kind=fx.kind.value,
+                            samples_m=tuple(vec3(p) for p in samples),
+                            points_m=tuple(vec3(p) for p in pts),
+                        )
+                    )
+                )
+            seq += 1
+
+
+def _inputs(
+    ms: MasterState,
+    sl: SlaveState | None,
+    tr: TrocarState | None,
+    mode: Mode,
+    coag: bool,
+    cfg: EngineNodeConfig,
+) -> EngineInputs:
+    t = ms.t_s
+    slave_fresh = sl is not None and t - sl.t_s <= cfg.input_timeout_s
+    trocar_fresh = tr is not None and t - tr.t_s <= cfg.input_timeout_s
+    if sl is not None:
+        teleop = TeleopMap(
+            sl.scale,
+            np.array(sl.rotation_slave_from_master).reshape(3, 3),
+            np.array(sl.master_anchor_m),
+            np.array(sl.slave_anchor_m),
+        )
+        tip = np.array(sl.tip_m)
+    else:
+        teleop, tip = TeleopMap(), np.zeros(3)
+    force = np.array(tr.force_n) if tr is not None and trocar_fresh else np.zeros(3)
+    report = PortReport(ms.ticks, np.array(ms.x_m), ms.spring_energy_j, ms.work_j, ms.dissipated_j)
+    return EngineInputs(
+        t_s=t,
+        mode=mode,
+        coag_pressed=coag,
+        master=report,
+        master_velocity_m_per_s=np.array(ms.xdot_m_per_s),
+        slave_tip_m=tip,
+        contact=bool(trocar_fresh and tr is not None and tr.contact),
+        contact_force_n=force,
+        teleop=teleop,
+        inputs_fresh=slave_fresh and sl is not None and sl.teleop_state == "following",
+    )
+
+
+def _command_msg(out: EngineOutput, seq: int) -> FixtureCommandMsg:
+    c = out.command
+    return FixtureCommandMsg(
+        t_s=c.t_s,
+        seq=seq,
+        x_d_m=vec3(c.x_d_m),
+        projector=mat3(c.projector),
+        stiffness_n_per_m=c.stiffness_n_per_m,
+        damping_n_s_per_m=c.damping_n_s_per_m,
+    )
+
+
+def _state_msg(out: EngineOutput, seq: int) -> VFState:
+    s = out.state
+    return VFState(
+        t_s=s.t_s,
+        seq=seq,
+        mode=s.mode.value,
+        phase=s.phase.value,
+        fixture_version=s.fixture_version,
+        beta_space=s.beta_space,
+        beta_time=s.beta_time,
+        k_desired_n_per_m=s.k_desired_n_per_m,
+        k_n_per_m=s.k_n_per_m,
+        stiffness_held=s.stiffness_held,
+        motion_scale=s.motion_scale,
+        tank_energy_j=s.tank_energy_j,
+        tank_underflows=s.tank_underflows,
+        n_points=s.n_points,
+        distance_m=None if math.isnan(s.distance_m) else s.distance_m,
+        last_error=s.last_error,
+    )
