@@ -80,6 +80,8 @@ class PsmIK:
         dt_s: float,
         iterations: int = 4,
         damping: float = 1e-6,
+        tolerance_m: float = 1e-7,
+        tolerance_rad: float = 1e-6,
     ) -> IKResult:
         """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick."""
         q = np.array(q_current, dtype=np.float64)
@@ -87,7 +89,7 @@ class PsmIK:
         for _ in range(iterations):
             p, R = self.forward(q)
             e = np.concatenate([p_target_m - p, R @ pin.log3(R.T @ R_target)])  # (6,) world
-            if np.linalg.norm(e[:3]) < 1e-9 and np.linalg.norm(e[3:]) < 1e-9:
+            if np.linalg.norm(e[:3]) < tolerance_m and np.linalg.norm(e[3:]) < tolerance_rad:
                 break
             J = W @ pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA)
             dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), W @ e)

@@ -1,0 +1,256 @@
+"""The simulated dVRK served over Zenoh on the CRTK keys, as a real dVRK would be.
+
+Per tick k (time t_k) the server publishes the measurements (measured_js / measured_cp of
+both arms, the trocar wrench, pedal and presence changes, the ground truth every
+``truth_every`` ticks, then ``pvf/sim/tick``), takes the commands (MTM servo_jf, PSM
+servo_jp), applies them and steps the world. In lockstep it waits for the commands
+stamped t_k before stepping, so a run is deterministic and as fast as the controllers;
+in real time it steps on the wall clock and applies the newest commands.
+
+Commands are validated twice: the CDR decoder rejects malformed or non-finite payloads,
+the simulated device rejects wrong sizes and out-of-range values; both are counted and
+never applied. A command stream that goes stale (``watchdog_s``, dVRK: 30 ms) makes the
+arm hold its position, as the dVRK's watchdog does.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Self
+
+import numpy as np
+
+from hal.crtk import codec
+from hal.interfaces import PedalState
+from hal.mujoco.errors import SimError
+from hal.mujoco.runner import SimRunner
+from pvf.keys import Keys
+from pvf.messages import SimTick, SimTruth, encode, vec3
+from pvf.node import Inbox, Node, crtk_stamp_s
+from pvf.zenoh_session import ZenohSettings
+
+SERVICE = "sim"
+NS_PER_S = 1_000_000_000
+_PEDAL_BUTTON = {PedalState.RELEASED: 0, PedalState.PRESSED: 1, PedalState.TAP: 2}
+
+
+@dataclass
+class ServerStats:
+    """Counters of one run."""
+
+    ticks: int = 0
+    lockstep_timeouts: int = 0
+    rejected_commands: int = 0
+    watchdog_holds: int = 0
+    last_error: str = ""
+
+
+@dataclass
+class _Command:
+    inbox: Inbox[codec.JointStateData]
+    last_t: float = -1.0
+    hold_q: np.ndarray | None = None  # joints latched when the watchdog fired
+
+
+class SimServer:
+    """Wrap a :class:`SimRunner` with the CRTK topics; call :meth:`run` in a thread."""
+
+    def __init__(
+        self,
+        runner: SimRunner,
+        settings: ZenohSettings,
+        keys: Keys,
+        *,
+        lockstep: bool = True,
+        wait_for_commands: bool = True,
+        command_timeout_s: float = 2.0,
+        watchdog_s: float = 0.03,
+        truth_every: int = 10,
+    ):
+        self.runner = runner
+        self.keys = keys
+        self.lockstep = lockstep
+        self.wait_for_commands = wait_for_commands
+        self.command_timeout_s = command_timeout_s
+        self.watchdog_s = watchdog_s
+        self.truth_every = truth_every
+        self.stats = ServerStats()
+        self.node = Node(SERVICE, settings, keys)
+        self._pedals: dict[str, object] = {}
+        self._seq = 0
+
+    def open(self) -> None:
+        """Open the session, declare publishers and command inboxes, announce ``sim``."""
+        node, k = self.node, self.keys
+        node.open()
+        self._pub = {
+            name: node.control_publisher(key, self.lockstep)
+            for name, key in {
+                "mtm_js": k.mtm.measured_js,
+                "mtm_cp": k.mtm.measured_cp,
+                "psm_js": k.psm.measured_js,
+                "psm_cp": k.psm.measured_cp,
+                "trocar": k.trocar.measured_cf,
+                "coag": k.footpedals.coag,
+                "clutch": k.footpedals.clutch,
+                "present": k.footpedals.operator_present,
+                "tick": k.pvf.sim_tick,
+            }.items()
+        }
+        self._truth_pub = node.data_publisher(k.pvf.sim_truth)
+        self._jf = _Command(node.inbox(k.mtm.servo_jf, codec.decode_joint_state, crtk_stamp_s))
+        self._jp = _Command(node.inbox(k.psm.servo_jp, codec.decode_joint_state, crtk_stamp_s))
+        node.announce()
+        self.runner.connect()
+
+    def close(self) -> None:
+        """Disconnect the simulated devices and close the session (idempotent)."""
+        self.runner.close()
+        self.node.close()
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def run(
+        self,
+        n_ticks: int,
+        stop: threading.Event | None = None,
+        require: Sequence[str] = (),
+        require_timeout_s: float = 30.0,
+        on_tick: Callable[[SimRunner], None] | None = None,
+    ) -> ServerStats:
+        """Serve ``n_ticks`` ticks (or until ``stop``); returns the counters.
+
+        ``require`` names services whose liveliness tokens must be seen before tick 0;
+        ``on_tick`` is called after each tick (progress bars, probes).
+        """
+        stop = stop or threading.Event()
+        missing = self.wait_for_services(require, require_timeout_s) if require else []
+        if missing:
+            raise SimError(f"services not alive after {require_timeout_s} s: {missing}")
+        r = self.runner
+        if self.lockstep:
+            for _ in range(n_ticks):
+                if stop.is_set():
+                    break
+                r.tick(self._controller)
+                if on_tick is not None:
+                    on_tick(r)
+        else:
+            self.timing = r.run_realtime(n_ticks, self._controller)
+        return self.stats
+
+    # ------------------------------------------------------------------ per tick
+    def _controller(self, runner: SimRunner) -> None:
+        t = runner.time_s
+        stamp = round(t * NS_PER_S)
+        self._publish_measurements(runner, stamp)
+        self._apply(self._jf, runner.mtm, t, "MTM servo_jf", effort=True)
+        self._apply(self._jp, runner.psm, t, "PSM servo_jp", effort=False)
+        self.stats.ticks += 1
+
+    def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
+        p = self._pub
+        for arm, js_key, cp_key in (
+            (runner.mtm, "mtm_js", "mtm_cp"),
+            (runner.psm, "psm_js", "psm_cp"),
+        ):
+            js = arm.measured_js()
+            p[js_key].put(
+                codec.encode_joint_state(
+                    stamp, arm.joint_names, js.position, js.velocity, js.effort
+                )
+            )
+            cp = arm.measured_cp()
+            p[cp_key].put(codec.encode_pose(stamp, cp.position_m, cp.rotation, frame_id=arm.name))
+        _, force = runner.force_sensor.measured_cf()
+        p["trocar"].put(codec.encode_wrench(stamp, force, np.zeros(3), frame_id="PSM1"))
+        pedals = runner.pedals
+        for name, state in (
+            ("coag", pedals.coag()),
+            ("clutch", pedals.clutch()),
+            ("present", PedalState.PRESSED if pedals.operator_present() else PedalState.RELEASED),
+        ):
+            if self._pedals.get(name) != state or self.stats.ticks % 500 == 0:
+                self._pedals[name] = state
+                p[name].put(codec.encode_joy(stamp, [_PEDAL_BUTTON[state]]))
+        if self.stats.ticks % self.truth_every == 0:
+            self._publish_truth(runner)
+        p["tick"].put(encode(SimTick(t_s=runner.time_s, seq=self._seq, tick=runner.world.tick)))
+        self._seq += 1
+
+    def _publish_truth(self, runner: SimRunner) -> None:
+        tr = runner.truth()
+        self._truth_pub.put(
+            encode(
+                SimTruth(
+                    t_s=tr.t_s,
+                    seq=tr.tick,
+                    hand_force_n=vec3(tr.hand_force_n),
+                    contact_force_n=vec3(tr.contact_force_n),
+                    phantom_position_m=vec3(tr.phantom_pose[:3, 3]),
+                    psm_tip_m=vec3(tr.psm_tool_pose[:3, 3]),
+                    mtm_handle_m=vec3(tr.mtm_tool_pose[:3, 3]),
+                )
+            )
+        )
+
+    def _apply(self, cmd: _Command, arm: object, t: float, what: str, effort: bool) -> None:
+        if self.lockstep and self.wait_for_commands:
+            msg = cmd.inbox.wait_stamp(t - 1e-7, self.command_timeout_s)
+            if msg is None:
+                self.stats.lockstep_timeouts += 1
+        else:
+            msg = cmd.inbox.poll()
+        self.stats.rejected_commands = self._jf.inbox.rejected + self._jp.inbox.rejected
+        if msg is None or t - crtk_stamp_s(msg) > self.watchdog_s:
+            self._hold(cmd, arm)
+            return
+        if crtk_stamp_s(msg) <= cmd.last_t:
+            return  # already applied; the arm keeps it (effort or PID setpoint)
+        cmd.last_t = crtk_stamp_s(msg)
+        cmd.hold_q = None
+        values = np.asarray(msg.effort if effort else msg.position)
+        names = list(msg.names) or None
+        try:
+            if effort:
+                arm.servo_jf(values, names)  # type: ignore[attr-defined]
+            else:
+                arm.servo_jp(values, names)  # type: ignore[attr-defined]
+        except SimError as exc:
+            self.stats.rejected_commands += 1
+            self.stats.last_error = f"{what}: {exc}"
+
+    def _hold(self, cmd: _Command, arm: object) -> None:
+        """Watchdog: no fresh command: hold the joints where they were when it fired."""
+        self.stats.watchdog_holds += 1
+        if cmd.hold_q is None:
+            cmd.hold_q = np.array(arm.measured_js().position)  # type: ignore[attr-defined]
+        arm.servo_jp(cmd.hold_q)  # type: ignore[attr-defined]
+
+    def wait_for_services(self, services: Sequence[str], timeout_s: float) -> list[str]:
+        """Block until the liveliness tokens of ``services`` are seen; return the missing."""
+        deadline = time.monotonic() + timeout_s
+        missing = list(services)
+        while missing and time.monotonic() < deadline:
+            seen = set()
+            for reply in self.node.session.liveliness().get(self.keys.alive_all, timeout=0.2):
+                if reply.ok is not None:
+                    seen.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+            missing = [s for s in services if s not in seen]
+            if missing:
+                time.sleep(0.01)  # poll interval of a start-up wait, not synchronisation
+        return missing
