@@ -46,7 +46,12 @@ class ServerStats:
     lockstep_timeouts: int = 0
     rejected_commands: int = 0
     watchdog_holds: int = 0
+    wall_s: float = 0.0  # wall-clock time of the tick loop
     last_error: str = ""
+
+    def real_time_factor(self, dt_s: float) -> float:
+        """Simulated time over wall time of the tick loop."""
+        return self.ticks * dt_s / self.wall_s if self.wall_s > 0 else float("nan")
 
 
 @dataclass
@@ -70,6 +75,7 @@ class SimServer:
         command_timeout_s: float = 2.0,
         watchdog_s: float = 0.03,
         truth_every: int = 10,
+        slow_every: int = 10,
     ):
         self.runner = runner
         self.keys = keys
@@ -78,6 +84,7 @@ class SimServer:
         self.command_timeout_s = command_timeout_s
         self.watchdog_s = watchdog_s
         self.truth_every = truth_every
+        self.slow_every = slow_every  # PSM measured_cp and the sim tick: nobody needs 1 kHz
         self.stats = ServerStats()
         self.node = Node(SERVICE, settings, keys)
         self._pedals: dict[str, object] = {}
@@ -142,6 +149,7 @@ class SimServer:
         if missing:
             raise SimError(f"services not alive after {require_timeout_s} s: {missing}")
         r = self.runner
+        t0 = time.perf_counter()
         if self.lockstep:
             for _ in range(n_ticks):
                 if stop.is_set():
@@ -151,6 +159,7 @@ class SimServer:
                     on_tick(r)
         else:
             self.timing = r.run_realtime(n_ticks, self._controller)
+        self.stats.wall_s = time.perf_counter() - t0
         return self.stats
 
     # ------------------------------------------------------------------ per tick
@@ -164,9 +173,10 @@ class SimServer:
 
     def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
         p = self._pub
-        for arm, js_key, cp_key in (
-            (runner.mtm, "mtm_js", "mtm_cp"),
-            (runner.psm, "psm_js", "psm_cp"),
+        slow = self.stats.ticks % self.slow_every == 0
+        for arm, js_key, cp_key, every_tick in (
+            (runner.mtm, "mtm_js", "mtm_cp", True),
+            (runner.psm, "psm_js", "psm_cp", False),
         ):
             js = arm.measured_js()
             p[js_key].put(
@@ -174,8 +184,11 @@ class SimServer:
                     stamp, arm.joint_names, js.position, js.velocity, js.effort
                 )
             )
-            cp = arm.measured_cp()
-            p[cp_key].put(codec.encode_pose(stamp, cp.position_m, cp.rotation, frame_id=arm.name))
+            if every_tick or slow:
+                cp = arm.measured_cp()
+                p[cp_key].put(
+                    codec.encode_pose(stamp, cp.position_m, cp.rotation, frame_id=arm.name)
+                )
         _, force = runner.force_sensor.measured_cf()
         p["trocar"].put(codec.encode_wrench(stamp, force, np.zeros(3), frame_id="PSM1"))
         pedals = runner.pedals
@@ -189,8 +202,9 @@ class SimServer:
                 p[name].put(codec.encode_joy(stamp, [_PEDAL_BUTTON[state]]))
         if self.stats.ticks % self.truth_every == 0:
             self._publish_truth(runner)
-        p["tick"].put(encode(SimTick(t_s=runner.time_s, seq=self._seq, tick=runner.world.tick)))
-        self._seq += 1
+        if slow:
+            p["tick"].put(encode(SimTick(t_s=runner.time_s, seq=self._seq, tick=runner.world.tick)))
+            self._seq += 1
 
     def _publish_truth(self, runner: SimRunner) -> None:
         tr = runner.truth()

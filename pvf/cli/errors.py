@@ -23,7 +23,7 @@ def run_guarded(fn: Callable[[], T]) -> T:
     """
     try:
         return fn()
-    except (CLIError, ValidationError, ValueError, OSError, TimeoutError) as exc:
+    except Exception as exc:  # every failure becomes one line; PVF_DEBUG=1 shows the trace
         if os.environ.get("PVF_DEBUG"):
             raise
         typer.echo(f"error: {_one_line(exc)}", err=True)

@@ -1,0 +1,77 @@
+"""Options shared by the ``pvf`` verbs: where Zenoh is, which namespace, config files."""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+from typing import TypeVar
+
+import yaml
+from pydantic import BaseModel
+
+from pvf.cli.errors import CLIError
+from pvf.keys import Keys
+from pvf.zenoh_session import ZenohSettings
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+ENV_ENDPOINT = "PVF_ZENOH"  # e.g. tcp/127.0.0.1:7447 (comma-separated for several)
+ENV_NAMESPACE = "PVF_NAMESPACE"
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def endpoint_default() -> str:
+    """The router endpoint: ``$PVF_ZENOH`` or ``tcp/127.0.0.1:7447``."""
+    return os.environ.get(ENV_ENDPOINT, DEFAULT_ENDPOINT)
+
+
+def namespace_default() -> str:
+    """The key namespace: ``$PVF_NAMESPACE`` or none."""
+    return os.environ.get(ENV_NAMESPACE, "")
+
+
+def client_settings(connect: str) -> ZenohSettings:
+    """A client session connecting to the comma-separated endpoints in ``connect``."""
+    return ZenohSettings(
+        mode="client", connect=tuple(e.strip() for e in connect.split(",") if e.strip())
+    )
+
+
+def router_settings(listen: str) -> ZenohSettings:
+    """A router session listening on ``listen`` (no scouting, opens in ~ms)."""
+    return ZenohSettings(
+        mode="router",
+        listen=tuple(e.strip() for e in listen.split(",") if e.strip()),
+        scouting_delay_ms=0,
+    )
+
+
+def load_config(model: type[M], path: Path | None) -> M:
+    """Validate ``path`` (YAML or JSON) as ``model``; the defaults if ``path`` is None."""
+    if path is None:
+        return model()
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise CLIError(f"cannot read config {path}: {exc}") from None
+    return model.model_validate(data)
+
+
+def keys_for(namespace: str) -> Keys:
+    """Keys under ``namespace`` (validated)."""
+    return Keys(namespace=namespace)
+
+
+def serve_until_interrupted(target: object, *args: object, **kwargs: object) -> None:
+    """Run a service loop in this thread; Ctrl-C or SIGTERM stops it cleanly."""
+    import signal
+
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    target(*args, stop=stop, **kwargs)  # type: ignore[operator]

@@ -1,0 +1,127 @@
+"""``pvf master | slave | trocar | vf | sim | router``: one service in this process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from pvf.cli.common import (
+    client_settings,
+    endpoint_default,
+    keys_for,
+    load_config,
+    namespace_default,
+    router_settings,
+    serve_until_interrupted,
+)
+from pvf.cli.errors import CLIError, run_guarded
+
+CONNECT = typer.Option(
+    None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
+)
+NAMESPACE = typer.Option(None, "--namespace", help="key namespace [default: $PVF_NAMESPACE]")
+CONFIG = typer.Option(None, "--config", exists=False, help="service config (YAML)")
+LOCKSTEP = typer.Option(False, "--lockstep/--realtime", help="wait for the simulator's ticks")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the service verbs to ``app``."""
+
+    @app.command()
+    def master(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        config: Path = CONFIG,
+        lockstep: bool = LOCKSTEP,
+    ) -> None:
+        """MTM impedance rendering and fixture force (1 kHz)."""
+        from services.master.core import MasterConfig
+        from services.master.node import run_master
+
+        run_guarded(lambda: _serve(run_master, MasterConfig, connect, namespace, config, lockstep))
+
+    @app.command()
+    def slave(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        config: Path = CONFIG,
+        lockstep: bool = LOCKSTEP,
+        scenario: str = typer.Option(
+            None, help="take the arms' registration R_sm from this simulated scenario"
+        ),
+    ) -> None:
+        """PSM teleoperation: scale, clutch, alignment, IK (1 kHz)."""
+        from services.slave.node import SlaveConfig, run_slave
+
+        def load() -> SlaveConfig:
+            cfg = load_config(SlaveConfig, config)
+            if scenario is None:
+                return cfg
+            from hal.mujoco.runner import SimRunner
+            from hal.mujoco.scenario import load_scenario
+            from pvf.system import slave_config_for
+
+            return slave_config_for(SimRunner(load_scenario(scenario)), cfg)
+
+        run_guarded(lambda: _serve_with(run_slave, load(), connect, namespace, lockstep))
+
+    @app.command()
+    def trocar(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        config: Path = CONFIG,
+        lockstep: bool = LOCKSTEP,
+    ) -> None:
+        """Trocar force: tare, filter, contact detection."""
+        from services.trocar_sensor.core import TrocarConfig
+        from services.trocar_sensor.node import run_trocar
+
+        run_guarded(lambda: _serve(run_trocar, TrocarConfig, connect, namespace, config, lockstep))
+
+    @app.command()
+    def vf(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        config: Path = CONFIG,
+        lockstep: bool = LOCKSTEP,
+    ) -> None:
+        """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
+        from services.vf_engine.node import EngineNodeConfig, run_vf_engine
+
+        run_guarded(
+            lambda: _serve(run_vf_engine, EngineNodeConfig, connect, namespace, config, lockstep)
+        )
+
+    @app.command()
+    def router(
+        listen: str = typer.Option("tcp/127.0.0.1:7447", help="endpoint(s) to listen on"),
+    ) -> None:
+        """A Zenoh router for the services (use zenohd for production deployments)."""
+        import zenoh
+
+        from pvf.zenoh_session import build_config
+
+        def body() -> None:
+            with zenoh.open(build_config(router_settings(listen))):
+                typer.echo(f"router listening on {listen}; Ctrl-C to stop")
+                serve_until_interrupted(lambda stop: stop.wait())
+
+        run_guarded(body)
+
+
+def _serve(fn, model, connect, namespace, config, lockstep) -> None:  # type: ignore[no-untyped-def]
+    _serve_with(fn, load_config(model, config), connect, namespace, lockstep)
+
+
+def _serve_with(fn, cfg, connect, namespace, lockstep) -> None:  # type: ignore[no-untyped-def]
+    settings = client_settings(connect or endpoint_default())
+    keys = keys_for(namespace if namespace is not None else namespace_default())
+    try:
+        serve_until_interrupted(fn, settings, keys, config=cfg, lockstep=lockstep)
+    except Exception as exc:  # zenoh raises its own error type on a failed open
+        if type(exc).__name__ == "ZError":
+            raise CLIError(
+                f"cannot reach Zenoh at {connect or endpoint_default()}: {exc}"
+            ) from None
+        raise

@@ -1,0 +1,81 @@
+"""``pvf sim``: the simulated dVRK, served over Zenoh on the CRTK keys."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+
+from pvf.cli.common import keys_for, namespace_default, router_settings
+from pvf.cli.errors import CLIError, run_guarded
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``sim`` to ``app``."""
+
+    @app.command()
+    def sim(
+        scenario: str = typer.Option("default", help="built-in name or a scenario YAML file"),
+        lockstep: bool = typer.Option(
+            True,
+            "--lockstep/--realtime",
+            help="step with the controllers, or on the 1 kHz wall clock",
+        ),
+        duration: float | None = typer.Option(
+            None, "--duration", min=0.001, help="[s]; default: the scenario's"
+        ),
+        listen: str = typer.Option(
+            "tcp/127.0.0.1:7447", help="endpoint(s) the simulator's router listens on"
+        ),
+        require: str = typer.Option(
+            "master,slave,trocar_sensor,vf_engine",
+            help="services to wait for before tick 0 (comma-separated, or '')",
+        ),
+        namespace: str = typer.Option(None, help="key namespace [default: $PVF_NAMESPACE]"),
+        viewer: bool = typer.Option(
+            False, "--viewer", help="open the MuJoCo viewer (needs a display)"
+        ),
+    ) -> None:
+        """Run the simulated dVRK (MTM, PSM, phantom, trocar sensor, scripted surgeon)."""
+        run_guarded(lambda: _run(scenario, lockstep, duration, listen, require, namespace, viewer))
+
+
+def _run(
+    scenario: str,
+    lockstep: bool,
+    duration: float | None,
+    listen: str,
+    require: str,
+    namespace: str | None,
+    viewer: bool,
+) -> None:
+    from hal.mujoco.runner import SimRunner
+    from hal.mujoco.scenario import load_scenario
+    from hal.mujoco.zenoh_server import SimServer
+
+    if viewer and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise CLIError("--viewer needs a display (DISPLAY is not set); run without --viewer")
+    sc = load_scenario(Path(scenario) if Path(scenario).suffix else scenario)
+    n_ticks = round((duration if duration is not None else sc.duration_s) / sc.dt_s)
+    runner = SimRunner(sc)
+    keys = keys_for(namespace if namespace is not None else namespace_default())
+    wanted = tuple(s for s in require.split(",") if s)
+    with SimServer(runner, router_settings(listen), keys, lockstep=lockstep) as server:
+        typer.echo(
+            f"sim: scenario {sc.name!r}, {'lockstep' if lockstep else 'real time'}, "
+            f"{n_ticks} ticks, listening on {listen}; waiting for {', '.join(wanted) or 'nobody'}"
+        )
+        if viewer:
+            import mujoco.viewer
+
+            handle = mujoco.viewer.launch_passive(runner.world.model, runner.world.data)
+            stats = server.run(n_ticks, require=wanted, on_tick=lambda r: handle.sync())
+            handle.close()
+        else:
+            stats = server.run(n_ticks, require=wanted)
+    typer.echo(
+        f"sim: done, {stats.ticks} ticks, {stats.lockstep_timeouts} lockstep timeouts, "
+        f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
+        f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
+    )
