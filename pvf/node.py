@@ -134,9 +134,14 @@ class Node:
         return self._session
 
     def open(self) -> None:
-        """Open the session and declare ``<ns>/pvf/alive/<service>``."""
+        """Open the session (the service is not announced until :meth:`announce`)."""
         self._session = zenoh.open(build_config(self.settings))
-        self._token = declare_alive_token(self._session, self.keys, self.service)
+
+    def announce(self) -> None:
+        """Declare ``<ns>/pvf/alive/<service>``: call once every inbox is declared, so a
+        peer that waits for the token knows this service will hear it."""
+        if self._token is None:
+            self._token = declare_alive_token(self.session, self.keys, self.service)
 
     def close(self) -> None:
         """Undeclare everything and close the session (idempotent)."""

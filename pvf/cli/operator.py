@@ -1,0 +1,181 @@
+"""``pvf pedal | mode | status | record``: talk to a running system."""
+
+from __future__ import annotations
+
+import time
+from enum import StrEnum
+from pathlib import Path
+
+import typer
+import zenoh
+
+from pvf.cli.common import client_settings, endpoint_default, keys_for, namespace_default
+from pvf.cli.errors import CLIError, run_guarded
+from pvf.keys import Keys
+from pvf.zenoh_session import build_config
+
+CONNECT = typer.Option(
+    None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
+)
+NAMESPACE = typer.Option(None, "--namespace", help="key namespace [default: $PVF_NAMESPACE]")
+
+
+class PedalName(StrEnum):
+    COAG = "coag"
+    CLUTCH = "clutch"
+
+
+class PedalAction(StrEnum):
+    PRESS = "press"
+    RELEASE = "release"
+    TAP = "tap"
+
+
+class ModeName(StrEnum):
+    OFF = "off"
+    POSE = "pose"
+    GEOMETRY = "geometry"
+
+
+_BUTTON = {PedalAction.RELEASE: 0, PedalAction.PRESS: 1, PedalAction.TAP: 2}
+
+
+def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Session, Keys, str]:
+    """A client session to the system; raises a clear error if no service answers."""
+    endpoint = connect or endpoint_default()
+    keys = keys_for(namespace if namespace is not None else namespace_default())
+    try:
+        session = zenoh.open(build_config(client_settings(endpoint)))
+    except Exception as exc:
+        raise CLIError(
+            f"no Zenoh router answers at {endpoint} ({exc}); is the system up?"
+        ) from None
+    alive = alive_services(session, keys)
+    if not alive:
+        session.close()
+        raise CLIError(
+            f"no passive-vf service answers at {endpoint} (namespace {keys.namespace!r})"
+        )
+    return session, keys, endpoint
+
+
+def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 0.5) -> list[str]:
+    """Names of the services whose liveliness tokens are visible."""
+    names = []
+    for reply in session.liveliness().get(keys.alive_all, timeout=timeout_s):
+        if reply.ok is not None:
+            names.append(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+    return sorted(set(names))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the operator verbs to ``app``."""
+
+    @app.command()
+    def pedal(
+        name: PedalName = typer.Argument(..., help="coag or clutch"),
+        action: PedalAction = typer.Argument(..., help="press, release or tap"),
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+    ) -> None:
+        """Press, release or tap a foot pedal of the running system."""
+        from hal.crtk.codec import encode_joy
+
+        def body() -> None:
+            session, keys, _ = open_system(connect, namespace)
+            with session:
+                key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
+                session.put(key, encode_joy(time.time_ns(), [_BUTTON[action]]))
+            typer.echo(f"pedal {name.value}: {action.value}")
+
+        run_guarded(body)
+
+    @app.command()
+    def mode(
+        name: ModeName = typer.Argument(..., help="off, pose or geometry"),
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        timeout: float = typer.Option(
+            2.0, min=0.1, max=60.0, help="wait this long for the engine [s]"
+        ),
+    ) -> None:
+        """Switch the VF engine's mode and wait until it reports the new mode."""
+        from pvf.messages import ModeCommand, VFState, decode, encode
+        from pvf.node import Inbox
+
+        def body() -> None:
+            session, keys, _ = open_system(connect, namespace)
+            with session:
+                box: Inbox[VFState] = Inbox(keys.pvf.vf_state, lambda b: decode(VFState, b))
+                sub = session.declare_subscriber(keys.pvf.vf_state, box.channel.on_sample)
+                deadline = time.monotonic() + timeout
+                state = None
+                while time.monotonic() < deadline:
+                    session.put(
+                        keys.pvf.mode, encode(ModeCommand(t_s=time.time(), seq=0, mode=name.value))
+                    )
+                    state = box.wait(lambda s: s.mode == name.value, timeout_s=0.2)
+                    if state is not None:
+                        break
+                sub.undeclare()
+            if state is None:
+                raise CLIError(
+                    f"the VF engine did not report mode {name.value!r} within {timeout} s"
+                )
+            typer.echo(f"mode: {state.mode} (phase {state.phase}, k = {state.k_n_per_m:.0f} N/m)")
+
+        run_guarded(body)
+
+    @app.command()
+    def status(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        watch: bool = typer.Option(False, "--watch", help="stay live, refreshing every second"),
+        window: float = typer.Option(1.0, min=0.2, max=10.0, help="sampling window [s]"),
+    ) -> None:
+        """A snapshot of the running system: services, loop rates, mode, stiffness, tank."""
+        from pvf.cli.status_view import StatusProbe
+
+        def body() -> None:
+            session, keys, endpoint = open_system(connect, namespace)
+            with session:
+                probe = StatusProbe(session, keys)
+                try:
+                    while True:
+                        probe.reset()
+                        time.sleep(window)  # a sampling window, not synchronisation
+                        typer.echo(probe.render(endpoint, alive_services(session, keys), window))
+                        if not watch:
+                            break
+                except KeyboardInterrupt:
+                    pass
+                finally:
+                    probe.close()
+
+        run_guarded(body)
+
+    @app.command()
+    def record(
+        file: Path = typer.Argument(..., help="output .mcap file"),
+        duration: float | None = typer.Option(
+            None, "--duration", min=0.01, help="[s]; default: until Ctrl-C"
+        ),
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+    ) -> None:
+        """Record every message under the namespace to MCAP (ROS 2 schemas; Foxglove reads it)."""
+        from pvf.recorder import McapRecorder
+
+        def body() -> None:
+            session, keys, _ = open_system(connect, namespace)
+            with session, McapRecorder(session, keys, file) as rec:
+                typer.echo(f"recording to {file}" + ("" if duration else "; Ctrl-C to stop"))
+                try:
+                    end = time.monotonic() + duration if duration else float("inf")
+                    while time.monotonic() < end:
+                        time.sleep(min(0.1, max(0.0, end - time.monotonic())))
+                except KeyboardInterrupt:
+                    pass
+            typer.echo(f"recorded {rec.count} messages ({rec.unknown} on unknown keys) to {file}")
+
+        run_guarded(body)

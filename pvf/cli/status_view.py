@@ -1,0 +1,61 @@
+"""What ``pvf status`` samples and prints."""
+
+from __future__ import annotations
+
+import threading
+from collections import defaultdict
+
+import zenoh
+
+from pvf.keys import Keys
+from pvf.messages import MessageError, VFState, decode
+
+
+class StatusProbe:
+    """Counts messages per key and keeps the newest VF state, from ``<ns>/**``."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys):
+        self.keys = keys
+        self._lock = threading.Lock()
+        self._counts: dict[str, int] = defaultdict(int)
+        self._vf: bytes | None = None
+        selector = f"{keys.namespace}/**" if keys.namespace else "**"
+        self._sub = session.declare_subscriber(selector, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            self._counts[key] += 1
+            if key == self.keys.pvf.vf_state:
+                self._vf = sample.payload.to_bytes()
+
+    def reset(self) -> None:
+        with self._lock:
+            self._counts.clear()
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def render(self, endpoint: str, alive: list[str], window_s: float) -> str:
+        """A plain-text snapshot of the last window."""
+        with self._lock:
+            counts = dict(self._counts)
+            vf_raw = self._vf
+        lines = [f"passive-vf at {endpoint}: services alive: {', '.join(alive) or 'none'}"]
+        for key in sorted(counts):
+            lines.append(f"  {key:<34} {counts[key] / window_s:8.1f} Hz")
+        expected = [self.keys.mtm.measured_js, self.keys.pvf.master_state, self.keys.pvf.vf_command]
+        stale = [k for k in expected if counts.get(k, 0) == 0]
+        lines.append(f"  stale streams: {', '.join(stale) or 'none'}")
+        if vf_raw is not None:
+            try:
+                s = decode(VFState, vf_raw)
+                lines.append(
+                    f"  mode {s.mode}, phase {s.phase}, k {s.k_n_per_m:.0f} N/m "
+                    f"(desired {s.k_desired_n_per_m:.0f}), tank {s.tank_energy_j * 1e3:.2f} mJ, "
+                    f"held {s.stiffness_held}, points {s.n_points}"
+                    + (f", error: {s.last_error}" if s.last_error else "")
+                )
+            except MessageError as exc:
+                lines.append(f"  VF state unreadable: {exc}")
+        return "\n".join(lines)

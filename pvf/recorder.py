@@ -1,0 +1,110 @@
+"""Record every message under a namespace into MCAP, readable by Foxglove and the mcap CLI.
+
+CRTK topics are written as their CDR bytes unchanged with ``ros2msg`` schemas from the
+rosbags type store; the project's own topics as JSON with their JSON Schemas. The Zenoh
+callback only enqueues; a writer thread owns the file, so a slow disk never stalls Zenoh.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import BinaryIO, Self, cast
+
+import zenoh
+from mcap.writer import Writer
+
+from hal.crtk.types import TYPESTORE
+from pvf.keys import Keys
+from pvf.topics import TopicType, topic_types
+
+_STOP = object()
+
+
+class McapRecorder:
+    """Subscribe to ``<ns>/**`` on an open session and write an MCAP file until closed."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, path: Path):
+        self.path = Path(path)
+        self.keys = keys
+        self.types = topic_types(keys)
+        self.count = 0
+        self.unknown = 0
+        self._queue: queue.SimpleQueue[tuple[str, bytes, int] | object] = queue.SimpleQueue()
+        self._file: BinaryIO = self.path.open("wb")
+        self._writer = Writer(self._file)
+        self._writer.start(profile="ros2", library="passive-vf")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        selector = f"{keys.namespace}/**" if keys.namespace else "**"
+        self._thread = threading.Thread(target=self._drain, name="pvf-recorder", daemon=True)
+        self._thread.start()
+        self._sub = session.declare_subscriber(selector, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def _drain(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            key, payload, t_ns = cast(tuple[str, bytes, int], item)
+            channel = self._channel(key)
+            if channel is None:
+                self.unknown += 1
+                continue
+            self._writer.add_message(channel, log_time=t_ns, data=payload, publish_time=t_ns)
+            self.count += 1
+
+    def _channel(self, key: str) -> int | None:
+        if key in self._channels:
+            return self._channels[key]
+        tt = self.types.get(key)
+        if tt is None:
+            return None
+        sid = self._schema(tt)
+        cid = self._writer.register_channel(
+            topic="/" + key, message_encoding=tt.encoding, schema_id=sid
+        )
+        self._channels[key] = cid
+        return cid
+
+    def _schema(self, tt: TopicType) -> int:
+        if tt.type_name in self._schemas:
+            return self._schemas[tt.type_name]
+        if tt.encoding == "cdr":
+            text, _ = TYPESTORE.generate_msgdef(tt.type_name, ros_version=2)
+            sid = self._writer.register_schema(tt.type_name, "ros2msg", text.encode())
+        else:
+            schema = {} if tt.model is None else tt.model.model_json_schema()
+            sid = self._writer.register_schema(
+                tt.type_name, "jsonschema", json.dumps(schema).encode()
+            )
+        self._schemas[tt.type_name] = sid
+        return sid
+
+    def close(self) -> None:
+        """Stop subscribing, write what is queued, finish the file (idempotent)."""
+        if self._file.closed:
+            return
+        self._sub.undeclare()
+        self._queue.put(_STOP)
+        self._thread.join()
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
