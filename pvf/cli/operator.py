@@ -46,10 +46,8 @@ def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Sessi
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:
         session = zenoh.open(build_config(client_settings(endpoint)))
-    except Exception as exc:
-        raise CLIError(
-            f"no Zenoh router answers at {endpoint} ({exc}); is the system up?"
-        ) from None
+    except Exception:
+        raise CLIError(f"no Zenoh router answers at {endpoint}; is the system up?") from None
     alive = alive_services(session, keys)
     if not alive:
         session.close()

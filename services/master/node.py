@@ -66,6 +66,7 @@ def run_master(
         last_t, seq = -1.0, 0
         cmd: FixtureCommand | None = None
         cmd_seq = -1
+        node.announce()
         if ready is not None:
             ready.set()
         while not stop.is_set():

@@ -81,6 +81,7 @@ def run_slave(
         state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         last_t, seq = -1.0, 0
         q_hold: np.ndarray | None = None
+        node.announce()
         if ready is not None:
             ready.set()
         while not stop.is_set():

@@ -33,6 +33,7 @@ def run_trocar(
         pub = node.control_publisher(keys.pvf.trocar_state, lockstep)
         last_t = -1.0
         seq = 0
+        node.announce()
         if ready is not None:
             ready.set()
         while not stop.is_set():

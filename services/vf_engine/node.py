@@ -90,6 +90,7 @@ def run_vf_engine(
         geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         mode = cfg.initial_mode
         last_t, seq, version = -1.0, 0, 0
+        node.announce()
         if ready is not None:
             ready.set()
         while not stop.is_set():
