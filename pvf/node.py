@@ -8,7 +8,9 @@ non-finite sample never reaches a core.
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -19,6 +21,7 @@ import zenoh
 from pvf.keys import Keys
 from pvf.zenoh_session import (
     LatestSample,
+    ReceivedSample,
     ZenohSettings,
     build_config,
     declare_alive_token,
@@ -35,9 +38,60 @@ def crtk_stamp_s(value: object) -> float:
     return float(value.stamp_ns) * 1e-9  # type: ignore[attr-defined]
 
 
+STATE_PERIOD_TICKS = 5  # master/slave/trocar states go out at the VF rate (200 Hz)
+TICK_S = 0.001
+
+
+def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
+    """Whether a 1 kHz loop publishes its state at sample time ``t_s`` [s].
+
+    The VF engine consumes these states at its own 200 Hz ticks and the master's port
+    report carries running sums, so publishing every tick would only load the network.
+    Keyed on the sample time, so every service agrees on which ticks they are.
+    """
+    return round(t_s / TICK_S) % period_ticks == 0
+
+
 def msg_stamp_s(value: object) -> float:
     """Sample time in [s] of one of the project's own messages."""
     return float(value.t_s)  # type: ignore[attr-defined]
+
+
+class FifoChannel:
+    """Every sample in order (bounded): for streams a filter must see whole, unlike the
+    control streams where only the newest matters (:class:`LatestSample`)."""
+
+    def __init__(self, capacity: int = 4096) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._items: deque[ReceivedSample] = deque()
+        self._capacity = capacity
+        self.received = 0
+        self.overwritten = 0  # dropped oldest when full
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        att = sample.attachment
+        item = ReceivedSample(
+            str(sample.key_expr),
+            sample.payload.to_bytes(),
+            None if att is None else att.to_bytes(),
+            time.monotonic_ns(),
+        )
+        with self._cond:
+            if len(self._items) >= self._capacity:
+                self._items.popleft()
+                self.overwritten += 1
+            self._items.append(item)
+            self.received += 1
+            self._cond.notify_all()
+
+    def take(self) -> ReceivedSample | None:
+        with self._cond:
+            return self._items.popleft() if self._items else None
+
+    def wait_take(self, timeout_s: float) -> ReceivedSample | None:
+        with self._cond:
+            self._cond.wait_for(lambda: bool(self._items), timeout=timeout_s)
+            return self._items.popleft() if self._items else None
 
 
 @dataclass
@@ -56,7 +110,7 @@ class Inbox(Generic[T]):
     key: str
     decoder: Decoder[T]
     stamp_s: Callable[[T], float] | None = None  # sample time of a value, in [s]
-    channel: LatestSample = field(default_factory=LatestSample)
+    channel: LatestSample | FifoChannel = field(default_factory=LatestSample)
     value: T | None = None
     received_mono_s: float = -float("inf")
     rejected: int = 0
@@ -168,19 +222,32 @@ class Node:
         self.close()
 
     def inbox(
-        self, key: str, decoder: Decoder[T], stamp_s: Callable[[T], float] | None = None
+        self,
+        key: str,
+        decoder: Decoder[T],
+        stamp_s: Callable[[T], float] | None = None,
+        fifo: bool = False,
     ) -> Inbox[T]:
         """Subscribe to ``key`` and return the inbox its samples land in.
 
-        ``stamp_s`` gives a value's sample time in [s], for :meth:`Inbox.wait_stamp`.
+        ``stamp_s`` gives a value's sample time in [s], for :meth:`Inbox.wait_stamp`;
+        ``fifo`` keeps every sample in order instead of only the newest.
         """
         box: Inbox[T] = Inbox(key, decoder, stamp_s)
+        if fifo:
+            box.channel = FifoChannel()
         self._subscribers.append(self.session.declare_subscriber(key, box.channel.on_sample))
         self.inboxes.append(box)  # type: ignore[arg-type]
         return box
 
     def control_publisher(self, key: str, lockstep: bool = False) -> zenoh.Publisher:
-        """Publisher for a command stream; in lockstep it blocks rather than drops."""
+        """Publisher for a command or measurement stream: REAL_TIME priority, express.
+
+        Real time: drop on congestion (SPEC §8). Lockstep: block rather than drop, since a
+        lost sample would stall the lockstep until its timeout. (Not express would save
+        ~20 µs per put, but a batched sample can then wait for the next one to be flushed:
+        seen here as rare 2 s lockstep stalls.)
+        """
         if lockstep:
             return self.session.declare_publisher(
                 key,

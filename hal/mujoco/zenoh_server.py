@@ -174,8 +174,8 @@ class SimServer:
     def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
         p = self._pub
         slow = self.stats.ticks % self.slow_every == 0
-        for arm, js_key, cp_key, every_tick in (
-            (runner.mtm, "mtm_js", "mtm_cp", True),
+        for arm, js_key, cp_key, every_tick in (  # measured_cp: nobody here needs 1 kHz
+            (runner.mtm, "mtm_js", "mtm_cp", False),
             (runner.psm, "psm_js", "psm_cp", False),
         ):
             js = arm.measured_js()
@@ -227,6 +227,7 @@ class SimServer:
             msg = cmd.inbox.wait_stamp(t - 1e-7, self.command_timeout_s)
             if msg is None:
                 self.stats.lockstep_timeouts += 1
+                self.stats.last_error = f"{what}: no command for t = {t:.3f} s"
         else:
             msg = cmd.inbox.poll()
         self.stats.rejected_commands = self._jf.inbox.rejected + self._jp.inbox.rejected

@@ -78,4 +78,5 @@ def _run(
         f"sim: done, {stats.ticks} ticks, {stats.lockstep_timeouts} lockstep timeouts, "
         f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
         f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
+        + (f"; last error: {stats.last_error}" if stats.last_error else "")
     )

@@ -16,7 +16,7 @@ from hal.crtk.codec import JointStateData, decode_joint_state, encode_joint_stat
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.master.core import MasterConfig, MasterCore
 from services.vf_engine.io_types import FixtureCommand
@@ -85,6 +85,8 @@ def run_master(
             tau = np.clip(out.tau, -ftmax, ftmax)
             core.commanded(tau)
             jf_pub.put(encode_joint_state(js.stamp_ns, names, [], [], tau))
+            if not on_state_tick(t):
+                continue
             r = out.report
             state_pub.put(
                 encode(

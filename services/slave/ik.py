@@ -40,6 +40,21 @@ class IKResult:
     limited: bool
 
 
+class ToolFK:
+    """Tool-frame forward kinematics of one arm (the MTM handle, the PSM tool tip)."""
+
+    def __init__(self, desc: ArmDescription):
+        self.model = build_model(desc)
+        self.data = self.model.createData()
+        _, self.tool_id = frame_ids(self.model, desc.n_joints)
+
+    def forward(self, q: Vec) -> tuple[Vec, Mat3]:
+        """Tool (position (3,) [m], rotation (3, 3)) in the arm base frame."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        T = self.data.oMf[self.tool_id]
+        return T.translation.copy(), T.rotation.copy()
+
+
 class PsmIK:
     """Tool-tip IK for one arm description (PSM: 6 joints for a 6-D pose).
 

@@ -13,19 +13,18 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
+    JointStateData,
     JoyData,
-    PoseData,
     decode_joint_state,
     decode_joy,
-    decode_pose,
     encode_joint_state,
 )
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import Node, crtk_stamp_s
+from pvf.node import Node, crtk_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
-from services.slave.ik import PsmIK
+from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
 
@@ -69,12 +68,15 @@ def run_slave(
     cfg = config or SlaveConfig()
     desc = load_arm("psm")
     ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
+    mtm_fk = ToolFK(load_arm("mtm"))
     R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
     teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
     names = list(desc.joint_names)
     with Node(SERVICE, settings, keys) as node:
         psm_in = node.inbox(keys.psm.measured_js, decode_joint_state, crtk_stamp_s)
-        mtm_in = node.inbox(keys.mtm.measured_cp, decode_pose, crtk_stamp_s)
+        # The MTM pose from its joints (FK on the same description) rather than from
+        # measured_cp: one stream fewer at 1 kHz, and the same numbers.
+        mtm_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s)
         clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
         present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
         jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
@@ -92,15 +94,18 @@ def run_slave(
             q = np.asarray(js.position)
             if q_hold is None:
                 q_hold = q.copy()
-            mtm: PoseData | None = mtm_in.wait_stamp(t, input_wait_s) if lockstep else mtm_in.poll()
+            mtm: JointStateData | None = (
+                mtm_in.wait_stamp(t, input_wait_s) if lockstep else mtm_in.poll()
+            )
             fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
             p_psm, R_psm = ik.forward(q)
             if mtm is None:
                 out = None
             else:
+                p_mtm, R_mtm = mtm_fk.forward(np.asarray(mtm.position))
                 out = teleop.update(
-                    np.asarray(mtm.position),
-                    mtm.rotation,
+                    p_mtm,
+                    R_mtm,
                     p_psm,
                     R_psm,
                     clutch=pedal_pressed(clutch_in.poll()),
@@ -114,6 +119,8 @@ def run_slave(
             ):
                 q_hold = ik.solve(q_hold, out.target_position_m, out.target_rotation, DT_S).q
             jp_pub.put(encode_joint_state(js.stamp_ns, names, q_hold))
+            if not on_state_tick(t):
+                continue
             m = teleop_map_or_identity(out, p_psm, R_sm, cfg.teleop.scale)
             state_pub.put(
                 encode(

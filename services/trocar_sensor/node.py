@@ -9,7 +9,7 @@ import numpy as np
 from hal.crtk.codec import WrenchData, decode_wrench
 from pvf.keys import Keys
 from pvf.messages import TrocarState, encode, vec3
-from pvf.node import Node, crtk_stamp_s
+from pvf.node import Node, crtk_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.trocar_sensor.core import TrocarConfig, TrocarCore
 
@@ -28,7 +28,8 @@ def run_trocar(
     core = TrocarCore(config or TrocarConfig())
     core.tare()
     with Node(SERVICE, settings, keys) as node:
-        raw = node.inbox(keys.trocar.measured_cf, decode_wrench, crtk_stamp_s)
+        # FIFO: the filter and the contact debounce must see every sample, in order.
+        raw = node.inbox(keys.trocar.measured_cf, decode_wrench, crtk_stamp_s, fifo=True)
         tare = node.inbox(keys.pvf.trocar_tare, lambda b: b)
         pub = node.control_publisher(keys.pvf.trocar_state, lockstep)
         last_t = -1.0
@@ -45,7 +46,7 @@ def run_trocar(
                 tare.value = None
                 core.tare()
             out = core.update(w.stamp_ns * 1e-9, np.asarray(w.force))
-            if out is None:
+            if out is None or not on_state_tick(out.t_s):
                 continue
             msg = TrocarState(
                 t_s=out.t_s,
