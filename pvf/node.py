@@ -252,7 +252,7 @@ class Node:
             return self.session.declare_publisher(
                 key,
                 priority=zenoh.Priority.REAL_TIME,
-                express=True,
+                express=False,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
         return declare_control_publisher(self.session, key)

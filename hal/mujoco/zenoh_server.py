@@ -76,6 +76,7 @@ class SimServer:
         watchdog_s: float = 0.03,
         truth_every: int = 10,
         slow_every: int = 10,
+        psm_command_delay_ticks: int = 1,
     ):
         self.runner = runner
         self.keys = keys
@@ -84,6 +85,7 @@ class SimServer:
         self.command_timeout_s = command_timeout_s
         self.watchdog_s = watchdog_s
         self.truth_every = truth_every
+        self.psm_command_delay_ticks = psm_command_delay_ticks
         self.slow_every = slow_every  # PSM measured_cp and the sim tick: nobody needs 1 kHz
         self.stats = ServerStats()
         self.node = Node(SERVICE, settings, keys)
@@ -167,8 +169,12 @@ class SimServer:
         t = runner.time_s
         stamp = round(t * NS_PER_S)
         self._publish_measurements(runner, stamp)
-        self._apply(self._jf, runner.mtm, t, "MTM servo_jf", effort=True)
-        self._apply(self._jp, runner.psm, t, "PSM servo_jp", effort=False)
+        dt = runner.world.dt_s
+        self._apply(self._jf, runner.mtm, t, t, "MTM servo_jf", effort=True)
+        # The PSM setpoint may lag one tick (its PID tracks it anyway): the slave then
+        # computes while the world steps, instead of on the lockstep's critical path.
+        t_jp = t - self.psm_command_delay_ticks * dt
+        self._apply(self._jp, runner.psm, t, t_jp, "PSM servo_jp", effort=False)
         self.stats.ticks += 1
 
     def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
@@ -222,15 +228,20 @@ class SimServer:
             )
         )
 
-    def _apply(self, cmd: _Command, arm: object, t: float, what: str, effort: bool) -> None:
-        if self.lockstep and self.wait_for_commands:
-            msg = cmd.inbox.wait_stamp(t - 1e-7, self.command_timeout_s)
+    def _apply(
+        self, cmd: _Command, arm: object, t: float, t_wanted: float, what: str, effort: bool
+    ) -> None:
+        """Apply the command stamped ``t_wanted`` (lockstep: wait for it) at tick time ``t``."""
+        if self.lockstep and self.wait_for_commands and t_wanted >= 0.0:
+            msg = cmd.inbox.wait_stamp(t_wanted - 1e-7, self.command_timeout_s)
             if msg is None:
                 self.stats.lockstep_timeouts += 1
                 self.stats.last_error = f"{what}: no command for t = {t:.3f} s"
         else:
             msg = cmd.inbox.poll()
         self.stats.rejected_commands = self._jf.inbox.rejected + self._jp.inbox.rejected
+        if t_wanted < 0.0 and msg is None:
+            return  # first tick of a delayed stream: the arm keeps its initial setpoint
         if msg is None or t - crtk_stamp_s(msg) > self.watchdog_s:
             self._hold(cmd, arm)
             return

@@ -37,9 +37,17 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
     )
 
 
+COMMAND_LATENCY_TICKS = 2  # lockstep: the engine's command at VF tick j applies from j + 2
+
+
 def required_command_tick(tick: int) -> int:
-    """Lockstep: the VF tick whose command the master must use at master ``tick``."""
-    return VF_PERIOD_TICKS * ((tick - 1) // VF_PERIOD_TICKS)
+    """Lockstep: the VF tick whose command the master must use at master ``tick``.
+
+    Two ticks of latency give the engine a whole tick to compute while the world steps,
+    so the 200 Hz loop is off the 1 kHz critical path; the schedule is fixed, so a
+    lockstep run stays deterministic.
+    """
+    return VF_PERIOD_TICKS * ((tick - COMMAND_LATENCY_TICKS) // VF_PERIOD_TICKS)
 
 
 def run_master(
@@ -75,7 +83,7 @@ def run_master(
                 continue
             t = last_t = crtk_stamp_s(js)
             tick = round(t / DT_S)
-            if lockstep and tick > 0:
+            if lockstep and tick >= COMMAND_LATENCY_TICKS:
                 need_t = required_command_tick(tick) * DT_S - 0.5 * DT_S
                 cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
             msg = cmd_in.poll()

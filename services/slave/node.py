@@ -73,10 +73,12 @@ def run_slave(
     teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
     names = list(desc.joint_names)
     with Node(SERVICE, settings, keys) as node:
-        psm_in = node.inbox(keys.psm.measured_js, decode_joint_state, crtk_stamp_s)
+        # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
+        # tick later), so it must see every sample in order to stay deterministic.
+        psm_in = node.inbox(keys.psm.measured_js, decode_joint_state, crtk_stamp_s, fifo=lockstep)
         # The MTM pose from its joints (FK on the same description) rather than from
         # measured_cp: one stream fewer at 1 kHz, and the same numbers.
-        mtm_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s)
+        mtm_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s, fifo=lockstep)
         clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
         present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
         jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)

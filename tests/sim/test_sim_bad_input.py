@@ -1,0 +1,138 @@
+"""Bad commands are rejected with a typed error, counted, and change nothing; commands just
+beyond the limits are clamped and say so; joint names may reorder a command.
+
+"Change nothing": after each rejected command the arm's command state and MuJoCo's state
+are bitwise what they were, and stepping on gives bitwise the same run as a twin world that
+never saw the bad commands.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hal.interfaces import OperatingState
+from hal.mujoco import (
+    CommandRangeError,
+    CommandShapeError,
+    DeviceStateError,
+    NonFiniteCommandError,
+    Scenario,
+    SimRunner,
+    UnknownJointError,
+)
+from hal.mujoco.devices import EFFORT_REJECT_FACTOR, POSITION_TOLERANCE, SimArm
+
+
+def _bad_commands(arm: SimArm) -> list[tuple[str, Any, dict[str, Any], type[Exception]]]:
+    n = len(arm.joint_names)
+    q = arm.measured_js().position
+    plant = arm._plant
+    span = plant.qmax - plant.qmin
+    far = q.copy()
+    far[1] = plant.qmax[1] + 1.5 * POSITION_TOLERANCE * span[1]
+    nan, inf = q.copy(), np.zeros(n)
+    nan[0], inf[n - 1] = np.nan, -np.inf
+    huge = np.zeros(n)
+    huge[0] = 1.5 * EFFORT_REJECT_FACTOR * plant.ftmax[0]
+    names = list(arm.joint_names)
+    return [
+        ("servo_jp", nan, {}, NonFiniteCommandError),
+        ("servo_jf", inf, {}, NonFiniteCommandError),
+        ("servo_jp", q[:-1], {}, CommandShapeError),
+        ("servo_jf", np.zeros(n + 1), {}, CommandShapeError),
+        ("servo_jp", np.zeros((n, 1)), {}, CommandShapeError),
+        ("servo_jf", "not a vector", {}, CommandShapeError),
+        ("servo_jp", far, {}, CommandRangeError),
+        ("servo_jf", huge, {}, CommandRangeError),
+        ("servo_jp", q, {"names": [*names[:-1], "elbow"]}, UnknownJointError),
+        ("servo_jf", np.zeros(n), {"names": names[:-1] + names[:1]}, UnknownJointError),
+    ]
+
+
+def _state(runner: SimRunner) -> list[np.ndarray]:
+    d = runner.world.data
+    out = [d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), d.xfrc_applied.copy()]
+    for plant in (runner.world.mtm, runner.world.psm):
+        out += [
+            plant.effort_command.copy(),
+            plant.pid.reference.copy(),
+            plant.pid.reference_velocity.copy(),
+            np.array([plant.mode == "position"]),
+        ]
+    return out
+
+
+@pytest.mark.parametrize("arm_name", ["MTMR", "PSM1"])
+def test_bad_commands_are_rejected_counted_and_not_applied(
+    static_scenario: Scenario, arm_name: str
+) -> None:
+    runner, twin = SimRunner(static_scenario), SimRunner(static_scenario)
+    runner.connect()
+    twin.connect()
+    runner.run_lockstep(50)
+    twin.run_lockstep(50)
+    arm = runner.mtm if arm_name == "MTMR" else runner.psm
+    other = runner.psm if arm is runner.mtm else runner.mtm
+    for k, (command, value, kwargs, error) in enumerate(_bad_commands(arm), start=1):
+        before = _state(runner)
+        with pytest.raises(error, match=arm_name):
+            getattr(arm, command)(value, **kwargs)
+        assert arm.rejected == k
+        for x, y in zip(before, _state(runner), strict=True):
+            assert np.array_equal(x, y, equal_nan=True)
+    assert other.rejected == 0
+    runner.run_lockstep(200)
+    twin.run_lockstep(200)
+    for x, y in zip(_state(runner), _state(twin), strict=True):
+        assert np.array_equal(x, y)
+
+
+def test_commands_to_a_closed_arm_are_rejected_and_counted(static_scenario: Scenario) -> None:
+    runner = SimRunner(static_scenario)
+    arm = runner.psm
+    assert arm.operating_state() is OperatingState.DISABLED
+    with pytest.raises(DeviceStateError):
+        arm.servo_jp(np.array(static_scenario.psm.q0))
+    with pytest.raises(DeviceStateError):
+        arm.measured_js()
+    assert arm.rejected == 1
+    with arm:
+        assert arm.operating_state() is OperatingState.ENABLED
+        arm.servo_jp(np.array(static_scenario.psm.q0))
+    assert arm.operating_state() is OperatingState.DISABLED
+    with pytest.raises(DeviceStateError):
+        arm.servo_jf(np.zeros(6))
+    assert arm.rejected == 2
+
+
+def test_slightly_out_of_range_commands_are_clamped(static_scenario: Scenario) -> None:
+    runner = SimRunner(static_scenario)
+    runner.connect()
+    psm = runner.psm
+    plant = runner.world.psm
+    q = np.array(static_scenario.psm.q0)
+    q[2] = plant.qmax[2] + 0.5 * POSITION_TOLERANCE * (plant.qmax[2] - plant.qmin[2])
+    sent = psm.servo_jp(q)
+    assert sent.clamped
+    assert sent.value[2] == plant.qmax[2]
+    np.testing.assert_array_equal(plant.pid.reference, sent.value)
+    tau = np.zeros(6)
+    tau[0] = -2.0 * plant.ftmax[0]
+    sent = psm.servo_jf(tau)
+    assert sent.clamped
+    assert sent.value[0] == -plant.ftmax[0]
+    assert not psm.servo_jf(np.zeros(6)).clamped
+    assert psm.rejected == 0
+
+
+def test_joint_names_reorder_a_command(static_scenario: Scenario) -> None:
+    runner = SimRunner(static_scenario)
+    runner.connect()
+    names = list(runner.psm.joint_names)
+    effort = np.arange(6) * 0.01
+    sent = runner.psm.servo_jf(effort[::-1].copy(), names=names[::-1])
+    np.testing.assert_array_equal(sent.value, effort)
+    np.testing.assert_array_equal(runner.world.psm.effort_command, effort)
