@@ -107,6 +107,7 @@ class VFState(_Msg):
     n_points: int = Field(ge=0)
     distance_m: float | None = None
     last_error: str = ""
+    fixture_origin_m: Vec3 | None = Field(None, description="fixture centre, slave frame [m]")
 
 
 class FixtureGeometry(_Msg):

@@ -28,7 +28,13 @@ _STOP = object()
 class McapRecorder:
     """Subscribe to ``<ns>/**`` on an open session and write an MCAP file until closed."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, path: Path):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        path: Path,
+        metadata: dict[str, str] | None = None,
+    ):
         self.path = Path(path)
         self.keys = keys
         self.types = topic_types(keys)
@@ -38,6 +44,8 @@ class McapRecorder:
         self._file: BinaryIO = self.path.open("wb")
         self._writer = Writer(self._file)
         self._writer.start(profile="ros2", library="passive-vf")
+        if metadata:
+            self._writer.add_metadata("passive-vf", metadata)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         selector = f"{keys.namespace}/**" if keys.namespace else "**"

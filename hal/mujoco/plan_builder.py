@@ -11,16 +11,19 @@ Regenerate the built-in files with `python -m hal.mujoco.plan_builder`.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hal.interfaces import PedalState
 from hal.models import fk_tool
+from hal.mujoco.errors import ScenarioError
 from hal.mujoco.plan import Waypoint
 from hal.mujoco.scenario import (
     SCENARIO_DIR,
     Scenario,
+    SineMotion,
     StepMotion,
     arm_description,
     load_scenario,
@@ -28,6 +31,9 @@ from hal.mujoco.scenario import (
 )
 
 TELEOP_SCALE = 0.2  # dVRK default
+POSE_LINES_X_Y = (-0.008, 0.010, -0.012, 0.012)  # line 1 at x1, line 2 at x2, y0 → y1 [m]
+# (shift (x, y) [m], angle [rad], wiggle [m]) of curve 1 and curve 2 (after the shift)
+GEOMETRY_CURVES = (((0.0, 0.0), 0.0, 0.005), ((0.004, 0.006), math.radians(20.0), 0.008))
 PRESS_DEPTH_M = 0.004  # ≈ 1.2 N at 300 N/m: above the 0.5 N interaction threshold δ
 LIFT_M = 0.008  # tool above the surface when moving between regions
 
@@ -70,7 +76,7 @@ def pose_adaptation(base: Scenario) -> Scenario:
     """Fig. 4: dissections along line 1, leave at ≈20 s, free motion 20–25 s, new region
     (line 2) from 25 s, lift at 50 s. Lines along world y, 1.8 cm apart in x."""
     h = HandleMap(base)
-    x1, x2, y0, y1 = -0.008, 0.010, -0.012, 0.012
+    x1, x2, y0, y1 = POSE_LINES_X_Y
     start = h.handle(h.tool0_world)
     wp: list[Waypoint] = [
         Waypoint(t_s=0.0, position_m=start),
@@ -140,9 +146,8 @@ def geometry_adaptation(base: Scenario) -> Scenario:
     """Fig. 5: record curve 1 with coag held [0, 13] s, guided [13, 32] s, environment change
     (phantom shifted at 30 s), coag held [32, 51] s recording curve 2, guided [51, 70] s."""
     h = HandleMap(base)
-    shift2 = (0.004, 0.006)
-    c1 = ((0.0, 0.0), 0.0, 0.005)
-    c2 = (shift2, math.radians(20.0), 0.008)
+    c1, c2 = GEOMETRY_CURVES
+    shift2 = c2[0]
     start = h.handle(h.tool0_world)
     x, y = _curve(0.0, *c1)
     wp = [
@@ -195,3 +200,77 @@ def main(directory: Path = SCENARIO_DIR) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+# --------------------------------------------------------------- the planned (true) paths
+
+
+@dataclass(frozen=True)
+class TruePath:
+    """A planned tool path on the phantom, in the world frame, and when it is followed.
+
+    Attributes:
+        t_start_s, t_end_s: The window in which the surgeon dissects along it, in [s].
+        guided_from_s: From when a fixture on it is fully on (after fit and fade-in), [s].
+        points_world_m: Dense polyline (N, 3) on the phantom surface, world frame, [m].
+    """
+
+    t_start_s: float
+    t_end_s: float
+    guided_from_s: float
+    points_world_m: np.ndarray
+
+
+def true_paths(scenario: Scenario, time_factor: float = 1.0) -> list[TruePath]:
+    """The planned paths of a built-in experiment scenario (pose_ or geometry_adaptation),
+    with their windows scaled by ``time_factor`` (see :func:`compress_time`)."""
+    f = time_factor
+    h = HandleMap(scenario)
+    z = h.surface_z
+    s = np.linspace(0.0, 1.0, 2001)
+    if scenario.name == "pose_adaptation":
+        x1, x2, y0, y1 = POSE_LINES_X_Y
+        out = []
+        for x, t0, t1, tg in ((x1, 4.0, 19.0, 6.0), (x2, 26.0, 50.0, 30.0)):
+            pts = np.column_stack([np.full_like(s, x), y0 + (y1 - y0) * s, np.full_like(s, z)])
+            out.append(TruePath(t0 * f, t1 * f, tg * f, pts))
+        return out
+    if scenario.name == "geometry_adaptation":
+        out = []
+        for (shift, angle, wiggle), t0, t1, tg in (
+            (GEOMETRY_CURVES[0], 1.0, 30.0, 16.0),
+            (GEOMETRY_CURVES[1], 32.0, 69.0, 54.0),
+        ):
+            xy = np.array([_curve(u, shift, angle, wiggle) for u in s])
+            out.append(TruePath(t0 * f, t1 * f, tg * f, np.column_stack([xy, np.full_like(s, z)])))
+        return out
+    raise ScenarioError(
+        f"no planned paths for scenario {scenario.name!r}; valid: pose_adaptation, "
+        "geometry_adaptation"
+    )
+
+
+def compress_time(scenario: Scenario, factor: float) -> Scenario:
+    """The same experiment ``factor`` (0 < factor ≤ 1) times as long: every plan time, the
+    duration and the phantom motion's timing scaled; for short test runs of the experiments
+    (the surgeon then moves 1/factor times faster)."""
+    if not 0.0 < factor <= 1.0:
+        raise ScenarioError(f"time factor {factor!r} is out of range; valid: (0, 1]")
+    plan = tuple(
+        w.model_copy(update={"t_s": round(w.t_s * factor, 6)}) for w in scenario.surgeon.plan
+    )
+    motion: list[StepMotion | SineMotion] = []
+    for mo in scenario.phantom_motion:
+        if isinstance(mo, StepMotion):
+            motion.append(
+                mo.model_copy(update={"t_s": mo.t_s * factor, "ramp_s": mo.ramp_s * factor})
+            )
+        else:
+            motion.append(mo.model_copy(update={"frequency_hz": mo.frequency_hz / factor}))
+    return scenario.model_copy(
+        update={
+            "duration_s": scenario.duration_s * factor,
+            "surgeon": scenario.surgeon.model_copy(update={"plan": plan}),
+            "phantom_motion": tuple(motion),
+        }
+    )

@@ -8,6 +8,7 @@ with slow lateral wander; the same hand and seed run once more with the fixture 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 import typer
@@ -27,7 +28,7 @@ def planned_path_slave(u: np.ndarray) -> np.ndarray:
     return np.column_stack([0.004 * np.sin(np.pi * y / 0.015), y, np.zeros_like(u)])
 
 
-def make_plan(duration_s: float, mode: Mode):
+def make_plan(duration_s: float, mode: Mode) -> tuple[Callable[[float], PlanPoint], float]:
     record_s = 0.3 * duration_s
     guided_s = duration_s - record_s
 
@@ -70,7 +71,8 @@ def run_demo(seed: int, duration_s: float) -> None:
     typer.echo(f"synthetic geometry-adaptation demo, {duration_s:.0f} s, seed {seed}")
     typer.echo(f"  interaction points recorded : {len(core.drawing_points())}")
     if fx is not None:
-        typer.echo(f"  fitted curve length         : {fx.geometry.length * 1e3:.1f} mm (slave)")
+        length = float(getattr(fx.geometry, "length", float("nan")))
+        typer.echo(f"  fitted curve length         : {length * 1e3:.1f} mm (slave)")
     typer.echo(f"  stiffness max               : {max(log.k_n_per_m):.0f} N/m")
     lo, hi = min(log.tank_j) * 1e3, max(log.tank_j) * 1e3
     typer.echo(f"  tank min / max              : {lo:.2f} / {hi:.2f} mJ")

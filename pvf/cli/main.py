@@ -49,6 +49,7 @@ def demo(
     run_guarded(lambda: run_demo(seed=seed, duration_s=duration_s))
 
 
+from pvf.cli import experiment as _experiment  # noqa: E402
 from pvf.cli import operator as _operator  # noqa: E402
 from pvf.cli import services as _services  # noqa: E402
 from pvf.cli import sim as _sim  # noqa: E402
@@ -56,6 +57,7 @@ from pvf.cli import sim as _sim  # noqa: E402
 _services.register(app)
 _sim.register(app)
 _operator.register(app)
+_experiment.register(app)
 
 
 def main() -> None:

@@ -378,6 +378,9 @@ class VFEngineCore:
             tank_underflows=self.tank.stats.underflows,
             n_points=len(self._drawing) if self._mode is Mode.GEOMETRY else len(self._pose_points),
             last_error=self._last_error,
+            fixture_origin_m=None
+            if self._fixture is None
+            else np.asarray(self._fixture.geometry.position(0.5), dtype=np.float64).reshape(3),
         )
 
 

@@ -110,6 +110,7 @@ class EngineState:
     tank_underflows: int
     n_points: int
     last_error: str
+    fixture_origin_m: Vec3 | None = None  # line: its centre; curve: Γ(½); slave frame
 
 
 @dataclass(frozen=True)

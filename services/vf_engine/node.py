@@ -199,4 +199,5 @@ def _state_msg(out: EngineOutput, seq: int) -> VFState:
         n_points=s.n_points,
         distance_m=None if math.isnan(s.distance_m) else s.distance_m,
         last_error=s.last_error,
+        fixture_origin_m=None if s.fixture_origin_m is None else vec3(s.fixture_origin_m),
     )

@@ -1,0 +1,139 @@
+"""``pvf experiment ...`` and ``pvf plot``: the paper's experiments on the simulated system."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from pvf.cli.errors import CLIError, run_guarded
+
+experiment_app = typer.Typer(
+    help="Reproduce the paper's experiments (SPEC §5) with baselines.", no_args_is_help=True
+)
+
+OUT = typer.Option(Path("runs"), "--out", help="output folder (one subfolder per experiment)")
+DURATION = typer.Option(
+    None, "--duration", min=1.0, max=600.0, help="[s]; default: the scenario's (60 or 70 s)"
+)
+JOBS = typer.Option(2, "--jobs", min=1, max=8, help="variants run at once (each a whole system)")
+VARIANTS = typer.Option(
+    "ours,paper,no_tank,no_fixture", "--variants", help="comma-separated subset"
+)
+
+
+def _run(
+    name: str, out: Path, duration: float | None, jobs: int, variants: str
+) -> dict[str, object]:
+    from pvf.experiments.report import run_experiment
+    from pvf.experiments.spec import EXPERIMENTS, Variant
+
+    try:
+        chosen = [Variant(v.strip()) for v in variants.split(",") if v.strip()]
+    except ValueError:
+        valid = ", ".join(v.value for v in Variant)
+        raise CLIError(f"--variants {variants!r}: valid variants are {valid}") from None
+    folder = out / name
+    typer.echo(f"{name}: {len(chosen)} runs of the whole system (lockstep, over Zenoh) → {folder}")
+    summary = run_experiment(EXPERIMENTS[name], folder, duration, chosen, jobs)
+    _print_summary(summary, folder)
+    return summary
+
+
+def _print_summary(summary: dict[str, object], folder: Path) -> None:
+    from pvf.experiments.compare import compare_table
+
+    typer.echo(compare_table([summary]))
+    typer.echo(f"wrote {folder / 'summary.json'}, {folder / 'figure.png'}, {folder / 'run.mcap'}")
+
+
+@experiment_app.command("pose-adaptation")
+def pose_adaptation(
+    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+) -> None:
+    """Fig. 4: straight dissections in two regions; the line's pose is refitted."""
+    run_guarded(lambda: _run("pose-adaptation", out, duration, jobs, variants))
+
+
+@experiment_app.command("geometry-adaptation")
+def geometry_adaptation(
+    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+) -> None:
+    """Fig. 5: hold-to-redraw a curve, guidance, redraw after the phantom moves."""
+    run_guarded(lambda: _run("geometry-adaptation", out, duration, jobs, variants))
+
+
+@experiment_app.command("all")
+def all_experiments(
+    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+) -> None:
+    """Both experiments, then the comparison table."""
+
+    def body() -> None:
+        for name in ("pose-adaptation", "geometry-adaptation"):
+            _run(name, out, duration, jobs, variants)
+        _compare(out)
+
+    run_guarded(body)
+
+
+@experiment_app.command("compare")
+def compare(out: Path = OUT) -> None:
+    """Print (and write as compare.md) the table of every experiment found under --out."""
+    run_guarded(lambda: _compare(out))
+
+
+def _compare(out: Path) -> None:
+    from pvf.experiments.compare import compare_table
+
+    found = sorted(out.glob("*/summary.json"))
+    if not found:
+        raise CLIError(f"no summary.json under {out}; run `pvf experiment all --out {out}` first")
+    table = compare_table([json.loads(p.read_text()) for p in found])
+    (out / "compare.md").write_text(table + "\n")
+    typer.echo(table)
+    typer.echo(f"wrote {out / 'compare.md'}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``experiment`` and ``plot`` to ``app``."""
+    app.add_typer(experiment_app, name="experiment")
+
+    @app.command()
+    def plot(
+        log: Path = typer.Argument(..., help="a run.mcap written by `pvf experiment`"),
+        out: Path = typer.Option(
+            None, "--out", help="figure file [default: figure.png beside the log]"
+        ),
+    ) -> None:
+        """Redraw an experiment's figure from its log."""
+        run_guarded(lambda: _plot(log, out))
+
+
+def _plot(log: Path, out: Path | None) -> None:
+    from mcap.reader import make_reader
+
+    from pvf.experiments.figures import geometry_figure, pose_figure
+    from pvf.experiments.log import read_run
+    from pvf.experiments.spec import EXPERIMENTS
+    from services.vf_engine.config import EngineConfig
+    from services.vf_engine.io_types import Mode
+
+    if not log.is_file():
+        raise CLIError(f"no such log: {log}")
+    with log.open("rb") as f:
+        meta = {k: v for rec in make_reader(f).iter_metadata() for k, v in rec.metadata.items()}
+    name = meta.get("experiment")
+    if name not in EXPERIMENTS:
+        raise CLIError(
+            f"{log} does not say which experiment it is (metadata 'experiment' = {name!r})"
+        )
+    spec = EXPERIMENTS[name]
+    scenario = spec.load()
+    run = read_run(log)
+    cfg = EngineConfig()
+    target = out or log.with_name("figure.png")
+    draw = pose_figure if spec.mode is Mode.POSE else geometry_figure
+    draw(run, scenario, spec.paths(scenario), (cfg.tank_lower_j, cfg.tank_upper_j), target)
+    typer.echo(f"wrote {target}")

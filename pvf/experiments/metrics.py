@@ -1,0 +1,112 @@
+"""The numbers an experiment reports (summary.json), computed from its log alone."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from hal.mujoco.plan_builder import TruePath
+from hal.mujoco.scenario import Scenario
+from pvf.experiments.log import RunLog
+
+EMPTY_TANK_MARGIN_J = 5e-4  # a hold counts as "tank empty" within this of ε
+ROUND_OFF_J = 1e-12  # summing ~1e5 products of ~1e-6 J: below this a margin is round-off
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Metrics of one run (SI units in the names)."""
+
+    tank_min_j: float
+    tank_max_j: float
+    tank_underflows: int
+    passivity_margin_min_j: float  # min over the run of S_0 − S_n − Σ f_vfᵀ Δx
+    energy_created_j: float  # max(0, −margin): what a non-passive law injected
+    stiffness_holds: int  # stiffness held (or lowered) by an empty tank
+    stiffness_hold_s: tuple[float, ...]
+    k_max_n_per_m: float
+    master_force_peak_switch_n: float  # |f̂_h| peak in the task-switching window
+    fixture_force_peak_n: float
+    lateral_error_rms_m: float  # slave tip vs the planned path, guided windows
+    lateral_error_max_m: float
+    fixtures_fitted: int
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """(t (N,), margin (N,)) in [J]: S_0 − S_n − Σ f_vfᵀ Δx with S = V + T at each VF tick."""
+    ms, vf = log.master, log.vf
+    idx = np.searchsorted(ms.t_s, vf.t_s)
+    ok = (idx < len(ms.t_s)) & (np.abs(ms.t_s[np.minimum(idx, len(ms.t_s) - 1)] - vf.t_s) < 1e-6)
+    idx, t = idx[ok], vf.t_s[ok]
+    V, W = ms["spring_energy_j"][idx], ms["work_j"][idx]
+    T = vf["tank_energy_j"][ok]
+    S = V + T
+    return t, (S[0] - S) - (W - W[0])
+
+
+def lateral_error(log: RunLog, scenario: Scenario, paths: list[TruePath]) -> np.ndarray:
+    """In-plane distance (M,) [m] of the slave tip from the planned path in its guided window."""
+    T = scenario.psm.base.matrix()
+    tip_w = log.truth["psm_tip_m"] @ T[:3, :3].T + T[:3, 3]
+    out = []
+    for p in paths:
+        sel = (log.truth.t_s >= p.guided_from_s) & (log.truth.t_s <= p.t_end_s)
+        if not np.any(sel):
+            continue
+        d = np.linalg.norm(tip_w[sel, None, :2] - p.points_world_m[None, ::4, :2], axis=2)
+        out.append(d.min(axis=1))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def hold_runs(log: RunLog, lower_j: float) -> list[float]:
+    """Durations [s] of the stretches where the tank was empty and held the stiffness."""
+    vf = log.vf
+    empty = (vf["stiffness_held"] > 0.5) & (vf["tank_energy_j"] <= lower_j + EMPTY_TANK_MARGIN_J)
+    runs, start = [], None
+    for t, e in zip(vf.t_s, empty, strict=True):
+        if e and start is None:
+            start = t
+        elif not e and start is not None:
+            runs.append(t - start)
+            start = None
+    if start is not None:
+        runs.append(vf.t_s[-1] - start)
+    return [r for r in runs if r >= 0.02]
+
+
+def run_metrics(
+    log: RunLog,
+    scenario: Scenario,
+    paths: list[TruePath],
+    switch_window_s: tuple[float, float],
+    lower_j: float,
+) -> RunMetrics:
+    """Every metric of one run."""
+    _, margin = passivity_margin(log)
+    err = lateral_error(log, scenario, paths)
+    ms = log.master
+    win = (ms.t_s >= switch_window_s[0]) & (ms.t_s <= switch_window_s[1])
+    fh = np.linalg.norm(ms["f_h_hat_n"], axis=1)
+    holds = hold_runs(log, lower_j)
+    tank = log.vf["tank_energy_j"]
+    m_min = float(margin.min()) if len(margin) else math.nan
+    return RunMetrics(
+        tank_min_j=float(tank.min()),
+        tank_max_j=float(tank.max()),
+        tank_underflows=int(log.vf["tank_underflows"].max()),
+        passivity_margin_min_j=m_min,
+        energy_created_j=0.0 if m_min >= -ROUND_OFF_J else -m_min,
+        stiffness_holds=len(holds),
+        stiffness_hold_s=tuple(round(h, 3) for h in holds),
+        k_max_n_per_m=float(log.vf["k_n_per_m"].max()),
+        master_force_peak_switch_n=float(fh[win].max()) if np.any(win) else math.nan,
+        fixture_force_peak_n=float(np.linalg.norm(ms["f_vf_n"], axis=1).max()),
+        lateral_error_rms_m=float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
+        lateral_error_max_m=float(err.max()) if len(err) else math.nan,
+        fixtures_fitted=len({f.version for f in log.fixtures if f.kind == "curve"}),
+    )

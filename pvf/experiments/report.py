@@ -1,0 +1,125 @@
+"""Run an experiment's variants, then write summary.json, figure.png and the comparison."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import platform
+import queue
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from pvf import __version__
+from pvf.experiments.figures import geometry_figure, pose_figure
+from pvf.experiments.log import read_run
+from pvf.experiments.metrics import RunMetrics, run_metrics
+from pvf.experiments.runner import RunResult, run_variant
+from pvf.experiments.spec import ALL_VARIANTS, ExperimentSpec, Variant
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.io_types import Mode
+
+
+def _child(args: tuple[ExperimentSpec, Variant, Path, float | None, object]) -> RunResult:
+    spec, variant, out, duration, q = args
+
+    def progress(done: int, total: int) -> None:
+        q.put((variant.value, done, total))  # type: ignore[attr-defined]
+
+    return run_variant(spec, variant, out, duration, progress)
+
+
+def run_experiment(
+    spec: ExperimentSpec,
+    out: Path,
+    duration_s: float | None = None,
+    variants: Sequence[Variant] = ALL_VARIANTS,
+    jobs: int = 2,
+) -> dict[str, object]:
+    """Run ``variants`` (``jobs`` at a time, each a whole system in its own process)."""
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = mp.get_context("spawn")
+    with ctx.Manager() as manager, ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
+        q = manager.Queue()
+        futures = {v: pool.submit(_child, (spec, v, out / "logs", duration_s, q)) for v in variants}
+        columns = (
+            TextColumn("{task.description:<12}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>5.1f}%"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns) as bar:
+            tasks = {v.value: bar.add_task(v.value, total=1.0) for v in variants}
+            while not all(f.done() for f in futures.values()):
+                try:
+                    name, done, total = q.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                bar.update(tasks[name], completed=done / total)
+            for v in variants:
+                bar.update(tasks[v.value], completed=1.0)
+        results = {v: f.result() for v, f in futures.items()}
+    return summarise(spec, out, results)
+
+
+def summarise(
+    spec: ExperimentSpec, out: Path, results: dict[Variant, RunResult]
+) -> dict[str, object]:
+    """Metrics of every run, the figure of ours, summary.json; returns the summary."""
+    scenario = spec.load()
+    paths = spec.paths(scenario)
+    lower = EngineConfig().tank_lower_j
+    limits = (lower, EngineConfig().tank_upper_j)
+    metrics: dict[str, RunMetrics] = {}
+    for v, r in results.items():
+        log = read_run(r.mcap)
+        metrics[v.value] = run_metrics(log, scenario, paths, spec.switch_window_s, lower)
+        if v is Variant.OURS:
+            draw = pose_figure if spec.mode is Mode.POSE else geometry_figure
+            draw(log, scenario, paths, limits, out / "figure.png")
+            run_mcap = out / "run.mcap"
+            run_mcap.unlink(missing_ok=True)
+            r.mcap.rename(run_mcap)
+    summary: dict[str, object] = {
+        "experiment": spec.name,
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": next(iter(results.values())).sim_s,
+        "versions": _versions(),
+        "runs": {
+            v.value: {
+                "metrics": metrics[v.value].as_dict(),
+                "wall_s": round(r.wall_s, 2),
+                "real_time_factor": round(r.sim_s / r.wall_s, 3),
+                "lockstep_timeouts": r.stats.lockstep_timeouts,
+                "rejected_commands": r.stats.rejected_commands,
+            }
+            for v, r in results.items()
+        },
+    }
+    ours, off = metrics.get("ours"), metrics.get("no_fixture")
+    if ours is not None and off is not None:
+        summary["path_error_rms_reduction"] = (
+            1.0 - ours.lateral_error_rms_m / off.lateral_error_rms_m
+        )
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    return summary
+
+
+def _versions() -> dict[str, str]:
+    import mujoco
+    import numpy
+    import pinocchio
+    import zenoh
+
+    return {
+        "passive_vf": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "pinocchio": pinocchio.__version__,
+        "mujoco": mujoco.__version__,
+        "zenoh": getattr(zenoh, "__version__", "unknown"),
+        "machine": f"{platform.machine()}, {mp.cpu_count()} cores",
+    }

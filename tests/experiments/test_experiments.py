@@ -1,0 +1,88 @@
+"""The paper's experiments, compressed in time, on the whole simulated system over Zenoh.
+
+Each experiment runs its scenario at 0.35× its length (the surgeon moves 1/0.35 times
+faster, fades last 0.35 × 2.5 s), for our tank and for the no-tank baseline, in two
+processes at once. Seeds: the scenarios' (1). The assertions are the paper's qualitative
+features and the passivity inequality of SPEC §3.5 with a round-off tolerance of 1e-12 J.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pvf.experiments.log import read_run
+from pvf.experiments.report import run_experiment
+from pvf.experiments.spec import EXPERIMENTS, Variant
+from services.vf_engine.config import EngineConfig
+
+FACTOR = 0.35
+ROUND_OFF_J = 1e-12
+CFG = EngineConfig()
+K_MAX, EPS, T_BAR = CFG.k_max_n_per_m, CFG.tank_lower_j, CFG.tank_upper_j
+
+
+@pytest.fixture(scope="module")
+def pose(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pose")
+    spec = EXPERIMENTS["pose-adaptation"].compressed(FACTOR)
+    summary = run_experiment(spec, out, variants=(Variant.OURS, Variant.NO_TANK), jobs=2)
+    return spec, out, summary
+
+
+@pytest.fixture(scope="module")
+def geometry(tmp_path_factory):
+    out = tmp_path_factory.mktemp("geometry")
+    spec = EXPERIMENTS["geometry-adaptation"].compressed(FACTOR)
+    summary = run_experiment(spec, out, variants=(Variant.OURS, Variant.NO_TANK), jobs=2)
+    return spec, out, summary
+
+
+def _m(summary, variant):
+    return summary["runs"][variant]["metrics"]
+
+
+def test_pose_outputs_exist_and_parse(pose):
+    _, out, summary = pose
+    assert (out / "figure.png").stat().st_size > 10_000
+    assert json.loads((out / "summary.json").read_text())["experiment"] == "pose-adaptation"
+    assert summary["runs"]["ours"]["lockstep_timeouts"] == 0
+
+
+def test_pose_stiffness_reaches_k_max_and_the_user_can_leave(pose):
+    _, out, summary = pose
+    assert _m(summary, "ours")["k_max_n_per_m"] >= 0.98 * K_MAX
+    log = read_run(out / "run.mcap")
+    t, k = log.vf.t_s, log.vf["k_n_per_m"]
+    free = (t > 21.0 * FACTOR) & (t < 24.0 * FACTOR)  # lifted, between the two regions
+    assert k[free].min() < 1.0  # beyond l the stiffness vanishes: the user left the fixture
+    x = log.vf["fixture_origin_m"][:, 0]
+    assert abs(x[-1] - x[np.searchsorted(t, 20.0 * FACTOR)]) > 0.005  # the line moved to region 2
+
+
+def test_pose_tank_bounds_holds_and_passivity(pose):
+    _, _, summary = pose
+    ours = _m(summary, "ours")
+    assert ours["tank_min_j"] >= EPS - 1e-9
+    assert ours["tank_max_j"] <= T_BAR + 1e-12
+    assert ours["tank_underflows"] == 0
+    assert ours["stiffness_holds"] >= 1  # held while the tank was empty
+    assert ours["passivity_margin_min_j"] >= -ROUND_OFF_J
+    assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-4  # the baseline creates energy
+
+
+def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
+    _, out, summary = geometry
+    ours = _m(summary, "ours")
+    assert ours["fixtures_fitted"] == 2
+    assert ours["passivity_margin_min_j"] >= -ROUND_OFF_J
+    assert ours["tank_min_j"] >= EPS - 1e-9 and ours["tank_max_j"] <= T_BAR + 1e-12
+    log = read_run(out / "run.mcap")
+    t, k = log.vf.t_s, log.vf["k_n_per_m"]
+    second = t > 54.0 * FACTOR
+    assert k[second].max() >= 0.98 * K_MAX  # the second fixture faded in to K_max
+    redraw = (t > 34.0 * FACTOR) & (t < 50.0 * FACTOR)
+    assert k[redraw].max() < 1.0  # the first faded out while the pedal was held
+    assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-5
