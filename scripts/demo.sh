@@ -7,4 +7,4 @@ PY=${PYTHON:-python3}
 . .venv/bin/activate
 python -m pip install --quiet --upgrade pip
 python -m pip install --quiet -e .
-exec pvf demo "$@"
+exec pvf experiment geometry-adaptation --out runs "$@"

@@ -77,6 +77,7 @@ class SimServer:
         truth_every: int = 10,
         slow_every: int = 10,
         psm_command_delay_ticks: int = 1,
+        probe: Callable[[int], None] | None = None,
     ):
         self.runner = runner
         self.keys = keys
@@ -87,6 +88,9 @@ class SimServer:
         self.truth_every = truth_every
         self.psm_command_delay_ticks = psm_command_delay_ticks
         self.slow_every = slow_every  # PSM measured_cp and the sim tick: nobody needs 1 kHz
+        # Benchmarks only (off when None): called with tick k's stamp [ns] right before its
+        # measurements are published, e.g. to time command latency (bench/loop_latency.py).
+        self.probe = probe
         self.stats = ServerStats()
         self.node = Node(SERVICE, settings, keys)
         self._pedals: dict[str, object] = {}
@@ -179,6 +183,8 @@ class SimServer:
 
     def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
         p = self._pub
+        if self.probe is not None:
+            self.probe(stamp)
         slow = self.stats.ticks % self.slow_every == 0
         for arm, js_key, cp_key, every_tick in (  # measured_cp: nobody here needs 1 kHz
             (runner.mtm, "mtm_js", "mtm_cp", False),
@@ -203,7 +209,7 @@ class SimServer:
             ("clutch", pedals.clutch()),
             ("present", PedalState.PRESSED if pedals.operator_present() else PedalState.RELEASED),
         ):
-            if self._pedals.get(name) != state or self.stats.ticks % 500 == 0:
+            if self._pedals.get(name) != state:  # events, as the dVRK console sends them
                 self._pedals[name] = state
                 p[name].put(codec.encode_joy(stamp, [_PEDAL_BUTTON[state]]))
         if self.stats.ticks % self.truth_every == 0:

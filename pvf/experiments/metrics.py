@@ -11,7 +11,6 @@ from hal.mujoco.plan_builder import TruePath
 from hal.mujoco.scenario import Scenario
 from pvf.experiments.log import RunLog
 
-EMPTY_TANK_MARGIN_J = 5e-4  # a hold counts as "tank empty" within this of ε
 ROUND_OFF_J = 1e-12  # summing ~1e5 products of ~1e-6 J: below this a margin is round-off
 
 
@@ -63,20 +62,23 @@ def lateral_error(log: RunLog, scenario: Scenario, paths: list[TruePath]) -> np.
     return np.concatenate(out) if out else np.zeros(0)
 
 
-def hold_runs(log: RunLog, lower_j: float) -> list[float]:
-    """Durations [s] of the stretches where the tank was empty and held the stiffness."""
+def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> list[float]:
+    """Durations [s] of the stretches where the tank held (or lowered) the stiffness.
+
+    The engine flags a tick when the tank allowed less stiffness than the tracking law
+    asked for; flagged stretches closer than ``merge_gap_s`` are one hold.
+    """
     vf = log.vf
-    empty = (vf["stiffness_held"] > 0.5) & (vf["tank_energy_j"] <= lower_j + EMPTY_TANK_MARGIN_J)
-    runs, start = [], None
-    for t, e in zip(vf.t_s, empty, strict=True):
-        if e and start is None:
-            start = t
-        elif not e and start is not None:
-            runs.append(t - start)
-            start = None
-    if start is not None:
-        runs.append(vf.t_s[-1] - start)
-    return [r for r in runs if r >= 0.02]
+    held = vf["stiffness_held"] > 0.5
+    runs: list[list[float]] = []
+    for t, h in zip(vf.t_s, held, strict=True):
+        if not h:
+            continue
+        if runs and t - runs[-1][1] <= merge_gap_s:
+            runs[-1][1] = t
+        else:
+            runs.append([t, t])
+    return [b - a for a, b in runs if b - a >= min_s]
 
 
 def run_metrics(
@@ -84,7 +86,6 @@ def run_metrics(
     scenario: Scenario,
     paths: list[TruePath],
     switch_window_s: tuple[float, float],
-    lower_j: float,
 ) -> RunMetrics:
     """Every metric of one run."""
     _, margin = passivity_margin(log)
@@ -92,7 +93,7 @@ def run_metrics(
     ms = log.master
     win = (ms.t_s >= switch_window_s[0]) & (ms.t_s <= switch_window_s[1])
     fh = np.linalg.norm(ms["f_h_hat_n"], axis=1)
-    holds = hold_runs(log, lower_j)
+    holds = hold_runs(log)
     tank = log.vf["tank_energy_j"]
     m_min = float(margin.min()) if len(margin) else math.nan
     return RunMetrics(

@@ -70,12 +70,12 @@ def summarise(
     """Metrics of every run, the figure of ours, summary.json; returns the summary."""
     scenario = spec.load()
     paths = spec.paths(scenario)
-    lower = EngineConfig().tank_lower_j
-    limits = (lower, EngineConfig().tank_upper_j)
+    cfg = EngineConfig()
+    limits = (cfg.tank_lower_j, cfg.tank_upper_j)
     metrics: dict[str, RunMetrics] = {}
     for v, r in results.items():
         log = read_run(r.mcap)
-        metrics[v.value] = run_metrics(log, scenario, paths, spec.switch_window_s, lower)
+        metrics[v.value] = run_metrics(log, scenario, paths, spec.switch_window_s)
         if v is Variant.OURS:
             draw = pose_figure if spec.mode is Mode.POSE else geometry_figure
             draw(log, scenario, paths, limits, out / "figure.png")

@@ -83,6 +83,6 @@ def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
     t, k = log.vf.t_s, log.vf["k_n_per_m"]
     second = t > 54.0 * FACTOR
     assert k[second].max() >= 0.98 * K_MAX  # the second fixture faded in to K_max
-    redraw = (t > 34.0 * FACTOR) & (t < 50.0 * FACTOR)
+    redraw = (t > 36.0 * FACTOR) & (t < 50.0 * FACTOR)  # pressed at 32 s, faded by 34.5 s
     assert k[redraw].max() < 1.0  # the first faded out while the pedal was held
     assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-5

@@ -1,0 +1,160 @@
+"""Every service in one process over real Zenoh sessions on loopback, lockstep.
+
+Scenario: the built-in default (seed 1): the surgeon moves the handle down 10.5 cm and
+along 10 cm between t = 1 s and 7 s, the tool pressing the phantom (≈ 0.9 N) from ≈ 3.3 s.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hal.crtk.codec import encode_joy
+from hal.mujoco.scenario import load_scenario
+from pvf.cli.main import app
+from pvf.messages import FixtureCommandMsg, MasterState, VFState, decode
+from pvf.system import SystemConfig, loopback_system
+from pvf.zenoh_session import wait_until
+from services.vf_engine.io_types import Mode
+from services.vf_engine.node import EngineNodeConfig
+
+
+class Probe:
+    """Collects decoded messages of a few topics (callback appends only)."""
+
+    def __init__(self, session, keys):
+        self.vf: list[VFState] = []
+        self.cmd: list[FixtureCommandMsg] = []
+        self.master: list[MasterState] = []
+        self._subs = [
+            session.declare_subscriber(
+                keys.pvf.vf_state, lambda s: self.vf.append(decode(VFState, s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.pvf.vf_command,
+                lambda s: self.cmd.append(decode(FixtureCommandMsg, s.payload.to_bytes())),
+            ),
+            session.declare_subscriber(
+                keys.pvf.master_state,
+                lambda s: self.master.append(decode(MasterState, s.payload.to_bytes())),
+            ),
+        ]
+
+
+def test_slave_follows_the_master_at_the_scale():
+    # Tolerance 0.5 mm on a 2 cm tool motion: PID tracking and the one-tick setpoint lag.
+    scenario = load_scenario("default")
+    trace = []
+    with loopback_system(scenario, SystemConfig()) as (server, _, _):
+        runner = server.runner
+        R_sm = runner.world.rotation_psm_base_from_mtm_base()
+
+        def on_tick(r):
+            if r.world.tick % 100 == 0:
+                tr = r.truth()
+                trace.append(
+                    (tr.t_s, tr.mtm_tool_pose[:3, 3].copy(), tr.psm_tool_pose[:3, 3].copy())
+                )
+
+        stats = server.run(3200, require=SystemConfig().services, on_tick=on_tick)
+    assert stats.lockstep_timeouts == 0 and stats.rejected_commands == 0
+    t0 = next(i for i, (t, _, _) in enumerate(trace) if t >= 0.5)
+    _, h0, p0 = trace[t0]
+    _, h1, p1 = trace[-1]
+    expected = 0.2 * R_sm @ (h1 - h0)
+    assert np.linalg.norm(h1 - h0) > 0.05  # the hand really moved
+    assert np.linalg.norm((p1 - p0) - expected) < 5e-4
+
+
+def test_geometry_mode_records_fits_and_pulls_the_master():
+    scenario = load_scenario("default")
+    cfg = SystemConfig(engine=EngineNodeConfig(initial_mode=Mode.GEOMETRY))
+    with loopback_system(scenario, cfg) as (server, settings, keys):
+        import zenoh
+
+        from pvf.zenoh_session import build_config
+
+        with zenoh.open(build_config(settings)) as session:
+            probe = Probe(session, keys)
+
+            def on_tick(r):
+                tick = r.world.tick
+                if tick in (3600, 7000):  # hold coag over the stroke in contact
+                    session.put(
+                        keys.footpedals.coag,
+                        encode_joy(tick * 1_000_000, [1 if tick == 3600 else 0]),
+                    )
+
+            stats = server.run(9500, require=cfg.services, on_tick=on_tick)
+            assert wait_until(lambda: len(probe.vf) > 1800, 5.0)
+    assert stats.lockstep_timeouts == 0
+    recording = [s for s in probe.vf if s.phase == "recording"]
+    assert recording and max(s.n_points for s in recording) >= 8
+    after = [s for s in probe.vf if s.t_s > 7.2]
+    assert max(s.fixture_version for s in after) == 1
+    assert max(s.k_n_per_m for s in after) > 100.0
+    # Pulls toward the fixture: the rendered spring force points from the handle to x_d.
+    cmds = {round(c.t_s * 1000): c for c in probe.cmd}
+    dots = []
+    for ms in probe.master:
+        c = cmds.get(round(ms.t_s * 1000) - 5)
+        if c is None or c.stiffness_n_per_m < 50.0:
+            continue
+        P = np.array(c.projector).reshape(3, 3)
+        e = P @ (np.array(c.x_d_m) - np.array(ms.x_m))
+        if np.linalg.norm(e) > 1e-4:
+            dots.append(np.dot(ms.f_vf_n, e) / np.linalg.norm(e))
+    assert len(dots) > 20 and np.median(dots) > 0.0
+
+
+def test_cli_mode_and_pedal_change_the_running_system():
+    scenario = load_scenario("default")
+    cfg = SystemConfig()
+    cli = CliRunner()
+    with loopback_system(scenario, cfg) as (server, settings, keys):
+        import zenoh
+
+        from pvf.zenoh_session import build_config
+
+        endpoint = settings.connect[0]
+        stop = threading.Event()
+        th = threading.Thread(target=server.run, args=(60_000, stop, cfg.services), daemon=True)
+        th.start()
+        try:
+            with zenoh.open(build_config(settings)) as session:
+                probe = Probe(session, keys)
+                assert wait_until(lambda: len(probe.vf) > 10, 30.0)
+                res = cli.invoke(
+                    app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"]
+                )
+                assert res.exit_code == 0, res.output
+                assert "mode: geometry" in res.output
+                res = cli.invoke(app, ["pedal", "coag", "press", "--connect", endpoint])
+                assert res.exit_code == 0, res.output
+                assert wait_until(lambda: probe.vf[-1].phase == "recording", 20.0)
+                res = cli.invoke(app, ["status", "--connect", endpoint, "--window", "0.5"])
+                assert (
+                    res.exit_code == 0
+                    and "vf_engine" in res.output
+                    and "mode geometry" in res.output
+                )
+        finally:
+            stop.set()
+            th.join(30.0)
+
+
+def test_cli_says_clearly_when_nothing_answers():
+    from pvf.zenoh_session import free_loopback_port
+
+    res = CliRunner().invoke(
+        app, ["mode", "pose", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}"]
+    )
+    assert res.exit_code == 2
+    assert "is the system up?" in res.output
+
+
+if __name__ == "__main__":  # pragma: no cover
+    pytest.main([__file__, "-q"])
