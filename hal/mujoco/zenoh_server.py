@@ -92,6 +92,7 @@ class SimServer:
         # measurements are published, e.g. to time command latency (bench/loop_latency.py).
         self.probe = probe
         self.stats = ServerStats()
+        self._device_rejected = 0  # commands the simulated devices refused (size, range)
         self.node = Node(SERVICE, settings, keys)
         self._pedals: dict[str, object] = {}
         self._seq = 0
@@ -245,7 +246,8 @@ class SimServer:
                 self.stats.last_error = f"{what}: no command for t = {t:.3f} s"
         else:
             msg = cmd.inbox.poll()
-        self.stats.rejected_commands = self._jf.inbox.rejected + self._jp.inbox.rejected
+        decode_rejected = self._jf.inbox.rejected + self._jp.inbox.rejected
+        self.stats.rejected_commands = decode_rejected + self._device_rejected
         if t_wanted < 0.0 and msg is None:
             return  # first tick of a delayed stream: the arm keeps its initial setpoint
         if msg is None or t - crtk_stamp_s(msg) > self.watchdog_s:
@@ -263,6 +265,7 @@ class SimServer:
             else:
                 arm.servo_jp(values, names)  # type: ignore[attr-defined]
         except SimError as exc:
+            self._device_rejected += 1
             self.stats.rejected_commands += 1
             self.stats.last_error = f"{what}: {exc}"
 

@@ -1,0 +1,120 @@
+"""The simulator over Zenoh: CRTK topics are the ROS 2 types they claim, bad commands are
+rejected and counted, and a lockstep run of the whole system is deterministic."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import zenoh
+
+from hal.crtk import types as ros
+from hal.crtk.types import TYPESTORE
+from hal.mujoco.runner import SimRunner
+from hal.mujoco.scenario import load_scenario
+from hal.mujoco.zenoh_server import SimServer
+from pvf.keys import Keys
+from pvf.messages import MasterState, decode
+from pvf.system import SystemConfig, loopback_system
+from pvf.topics import topic_types
+from pvf.zenoh_session import (
+    build_config,
+    free_loopback_port,
+    loopback_client_settings,
+    loopback_router_settings,
+    wait_until,
+)
+
+
+def _sim_alone(watchdog_s: float = 0.03):
+    """A sim with no controllers (it does not wait for commands), plus a client session."""
+    port = free_loopback_port()
+    keys = Keys()
+    runner = SimRunner(load_scenario("default"))
+    server = SimServer(
+        runner,
+        loopback_router_settings(port),
+        keys,
+        lockstep=True,
+        wait_for_commands=False,
+        watchdog_s=watchdog_s,
+    )
+    return server, loopback_client_settings(port), keys
+
+
+def test_crtk_topics_decode_as_the_ros2_types_they_claim():
+    server, settings, keys = _sim_alone()
+    types = topic_types(keys)
+    got: dict[str, bytes] = {}
+    with server, zenoh.open(build_config(settings)) as session:
+        sub = session.declare_subscriber(
+            "**", lambda s: got.setdefault(str(s.key_expr), s.payload.to_bytes())
+        )
+        server.run(20)
+        assert wait_until(lambda: keys.trocar.measured_cf in got, 5.0)
+        sub.undeclare()
+    crtk = {k: v for k, v in got.items() if types.get(k) is not None and types[k].encoding == "cdr"}
+    expected = {
+        keys.mtm.measured_js,
+        keys.mtm.measured_cp,
+        keys.psm.measured_js,
+        keys.psm.measured_cp,
+        keys.trocar.measured_cf,
+        keys.footpedals.coag,
+        keys.footpedals.clutch,
+        keys.footpedals.operator_present,
+    }
+    assert expected <= set(crtk)
+    for key, payload in crtk.items():
+        assert payload[:4] == b"\x00\x01\x00\x00"  # CDR, little endian
+        msg = TYPESTORE.deserialize_cdr(payload, types[key].type_name)  # rosbags' own decoder
+        assert type(msg).__msgtype__ == types[key].type_name
+    js = TYPESTORE.deserialize_cdr(crtk[keys.mtm.measured_js], ros.JOINT_STATE)
+    assert len(js.name) == 7 and js.position.shape == (7,) and np.all(np.isfinite(js.position))
+
+
+def test_bad_commands_are_rejected_counted_and_never_applied():
+    from hal.crtk.codec import encode_joint_state
+
+    # A long watchdog so that a late command is judged on its content, not its age.
+    server, settings, keys = _sim_alone(watchdog_s=1e6)
+    with server, zenoh.open(build_config(settings)) as session:
+        q_before = server.runner.psm.measured_js().position.copy()
+        stop = threading.Event()
+        th = threading.Thread(target=server.run, args=(100_000, stop), daemon=True)
+        th.start()
+        try:
+            session.put(keys.psm.servo_jp, b"\x00\x01\x00\x00garbage")
+            assert wait_until(lambda: server.stats.rejected_commands >= 1, 10.0)
+            session.put(keys.psm.servo_jp, encode_joint_state(10**9, [], [0.1, 0.2]))  # wrong size
+            assert wait_until(lambda: server.stats.rejected_commands >= 2, 10.0)
+        finally:
+            stop.set()
+            th.join(10.0)
+        q_after = server.runner.psm.measured_js().position
+    assert "PSM servo_jp" in server.stats.last_error and "shape" in server.stats.last_error
+    assert np.allclose(q_after, q_before, atol=1e-3)  # still holding where it was
+
+
+def test_lockstep_run_of_the_whole_system_is_deterministic():
+    def run_once() -> list[tuple[float, ...]]:
+        states: list[MasterState] = []
+        with loopback_system(load_scenario("default"), SystemConfig()) as (server, settings, keys):
+            with zenoh.open(build_config(settings)) as session:
+                session.declare_subscriber(
+                    keys.pvf.master_state,
+                    lambda s: states.append(decode(MasterState, s.payload.to_bytes())),
+                )
+                server.run(1500, require=SystemConfig().services)
+                assert wait_until(lambda: len(states) >= 300, 5.0)
+        return [
+            (m.t_s, *m.x_m, *m.f_h_hat_n, m.work_j) for m in sorted(states, key=lambda m: m.t_s)
+        ]
+
+    a, b = np.array(run_once()), np.array(run_once())
+    assert a.shape == b.shape == (300, 8)
+    assert np.array_equal(a[:, 0], b[:, 0])  # the same ticks
+    # Runs may differ in the last bits (BLAS and SIMD reductions depend on memory
+    # alignment, which differs between runs); the stable closed loop keeps that at the
+    # round-off level: anything beyond 1e-9 (m, N, J) is a real nondeterminism.
+    assert np.max(np.abs(a - b)) < 1e-9
