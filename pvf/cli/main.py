@@ -53,9 +53,11 @@ from pvf.cli import experiment as _experiment  # noqa: E402
 from pvf.cli import operator as _operator  # noqa: E402
 from pvf.cli import services as _services  # noqa: E402
 from pvf.cli import sim as _sim  # noqa: E402
+from pvf.cli import up as _up  # noqa: E402
 
 _services.register(app)
 _sim.register(app)
+_up.register(app)
 _operator.register(app)
 _experiment.register(app)
 
