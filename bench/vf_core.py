@@ -212,7 +212,65 @@ def section_fit() -> list[Row]:
     return rows
 
 
-SECTIONS: list[Callable[[], list[Row]]] = [section_nearest, section_fit]
+def _core_in_phase(mode: str) -> tuple[object, Callable[[int], object]]:
+    """A VFEngineCore with its fixture active, and a step function along a moving hand."""
+    from services.slave.teleop_map import TeleopMap
+    from services.vf_engine.config import EngineConfig
+    from services.vf_engine.core import VFEngineCore
+    from services.vf_engine.io_types import EngineInputs, Mode
+    from services.vf_engine.line import LineFixture
+    from services.vf_engine.port import PortMeter, PortSample
+
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    core = VFEngineCore(EngineConfig(), initial_line=line if mode == "pose" else None)
+    meter = PortMeter()
+    m = Mode.POSE if mode == "pose" else Mode.GEOMETRY
+
+    def inputs(i: int, coag: bool) -> EngineInputs:
+        t = i * 0.005
+        u = 0.5 - 0.5 * np.cos(2 * np.pi * t / 6.0)  # there and back along y in 6 s
+        x = np.array([0.004 * np.sin(3 * u), -0.06 + 0.12 * u, -0.01])  # master frame [m]
+        rep = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
+        tip = tm.to_slave(x)
+        f = np.array([0.0, 0.0, 1.0])
+        return EngineInputs(t, m, coag, rep, np.zeros(3), tip, True, f, tm)
+
+    i = 0
+    if mode == "geometry":
+        for i in range(600):  # record for 3 s with the pedal held, then release
+            core.step(inputs(i, True))
+    for i in range(i + 1, i + 1200):  # fade in and settle
+        core.step(inputs(i, False))
+    start = i + 1
+    return core, lambda k: core.step(inputs(start + k, False))
+
+
+def section_core_step() -> list[Row]:
+    rows = []
+    for mode in ("geometry", "pose"):
+        core, step = _core_in_phase(mode)
+        samples = timed(step, 4000, warmup=200)
+        med, p99 = _stats(samples)
+        note = (
+            "curve fixture, warm nearest" if mode == "geometry" else "line, pose refit + tracking"
+        )
+        rows.append(
+            Row(
+                "core step",
+                f"VFEngineCore.step, {mode} mode",
+                med,
+                p99,
+                f"{30.0 / med:.2f}× the 30 µs target"
+                if med <= 30.0
+                else f"OVER 30 µs ({med / 30.0:.1f}×)",
+                f"{note}; {5000.0 / med:.0f}× inside the 5 ms VF period",
+            )
+        )
+    return rows
+
+
+SECTIONS: list[Callable[[], list[Row]]] = [section_nearest, section_fit, section_core_step]
 
 
 def machine() -> str:

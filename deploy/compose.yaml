@@ -1,0 +1,63 @@
+# passive-vf on one host: the simulated dVRK and the four services, one process each.
+#
+#   pvf up                                   # lockstep, default scenario, port 7447
+#   pvf up --realtime --port 7450 --duration 30
+#   python -m deploy.compose --set PORT=7450 --set DURATION=1.5 --until sim
+#
+# Schema: deploy/config.py (ComposeConfig). Variables: ${NAME}, ${NAME:-default},
+# ${NAME:+alt}, $$; list items that end up empty are dropped (optional arguments).
+
+version: 1
+
+vars:                       # defaults; the command line overrides them (--set NAME=VALUE)
+  HOST: 127.0.0.1           # loopback only: see deploy/README.md before exposing it
+  PORT: "7447"
+  ROUTER: tcp/${HOST}:${PORT}
+  SCENARIO: default         # built-in name or a scenario YAML file
+  MODE: lockstep            # lockstep | realtime
+  DURATION: ""              # [s]; empty: the scenario's own duration
+  NAMESPACE: ""             # key namespace; empty: the dVRK's own topic names
+  READY_TIMEOUT_S: "60"
+
+namespace: ${NAMESPACE}
+
+zenoh:                      # the supervisor's client session, watching pvf/alive/*
+  connect: [ "${ROUTER}" ]
+
+env:                        # for every service (the supervisor adds PVF_NAMESPACE)
+  PYTHONUNBUFFERED: "1"     # line-by-line logs through the pipes
+
+services:
+  # The simulator is the Zenoh router the others connect to, so it starts first. It is
+  # not restarted: a new simulator would be a new experiment, not the same run.
+  sim:
+    command: [ sim, --scenario, "${SCENARIO}", "--${MODE}", --listen, "${ROUTER}",
+               --require, "master,slave,trocar_sensor,vf_engine",
+               "${DURATION:+--duration}", "${DURATION}" ]
+    ready: { liveliness: sim, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: "no" }
+
+  master:
+    command: [ master, "--${MODE}", --connect, "${ROUTER}" ]
+    depends_on: [ sim ]
+    ready: { liveliness: master, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
+
+  slave:
+    # The arms' registration R_sm comes from the simulated scenario.
+    command: [ slave, "--${MODE}", --scenario, "${SCENARIO}", --connect, "${ROUTER}" ]
+    depends_on: [ sim ]
+    ready: { liveliness: slave, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
+
+  trocar:
+    command: [ trocar, "--${MODE}", --connect, "${ROUTER}" ]
+    depends_on: [ sim ]
+    ready: { liveliness: trocar_sensor, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
+
+  vf:
+    command: [ vf, "--${MODE}", --connect, "${ROUTER}" ]
+    depends_on: [ sim ]
+    ready: { liveliness: vf_engine, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
