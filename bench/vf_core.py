@@ -236,20 +236,19 @@ def _core_in_phase(mode: str) -> tuple[object, Callable[[int], object]]:
         f = np.array([0.0, 0.0, 1.0])
         return EngineInputs(t, m, coag, rep, np.zeros(3), tip, True, f, tm)
 
-    i = 0
-    if mode == "geometry":
-        for i in range(600):  # record for 3 s with the pedal held, then release
-            core.step(inputs(i, True))
-    for i in range(i + 1, i + 1200):  # fade in and settle
+    n_record = 600 if mode == "geometry" else 0  # 3 s with the pedal held, then release
+    for i in range(n_record):
+        core.step(inputs(i, True))
+    for i in range(n_record, n_record + 1200):  # fade in and settle
         core.step(inputs(i, False))
-    start = i + 1
+    start = n_record + 1200
     return core, lambda k: core.step(inputs(start + k, False))
 
 
 def section_core_step() -> list[Row]:
     rows = []
     for mode in ("geometry", "pose"):
-        core, step = _core_in_phase(mode)
+        _, step = _core_in_phase(mode)
         samples = timed(step, 4000, warmup=200)
         med, p99 = _stats(samples)
         note = (

@@ -31,6 +31,7 @@ from services.vf_engine.render import damping_gain, spring_energy
 from services.vf_engine.shaping import fade_in, fade_out, spatial_beta
 from services.vf_engine.so3 import track_pose
 from services.vf_engine.tank import EnergyTank, TankLaw
+from services.vf_engine.vec3 import norm3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -80,6 +81,7 @@ class VFEngineCore:
         self._last_error = ""
         self._command: FixtureCommand | None = None
         self._pose_target: tuple[Vec3, Mat3] | None = None
+        self._pose_fit_count = -1  # recorder count at the last pose fit
         self._dt = NOMINAL_DT_S
 
     # ------------------------------------------------------------------ public
@@ -199,6 +201,9 @@ class VFEngineCore:
     def _adapt_pose_target(self) -> None:
         """Refit the line on the newest n_p points; start a fixture from the first fit."""
         c = self.config
+        if self._pose_points.total_recorded == self._pose_fit_count:
+            return  # no new point since the last fit: the target stands
+        self._pose_fit_count = self._pose_points.total_recorded
         n = min(len(self._pose_points), c.pose_points)
         if n < max(10, min(c.pose_points, 10)):
             self._pose_target = None
@@ -243,7 +248,7 @@ class VFEngineCore:
         R = tm.rotation_slave_from_master
         P = R.T @ fx.constrained_projector(near.s) @ R  # (3, 3) master frame
         x_d = tm.to_master(near.point)
-        rho = float(np.linalg.norm(P @ (x_d - x_m)))
+        rho = norm3(P @ (x_d - x_m))
         return _Candidate(fx, near.s, x_d, P, rho, near)
 
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
@@ -288,7 +293,7 @@ class VFEngineCore:
             self.tank.on_stiffness_change(0.5 * cand.rho_m**2, k_new - self._k)
             return k_new, cand, 1.0
         v_now = self._command_energy(x_m)
-        speed = float(np.linalg.norm(inp.master_velocity_m_per_s))
+        speed = norm3(inp.master_velocity_m_per_s)
         k_keep = min(self._k, k_cand)
         scales = MOTION_SCALES if cand.fixture is not self._fixture else (1.0,)
         k_afford = 0.0
@@ -327,7 +332,7 @@ class VFEngineCore:
         cmd = self._command
         if cmd is None:
             return 0.0
-        rho = float(np.linalg.norm(cmd.projector @ (cmd.x_d_m - x_m)))
+        rho = norm3(cmd.projector @ (cmd.x_d_m - x_m))
         return spring_energy(cmd.stiffness_n_per_m, rho, self.config.max_spring_force_n)
 
     # ------------------------------------------------------------- outputs

@@ -10,6 +10,7 @@ polynomial evaluation.
 
 from __future__ import annotations
 
+import bisect
 import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
@@ -67,10 +68,12 @@ class Curve:
     rho: float | None = None
     _length_m: float = field(init=False, repr=False)
     _solver: NearestSolver = field(init=False, repr=False)
+    _breaks_list: list[float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for arr in (self.breaks, self.coefs, self.points, self.params):
             arr.setflags(write=False)
+        object.__setattr__(self, "_breaks_list", [float(b) for b in self.breaks])
         object.__setattr__(self, "_length_m", _arc_length(self.breaks, self.coefs))
         object.__setattr__(self, "_solver", NearestSolver(self.breaks, self.coefs))
 
@@ -85,11 +88,28 @@ class Curve:
 
     def position(self, s: ArrayLike) -> FloatArray:
         """Γ(s) in [m]: (3,) for scalar s, (K, 3) for (K,) s; s is clamped to [0, 1]."""
+        if isinstance(s, float) and math.isfinite(s):
+            return self._scalar(s, 0)
         return eval_piecewise_cubic(self.breaks, self.coefs, _check_s(s), 0, extrapolate=False)
 
     def d1(self, s: ArrayLike) -> FloatArray:
         """dΓ/ds in [m] (per unit s), same shapes as :meth:`position`."""
+        if isinstance(s, float) and math.isfinite(s):
+            return self._scalar(s, 1)
         return eval_piecewise_cubic(self.breaks, self.coefs, _check_s(s), 1, extrapolate=False)
+
+    def _scalar(self, s: float, order: int) -> FloatArray:
+        """Γ or Γ' (3,) at one float ``s``: the 200 Hz path, without array dispatch."""
+        b = self._breaks_list
+        s = min(max(s, b[0]), b[-1])
+        k = min(max(bisect.bisect_right(b, s) - 1, 0), len(b) - 2)
+        u = s - b[k]
+        c = self.coefs[k]  # (4, 3)
+        if order == 0:
+            out: FloatArray = c[0] + u * (c[1] + u * (c[2] + u * c[3]))
+        else:
+            out = c[1] + u * (2.0 * c[2] + u * (3.0 * c[3]))
+        return out
 
     def d2(self, s: ArrayLike) -> FloatArray:
         """d²Γ/ds² in [m], same shapes as :meth:`position`."""

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.vf_engine.nearest import NearestPoint
+from services.vf_engine.vec3 import cross3, norm3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -61,11 +62,11 @@ class Fixture:
     def constrained_projector(self, s: float) -> Mat3:
         """Projector P (3, 3) onto the constrained axes at curve parameter ``s``, slave frame."""
         t = np.asarray(self.geometry.d1(s), dtype=np.float64).reshape(3)
-        t = t / np.linalg.norm(t)
+        t = t / norm3(t)
         if not self.free_normal:
             return np.eye(3) - np.outer(t, t)
-        b = np.cross(t, self.normal)
-        nb = float(np.linalg.norm(b))
+        b = cross3(t, self.normal)
+        nb = norm3(b)
         if nb < 1e-6:
             # Tangent along the normal: no lateral axis is defined, so constrain both.
             return np.eye(3) - np.outer(t, t)

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from services.vf_engine.errors import DegenerateGeometryError, NotEnoughPointsError
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.validate import as_finite_array
+from services.vf_engine.vec3 import cross3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -106,5 +107,5 @@ def fit_line_pose(
     if n_norm < 1e-6:
         raise DegenerateGeometryError("normal_hint is parallel to the fitted line direction")
     normal = normal / n_norm
-    lateral = np.cross(direction, normal)
+    lateral = cross3(direction, normal)
     return centroid, np.column_stack([lateral, direction, normal])

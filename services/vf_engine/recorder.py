@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from services.vf_engine.vec3 import norm3
+
 Vec3 = NDArray[np.float64]
 
 
@@ -42,9 +44,9 @@ class InteractionRecorder:
         Returns:
             True if the point was kept.
         """
-        if self._points and np.linalg.norm(tip_m - self._points[-1]) < self.spacing_m:
+        if self._points and norm3(tip_m - self._points[-1]) < self.spacing_m:
             return False
-        f_norm = float(np.linalg.norm(contact_force_n))
+        f_norm = norm3(contact_force_n)
         normal = contact_force_n / f_norm if f_norm > 0.0 else np.zeros(3)
         self._points.append(np.array(tip_m, dtype=np.float64))
         self._normals.append(normal)
@@ -67,5 +69,5 @@ class InteractionRecorder:
         if not ns:
             return np.array([0.0, 0.0, 1.0])
         m = np.mean(ns, axis=0)
-        n = float(np.linalg.norm(m))
+        n = norm3(m)
         return m / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])

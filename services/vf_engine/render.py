@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from services.vf_engine.vec3 import norm3
+
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
 
@@ -94,14 +96,14 @@ def render_fixture_force(
     """
     k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
     e = projector @ (x_d_m - x_m)  # (3,) constrained error
-    rho = float(np.linalg.norm(e))
+    rho = norm3(e)
     f_spring = k * e
     f_mag = k * rho
     if f_mag > limits.max_spring_force_n:
         f_spring = f_spring * (limits.max_spring_force_n / f_mag)
     v_c = projector @ xdot_m_per_s  # (3,) constrained velocity
     f_damp = damping_gain(k, mass_kg) * v_c
-    d_mag = float(np.linalg.norm(f_damp))
+    d_mag = norm3(f_damp)
     if d_mag > limits.max_damping_force_n:
         f_damp = f_damp * (limits.max_damping_force_n / d_mag)
     return RenderedForce(

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from services.vf_engine.vec3 import cross3
+
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
 
@@ -32,7 +34,7 @@ def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
         R_d: Desired fixture rotation (3, 3), same convention.
     """
     return 0.5 * (
-        np.cross(R[:, 0], R_d[:, 0]) + np.cross(R[:, 1], R_d[:, 1]) + np.cross(R[:, 2], R_d[:, 2])
+        cross3(R[:, 0], R_d[:, 0]) + cross3(R[:, 1], R_d[:, 1]) + cross3(R[:, 2], R_d[:, 2])
     )
 
 
@@ -67,6 +69,13 @@ def track_pose(
     origin_new = origin_m + decay * (origin_d_m - origin_m)
     omega = gain_orientation_per_s * orientation_error(R, R_d)  # (3,) world-frame rate
     R_new = exp_so3(omega * dt_s) @ R
-    # Re-orthonormalise against round-off accumulated over many steps.
-    u, _, vt = np.linalg.svd(R_new)
-    return origin_new, u @ vt
+    return origin_new, orthonormalize(R_new)
+
+
+def orthonormalize(R: Mat3) -> Mat3:
+    """Gram–Schmidt on the columns of ``R`` (3, 3), against round-off accumulated over
+    many steps; for a matrix already orthonormal to ~1e-15 this changes it by as much."""
+    x = R[:, 0] / np.linalg.norm(R[:, 0])
+    y = R[:, 1] - (x @ R[:, 1]) * x
+    y = y / np.linalg.norm(y)
+    return np.column_stack([x, y, cross3(x, y)])
