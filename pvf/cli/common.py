@@ -63,6 +63,20 @@ def keys_for(namespace: str) -> Keys:
     return Keys(namespace=namespace)
 
 
+def stop_on_signals() -> threading.Event:
+    """An event set by Ctrl-C or SIGTERM, for loops that stop cleanly between ticks."""
+    import signal
+
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    return stop
+
+
 def serve_until_interrupted(target: object, *args: object, **kwargs: object) -> None:
     """Run a service loop in this thread; Ctrl-C or SIGTERM stops it cleanly."""
     import signal

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from pvf.cli.common import keys_for, namespace_default, router_settings
+from pvf.cli.common import keys_for, namespace_default, router_settings, stop_on_signals
 from pvf.cli.errors import CLIError, run_guarded
 
 
@@ -36,9 +36,16 @@ def register(app: typer.Typer) -> None:
         viewer: bool = typer.Option(
             False, "--viewer", help="open the MuJoCo viewer (needs a display)"
         ),
+        require_timeout: float = typer.Option(
+            30.0, min=0.1, max=3600.0, help="how long to wait for --require [s]"
+        ),
     ) -> None:
         """Run the simulated dVRK (MTM, PSM, phantom, trocar sensor, scripted surgeon)."""
-        run_guarded(lambda: _run(scenario, lockstep, duration, listen, require, namespace, viewer))
+        run_guarded(
+            lambda: _run(
+                scenario, lockstep, duration, listen, require, namespace, viewer, require_timeout
+            )
+        )
 
 
 def _run(
@@ -49,6 +56,7 @@ def _run(
     require: str,
     namespace: str | None,
     viewer: bool,
+    require_timeout: float,
 ) -> None:
     from hal.mujoco.runner import SimRunner
     from hal.mujoco.scenario import load_scenario
@@ -61,7 +69,10 @@ def _run(
     runner = SimRunner(sc)
     keys = keys_for(namespace if namespace is not None else namespace_default())
     wanted = tuple(s for s in require.split(",") if s)
-    with SimServer(runner, router_settings(listen), keys, lockstep=lockstep) as server:
+    stop = stop_on_signals()
+    # With no controllers to wait for, a lockstep sim runs free (as fast as it steps).
+    server_kw = {"lockstep": lockstep, "wait_for_commands": bool(wanted)}
+    with SimServer(runner, router_settings(listen), keys, **server_kw) as server:
         typer.echo(
             f"sim: scenario {sc.name!r}, {'lockstep' if lockstep else 'real time'}, "
             f"{n_ticks} ticks, listening on {listen}; waiting for {', '.join(wanted) or 'nobody'}"
@@ -70,10 +81,12 @@ def _run(
             import mujoco.viewer
 
             handle = mujoco.viewer.launch_passive(runner.world.model, runner.world.data)
-            stats = server.run(n_ticks, require=wanted, on_tick=lambda r: handle.sync())
+            stats = server.run(
+                n_ticks, stop, wanted, require_timeout, on_tick=lambda r: handle.sync()
+            )
             handle.close()
         else:
-            stats = server.run(n_ticks, require=wanted)
+            stats = server.run(n_ticks, stop, wanted, require_timeout)
     typer.echo(
         f"sim: done, {stats.ticks} ticks, {stats.lockstep_timeouts} lockstep timeouts, "
         f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
