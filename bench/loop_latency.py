@@ -44,7 +44,9 @@ import numpy as np
 
 PAYLOAD_B = 200
 WARMUP_TICKS = 500
-FIFO_PRIORITY = 10  # --fifo: above every normal process; the kernel's RT throttling stays
+# --fifo: SCHED_FIFO priorities, above every normal process (the kernel's RT throttling
+# stays on); the simulator, standing in for the dVRK's hardware loop, above the services.
+FIFO_SERVICES, FIFO_SIM = 10, 11
 SERVICES = ("master", "slave", "trocar", "vf")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 _children: list[subprocess.Popen[bytes]] = []
@@ -70,12 +72,13 @@ def _kill_children() -> None:
     _children.clear()
 
 
-def _spawn(args: list[str], log: Path, fifo: bool = False) -> subprocess.Popen[bytes]:
-    """Start a child in its own process group (``fifo``: SCHED_FIFO, all its threads)."""
+def _spawn(args: list[str], log: Path, fifo: int = 0) -> subprocess.Popen[bytes]:
+    """Start a child in its own process group (``fifo`` > 0: that SCHED_FIFO priority, for
+    all its threads)."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
 
     def realtime() -> None:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
 
     with log.open("wb") as out:
         p = subprocess.Popen(
@@ -416,12 +419,13 @@ def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     out = tmp / "realtime.json"
     sim_cmd = _me("--child", "sim", ep, scenario, str(seconds), str(out))
-    sim = _spawn(sim_cmd, tmp / "rt_sim.log", fifo)
+    sim = _spawn(sim_cmd, tmp / "rt_sim.log", FIFO_SIM * fifo)
     _wait_log(tmp / "rt_sim.log", "sim: listening", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
-        procs[s] = _spawn(_pvf(s, "--connect", ep, *extra), tmp / f"rt_{s}.log", fifo)
+        cmd = _pvf(s, "--connect", ep, *extra)
+        procs[s] = _spawn(cmd, tmp / f"rt_{s}.log", FIFO_SERVICES * fifo)
     _wait_log(tmp / "rt_sim.log", "sim: ticking", sim, 60)
     time.sleep(1.0)
     window = max(1.0, seconds - 2.5)
@@ -454,13 +458,13 @@ def phase_lockstep(tmp: Path, sim_seconds: float, scenario: str, fifo: bool) -> 
 
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     args = ("--duration", str(sim_seconds), "--listen", ep, "--scenario", scenario)
-    sim = _spawn(_pvf("sim", *args), tmp / "ls_sim.log", fifo)
+    sim = _spawn(_pvf("sim", *args), tmp / "ls_sim.log", FIFO_SIM * fifo)
     _wait_log(tmp / "ls_sim.log", "listening on", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
         cmd = _pvf(s, "--lockstep", "--connect", ep, *extra)
-        procs[s] = _spawn(cmd, tmp / f"ls_{s}.log", fifo)
+        procs[s] = _spawn(cmd, tmp / f"ls_{s}.log", FIFO_SERVICES * fifo)
     cpu = _cpu_per_tick(sim, procs, ep)
     _kill_children()
     m = _DONE.search((tmp / "ls_sim.log").read_text())
@@ -678,7 +682,7 @@ def main() -> None:
     parser.add_argument(
         "--fifo",
         action="store_true",
-        help=f"run sim and services under SCHED_FIFO {FIFO_PRIORITY} (needs root; experiment)",
+        help=f"SCHED_FIFO: sim {FIFO_SIM}, services {FIFO_SERVICES} (needs root; experiment)",
     )
     args = parser.parse_args()
     load = os.getloadavg()

@@ -71,8 +71,9 @@ def _run(
     wanted = tuple(s for s in require.split(",") if s)
     stop = stop_on_signals()
     # With no controllers to wait for, a lockstep sim runs free (as fast as it steps).
-    server_kw = {"lockstep": lockstep, "wait_for_commands": bool(wanted)}
-    with SimServer(runner, router_settings(listen), keys, **server_kw) as server:
+    with SimServer(
+        runner, router_settings(listen), keys, lockstep=lockstep, wait_for_commands=bool(wanted)
+    ) as server:
         typer.echo(
             f"sim: scenario {sc.name!r}, {'lockstep' if lockstep else 'real time'}, "
             f"{n_ticks} ticks, listening on {listen}; waiting for {', '.join(wanted) or 'nobody'}"
