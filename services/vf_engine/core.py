@@ -13,8 +13,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.vf_engine.config import EngineConfig
-from services.vf_engine.curve import fit_curve
-from services.vf_engine.errors import VFError
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import (
     EngineInputs,
@@ -22,13 +20,12 @@ from services.vf_engine.io_types import (
     EngineState,
     FixtureCommand,
     Mode,
-    Phase,
 )
-from services.vf_engine.line import LineFixture, fit_line_pose
+from services.vf_engine.lifecycle import FixtureLifecycle
+from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
-from services.vf_engine.recorder import InteractionRecorder
 from services.vf_engine.render import damping_gain, spring_energy
-from services.vf_engine.shaping import fade_in, fade_out, spatial_beta
+from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.so3 import track_pose
 from services.vf_engine.tank import EnergyTank, TankLaw
 from services.vf_engine.vec3 import norm3
@@ -63,36 +60,23 @@ class VFEngineCore:
         self.config = config or EngineConfig()
         c = self.config
         self.tank = EnergyTank(params=c.tank, law=c.tank_law)
-        self._initial_line = initial_line
-        self._pose_points = InteractionRecorder(spacing_m=c.point_spacing_m)
-        self._drawing = InteractionRecorder(spacing_m=c.point_spacing_m)
-        self._mode = Mode.OFF
-        self._phase = Phase.NO_FIXTURE
-        self._fixture: Fixture | None = None
-        self._pending: Fixture | None = None
-        self._versions = 0
+        self.life = FixtureLifecycle(c, initial_line)
         self._k = 0.0
         self._k_d_prev = 0.0
         self._near_prev: NearestPoint | None = None  # warm start, with its certificate
         self._t_prev: float | None = None
-        self._t_fade_in = -math.inf
-        self._t_fade_out = math.inf
-        self._coag_prev = False
-        self._last_error = ""
         self._command: FixtureCommand | None = None
-        self._pose_target: tuple[Vec3, Mat3] | None = None
-        self._pose_fit_count = -1  # recorder count at the last pose fit
         self._dt = NOMINAL_DT_S
 
     # ------------------------------------------------------------------ public
     @property
     def fixture(self) -> Fixture | None:
         """The fixture currently rendered (slave frame), if any."""
-        return self._fixture
+        return self.life.fixture
 
     def drawing_points(self) -> NDArray[np.float64]:
         """Points (N, 3) recorded for the current or last geometry drawing, slave frame."""
-        return self._drawing.points()
+        return self.life.drawing.points()
 
     def step(self, inp: EngineInputs) -> EngineOutput:
         """Advance one VF tick and return the command the master should render."""
@@ -104,22 +88,23 @@ class VFEngineCore:
         if not inp.inputs_fresh or last is None:
             return self._zero_output(inp, "inputs stale" if last is not None else "")
         x_m = last.x_m
-        self._record(inp)
-        self._update_phase(inp)
+        self.life.record(inp)
+        if self.life.update(inp, self._k):
+            self._near_prev = None
         cand = self._candidate(x_m, inp, motion_scale=1.0)
         beta_s = (
             0.0
             if cand is None
             else spatial_beta(cand.rho_m, self.config.full_radius_m, self.config.vanish_radius_m)
         )
-        beta_t = self._beta_time(inp.t_s)
+        beta_t = self.life.beta_time(inp.t_s)
         k_d = beta_s * beta_t * self.config.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         k_new, cand, scale = self._gate(x_m, inp, cand, k_cand)
         if cand is not None:
             self._near_prev = cand.near
-            if cand.fixture is not self._fixture and self._fixture is not None:
-                self._fixture = cand.fixture  # the tank accepted (part of) the pose step
+            if cand.fixture is not self.life.fixture and self.life.fixture is not None:
+                self.life.fixture = cand.fixture  # the tank accepted (part of) the pose step
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
         self._command = self._make_command(inp.t_s, cand, self._k, x_m)
@@ -127,121 +112,13 @@ class VFEngineCore:
             self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale)
         )
 
-    # ------------------------------------------------------------- phases
-    def _record(self, inp: EngineInputs) -> None:
-        if not inp.contact:
-            return
-        self._pose_points.offer(inp.slave_tip_m, inp.contact_force_n)
-        if self._phase is Phase.RECORDING:
-            self._drawing.offer(inp.slave_tip_m, inp.contact_force_n)
-
-    def _update_phase(self, inp: EngineInputs) -> None:
-        t = inp.t_s
-        if inp.mode is not self._mode:
-            self._mode = inp.mode
-            self._pending = self._initial_line_fixture() if inp.mode is Mode.POSE else None
-            self._begin_switch(t)
-        if self._mode is Mode.GEOMETRY:
-            self._pedal(inp.coag_pressed, t)
-        self._coag_prev = inp.coag_pressed
-        if self._phase is Phase.SWITCHING and self._k <= 0.0 and self._beta_time(t) == 0.0:
-            self._fixture, self._pending = self._pending, None
-            self._near_prev = None
-            self._phase = Phase.ACTIVE if self._fixture is not None else Phase.NO_FIXTURE
-            self._t_fade_in, self._t_fade_out = t, math.inf
-        if self._mode is Mode.POSE:
-            self._adapt_pose_target()
-
-    def _begin_switch(self, t: float) -> None:
-        if self._fixture is None and self._k <= 0.0:
-            self._t_fade_out = -math.inf  # nothing to fade: switch at once
-        elif self._phase is not Phase.SWITCHING:
-            self._t_fade_out = t
-        self._phase = Phase.SWITCHING
-
-    def _pedal(self, pressed: bool, t: float) -> None:
-        if pressed and not self._coag_prev:
-            self._drawing.clear()
-            self._pending = None
-            self._begin_switch(t)
-            self._phase = Phase.RECORDING
-        elif not pressed and self._coag_prev and self._phase is Phase.RECORDING:
-            self._pending = self._fit_drawing()
-            if self._pending is None and self._fixture is not None:
-                self._phase, self._t_fade_in, self._t_fade_out = Phase.ACTIVE, t, math.inf
-            else:
-                self._phase = Phase.SWITCHING
-
-    def _fit_drawing(self) -> Fixture | None:
-        pts = self._drawing.points()
-        c = self.config
-        if len(pts) < c.min_curve_points:
-            self._last_error = f"drawing has {len(pts)} points; a curve needs {c.min_curve_points}"
-            return None
-        try:
-            curve = fit_curve(pts, m=c.curve_m, rho=c.curve_rho)
-        except VFError as exc:
-            self._last_error = f"curve fit failed: {exc}"
-            return None
-        self._last_error = ""
-        self._versions += 1
-        return Fixture(
-            FixtureKind.CURVE, curve, self._drawing.mean_normal(), c.free_normal, self._versions
-        )
-
-    def _initial_line_fixture(self) -> Fixture | None:
-        line = self._initial_line
-        if line is None:
-            return None
-        self._versions += 1
-        return Fixture(
-            FixtureKind.LINE, line, line.R[:, 2], self.config.free_normal, self._versions
-        )
-
-    def _adapt_pose_target(self) -> None:
-        """Refit the line on the newest n_p points; start a fixture from the first fit."""
-        c = self.config
-        if self._pose_points.total_recorded == self._pose_fit_count:
-            return  # no new point since the last fit: the target stands
-        self._pose_fit_count = self._pose_points.total_recorded
-        n = min(len(self._pose_points), c.pose_points)
-        if n < max(10, min(c.pose_points, 10)):
-            self._pose_target = None
-            return
-        pts = self._pose_points.points(last=c.pose_points)
-        prev = None if self._fixture is None else self._fixture.geometry.d1(0.0)
-        try:
-            origin, R = fit_line_pose(pts, self._pose_points.mean_normal(last=c.pose_points), prev)
-        except VFError as exc:
-            self._last_error = f"pose fit failed: {exc}"
-            self._pose_target = None
-            return
-        self._pose_target = (origin, R)
-        if self._fixture is None and self._phase is Phase.NO_FIXTURE:
-            self._versions += 1
-            line = LineFixture(origin, R, c.line_length_m)
-            self._fixture = Fixture(FixtureKind.LINE, line, R[:, 2], c.free_normal, self._versions)
-            self._phase, self._t_fade_in = Phase.ACTIVE, self._t_prev or 0.0
-
-    def _beta_time(self, t: float) -> float:
-        c = self.config
-        if self._phase in (Phase.SWITCHING, Phase.RECORDING):
-            return (
-                fade_out(t, self._t_fade_out, c.fade_out_s)
-                if math.isfinite(self._t_fade_out)
-                else 0.0
-            )
-        if self._phase is Phase.ACTIVE and self._mode is not Mode.OFF:
-            return fade_in(t, self._t_fade_in, c.fade_in_s)
-        return 0.0
-
     # ----------------------------------------------------- geometry and gating
     def _candidate(self, x_m: Vec3, inp: EngineInputs, motion_scale: float) -> _Candidate | None:
         """Nearest point on the (possibly pose-stepped) fixture, rendered in master space."""
-        fx = self._fixture
+        fx = self.life.fixture
         if fx is None:
             return None
-        if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self._pose_target is not None:
+        if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self.life.pose_target is not None:
             fx = self._stepped_line(fx, motion_scale)
         tm = inp.teleop
         near = fx.geometry.nearest(tm.to_slave(x_m), self._near_prev)
@@ -253,7 +130,7 @@ class VFEngineCore:
 
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
         line = fx.geometry
-        target = self._pose_target
+        target = self.life.pose_target
         if target is None or not isinstance(line, LineFixture):
             return fx
         c = self.config
@@ -295,7 +172,7 @@ class VFEngineCore:
         v_now = self._command_energy(x_m)
         speed = norm3(inp.master_velocity_m_per_s)
         k_keep = min(self._k, k_cand)
-        scales = MOTION_SCALES if cand.fixture is not self._fixture else (1.0,)
+        scales = MOTION_SCALES if cand.fixture is not self.life.fixture else (1.0,)
         k_afford = 0.0
         for scale in scales:
             if scale != 1.0:
@@ -353,7 +230,7 @@ class VFEngineCore:
         self._k_d_prev = 0.0
         x = np.zeros(3) if self.tank.last_report is None else self.tank.last_report.x_m
         self._command = FixtureCommand(inp.t_s, x, np.zeros((3, 3)), 0.0, 0.0)
-        self._last_error = reason
+        self.life.last_error = reason
         return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _state(
@@ -368,9 +245,9 @@ class VFEngineCore:
     ) -> EngineState:
         return EngineState(
             t_s=inp.t_s,
-            mode=self._mode,
-            phase=self._phase,
-            fixture_version=0 if self._fixture is None else self._fixture.version,
+            mode=self.life.mode,
+            phase=self.life.phase,
+            fixture_version=0 if self.life.fixture is None else self.life.fixture.version,
             s_nearest=math.nan if cand is None else cand.s,
             distance_m=math.nan if cand is None else cand.rho_m,
             beta_space=beta_s,
@@ -381,11 +258,13 @@ class VFEngineCore:
             motion_scale=scale,
             tank_energy_j=self.tank.energy_j,
             tank_underflows=self.tank.stats.underflows,
-            n_points=len(self._drawing) if self._mode is Mode.GEOMETRY else len(self._pose_points),
-            last_error=self._last_error,
+            n_points=len(self.life.drawing)
+            if self.life.mode is Mode.GEOMETRY
+            else len(self.life.pose_points),
+            last_error=self.life.last_error,
             fixture_origin_m=None
-            if self._fixture is None
-            else np.asarray(self._fixture.geometry.position(0.5), dtype=np.float64).reshape(3),
+            if self.life.fixture is None
+            else np.asarray(self.life.fixture.geometry.position(0.5), dtype=np.float64).reshape(3),
         )
 
 

@@ -1,0 +1,187 @@
+"""The fixture's life cycle: modes, the coag pedal, recording, fitting, switching (SPEC §3.6).
+
+- ``off``: no fixture force; ``pose``: a predefined line, refitted on the newest n_p
+  interaction points and tracked; ``geometry``: hold-to-redraw on the coag pedal.
+- A fixture is replaced only once the applied stiffness is zero: the old one fades out
+  (18), the new one fades in (19).
+Pure state machine; the engine core (``core.py``) asks it what to render.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.curve import fit_curve
+from services.vf_engine.errors import VFError
+from services.vf_engine.fixture import Fixture, FixtureKind
+from services.vf_engine.io_types import EngineInputs, Mode, Phase
+from services.vf_engine.line import LineFixture, fit_line_pose
+from services.vf_engine.recorder import InteractionRecorder
+from services.vf_engine.shaping import fade_in, fade_out
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+
+class FixtureLifecycle:
+    """Which fixture exists, which is pending, and where the fades stand.
+
+    Args:
+        config: Engine parameters.
+        initial_line: Predefined line for pose mode (slave frame), or ``None``.
+    """
+
+    def __init__(self, config: EngineConfig, initial_line: LineFixture | None):
+        self.config = config
+        self._initial_line = initial_line
+        self.pose_points = InteractionRecorder(spacing_m=config.point_spacing_m)
+        self.drawing = InteractionRecorder(spacing_m=config.point_spacing_m)
+        self._mode = Mode.OFF
+        self._phase = Phase.NO_FIXTURE
+        self._fixture: Fixture | None = None
+        self._pending: Fixture | None = None
+        self._versions = 0
+        self._t_fade_in = -math.inf
+        self._t_fade_out = math.inf
+        self._coag_prev = False
+        self.last_error = ""
+        self.pose_target: tuple[Vec3, Mat3] | None = None
+        self._pose_fit_count = -1  # recorder count at the last pose fit
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def phase(self) -> Phase:
+        return self._phase
+
+    @property
+    def fixture(self) -> Fixture | None:
+        """The fixture rendered now, if any."""
+        return self._fixture
+
+    @fixture.setter
+    def fixture(self, value: Fixture) -> None:
+        # The engine accepts a (tank-limited) pose step of the same fixture.
+        self._fixture = value
+
+    def record(self, inp: EngineInputs) -> None:
+        """Keep the tool tip as an interaction point while in contact."""
+        if not inp.contact:
+            return
+        self.pose_points.offer(inp.slave_tip_m, inp.contact_force_n)
+        if self._phase is Phase.RECORDING:
+            self.drawing.offer(inp.slave_tip_m, inp.contact_force_n)
+
+    def update(self, inp: EngineInputs, k_applied: float) -> bool:
+        """Follow the mode and the pedal; swap fixtures only at zero applied stiffness.
+
+        Returns:
+            True if the rendered fixture changed (warm starts must be dropped).
+        """
+        swapped = False
+        t = inp.t_s
+        if inp.mode is not self._mode:
+            self._mode = inp.mode
+            self._pending = self._initial_line_fixture() if inp.mode is Mode.POSE else None
+            self._begin_switch(t, k_applied)
+        if self._mode is Mode.GEOMETRY:
+            self._pedal(inp.coag_pressed, t, k_applied)
+        self._coag_prev = inp.coag_pressed
+        if self._phase is Phase.SWITCHING and k_applied <= 0.0 and self.beta_time(t) == 0.0:
+            self._fixture, self._pending = self._pending, None
+            swapped = True
+            self._phase = Phase.ACTIVE if self._fixture is not None else Phase.NO_FIXTURE
+            self._t_fade_in, self._t_fade_out = t, math.inf
+        if self._mode is Mode.POSE:
+            self._adapt_pose_target(t)
+        return swapped
+
+    def _begin_switch(self, t: float, k_applied: float) -> None:
+        if self._fixture is None and k_applied <= 0.0:
+            self._t_fade_out = -math.inf  # nothing to fade: switch at once
+        elif self._phase is not Phase.SWITCHING:
+            self._t_fade_out = t
+        self._phase = Phase.SWITCHING
+
+    def _pedal(self, pressed: bool, t: float, k_applied: float) -> None:
+        if pressed and not self._coag_prev:
+            self.drawing.clear()
+            self._pending = None
+            self._begin_switch(t, k_applied)
+            self._phase = Phase.RECORDING
+        elif not pressed and self._coag_prev and self._phase is Phase.RECORDING:
+            self._pending = self._fit_drawing()
+            if self._pending is None and self._fixture is not None:
+                self._phase, self._t_fade_in, self._t_fade_out = Phase.ACTIVE, t, math.inf
+            else:
+                self._phase = Phase.SWITCHING
+
+    def _fit_drawing(self) -> Fixture | None:
+        pts = self.drawing.points()
+        c = self.config
+        if len(pts) < c.min_curve_points:
+            self.last_error = f"drawing has {len(pts)} points; a curve needs {c.min_curve_points}"
+            return None
+        try:
+            curve = fit_curve(pts, m=c.curve_m, rho=c.curve_rho)
+        except VFError as exc:
+            self.last_error = f"curve fit failed: {exc}"
+            return None
+        self.last_error = ""
+        self._versions += 1
+        return Fixture(
+            FixtureKind.CURVE, curve, self.drawing.mean_normal(), c.free_normal, self._versions
+        )
+
+    def _initial_line_fixture(self) -> Fixture | None:
+        line = self._initial_line
+        if line is None:
+            return None
+        self._versions += 1
+        return Fixture(
+            FixtureKind.LINE, line, line.R[:, 2], self.config.free_normal, self._versions
+        )
+
+    def _adapt_pose_target(self, t: float) -> None:
+        """Refit the line on the newest n_p points; start a fixture from the first fit."""
+        c = self.config
+        if self.pose_points.total_recorded == self._pose_fit_count:
+            return  # no new point since the last fit: the target stands
+        self._pose_fit_count = self.pose_points.total_recorded
+        n = min(len(self.pose_points), c.pose_points)
+        if n < max(10, min(c.pose_points, 10)):
+            self.pose_target = None
+            return
+        pts = self.pose_points.points(last=c.pose_points)
+        prev = None if self._fixture is None else self._fixture.geometry.d1(0.0)
+        try:
+            origin, R = fit_line_pose(pts, self.pose_points.mean_normal(last=c.pose_points), prev)
+        except VFError as exc:
+            self.last_error = f"pose fit failed: {exc}"
+            self.pose_target = None
+            return
+        self.pose_target = (origin, R)
+        if self._fixture is None and self._phase is Phase.NO_FIXTURE:
+            self._versions += 1
+            line = LineFixture(origin, R, c.line_length_m)
+            self._fixture = Fixture(FixtureKind.LINE, line, R[:, 2], c.free_normal, self._versions)
+            self._phase, self._t_fade_in = Phase.ACTIVE, t
+
+    def beta_time(self, t: float) -> float:
+        """Temporal shaping now: fade-out (18) while switching or recording, fade-in (19)."""
+        c = self.config
+        if self._phase in (Phase.SWITCHING, Phase.RECORDING):
+            return (
+                fade_out(t, self._t_fade_out, c.fade_out_s)
+                if math.isfinite(self._t_fade_out)
+                else 0.0
+            )
+        if self._phase is Phase.ACTIVE and self._mode is not Mode.OFF:
+            return fade_in(t, self._t_fade_in, c.fade_in_s)
+        return 0.0
