@@ -31,8 +31,19 @@ def namespace_default() -> str:
     return os.environ.get(ENV_NAMESPACE, "")
 
 
+ENV_ZENOH_CONFIG = "PVF_ZENOH_CONFIG"  # a YAML file of ZenohSettings (TLS, mode, endpoints)
+
+
 def client_settings(connect: str) -> ZenohSettings:
-    """A client session connecting to the comma-separated endpoints in ``connect``."""
+    """A client session connecting to the comma-separated endpoints in ``connect``.
+
+    If ``$PVF_ZENOH_CONFIG`` names a YAML file, it is validated as :class:`ZenohSettings`
+    (mode, endpoints, TLS/mTLS certificates) and used instead; that is how a multi-host
+    deployment gives every service its certificates (deploy/README.md).
+    """
+    path = os.environ.get(ENV_ZENOH_CONFIG)
+    if path:
+        return load_config(ZenohSettings, Path(path))
     return ZenohSettings(
         mode="client", connect=tuple(e.strip() for e in connect.split(",") if e.strip())
     )
