@@ -20,7 +20,8 @@ class Waypoint(Frozen):
     """Target of the hand at t_s [s] (in [0, 3600]): position_m (3,) in [m], MTM base frame,
     each in [−1, 1]. Optional events at t_s: coag / clutch pedal ("pressed", "released",
     "tap"), operator_present (head in the console), grasp (hand on the handle; a released
-    handle gets no hand force)."""
+    handle gets no hand force), wander_gain in [0, 5] (the lateral wander's amplitude from
+    here on, relative to the scenario's: < 1 while the surgeon traces a path carefully)."""
 
     t_s: Time
     position_m: tuple[HandCoordinate, HandCoordinate, HandCoordinate]
@@ -28,6 +29,7 @@ class Waypoint(Frozen):
     clutch: PedalState | None = None
     operator_present: bool | None = None
     grasp: bool | None = None
+    wander_gain: float | None = Field(None, ge=0.0, le=5.0)
 
 
 class TremorSetup(Frozen):

@@ -36,6 +36,9 @@ POSE_LINES_X_Y = (-0.008, 0.010, -0.012, 0.012)  # line 1 at x1, line 2 at x2, y
 GEOMETRY_CURVES = (((0.0, 0.0), 0.0, 0.005), ((0.004, 0.006), math.radians(20.0), 0.008))
 PRESS_DEPTH_M = 0.004  # ≈ 1.2 N at 300 N/m: above the 0.5 N interaction threshold δ
 LIFT_M = 0.008  # tool above the surface when moving between regions
+# While drawing a fixture with the coag pedal held, the surgeon traces the path with care:
+# a quarter of the lateral wander of the guided dissection that follows.
+CAREFUL_WANDER = 0.25
 
 
 class HandleMap:
@@ -151,20 +154,29 @@ def geometry_adaptation(base: Scenario) -> Scenario:
     start = h.handle(h.tool0_world)
     x, y = _curve(0.0, *c1)
     wp = [
-        Waypoint(t_s=0.0, position_m=start, coag=PedalState.PRESSED),
+        Waypoint(t_s=0.0, position_m=start, coag=PedalState.PRESSED, wander_gain=CAREFUL_WANDER),
         Waypoint(t_s=1.0, position_m=h.on_surface(x, y, PRESS_DEPTH_M)),
     ]
     wp += _trace(h, 1.0, 12.0, True, *c1)
-    wp.append(Waypoint(t_s=13.0, position_m=wp[-1].position_m, coag=PedalState.RELEASED))
+    wp.append(
+        Waypoint(t_s=13.0, position_m=wp[-1].position_m, coag=PedalState.RELEASED, wander_gain=1.0)
+    )
     for k, (t0, t1) in enumerate([(13.0, 19.0), (19.0, 25.0), (25.0, 30.0)]):
         wp += _trace(h, t0, t1, k % 2 == 1, *c1)
     x, y = _curve(0.0, *c2)
     wp.append(Waypoint(t_s=31.0, position_m=h.on_surface(x, y, -LIFT_M)))
     wp.append(
-        Waypoint(t_s=32.0, position_m=h.on_surface(x, y, PRESS_DEPTH_M), coag=PedalState.PRESSED)
+        Waypoint(
+            t_s=32.0,
+            position_m=h.on_surface(x, y, PRESS_DEPTH_M),
+            coag=PedalState.PRESSED,
+            wander_gain=CAREFUL_WANDER,
+        )
     )
     wp += _trace(h, 32.0, 50.0, True, *c2)
-    wp.append(Waypoint(t_s=51.0, position_m=wp[-1].position_m, coag=PedalState.RELEASED))
+    wp.append(
+        Waypoint(t_s=51.0, position_m=wp[-1].position_m, coag=PedalState.RELEASED, wander_gain=1.0)
+    )
     for k, (t0, t1) in enumerate([(51.0, 57.0), (57.0, 63.0), (63.0, 69.0)]):
         wp += _trace(h, t0, t1, k % 2 == 1, *c2)
     surgeon = base.surgeon.model_copy(update={"plan": tuple(wp), "interpolation": "linear"})

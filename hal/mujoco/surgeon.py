@@ -92,6 +92,7 @@ class ScriptedSurgeon:
         self.clutch = PedalState.RELEASED
         self.operator_present = s.operator_present_at_start
         self.grasp = s.grasp_at_start
+        self.wander_gain = 1.0
         self._tap_until = {"coag": math.inf, "clutch": math.inf}
         self._next_event = 0
         self._next_event_t = self._times[0]
@@ -138,6 +139,8 @@ class ScriptedSurgeon:
                 self.operator_present = w.operator_present
             if w.grasp is not None:
                 self.grasp = w.grasp
+            if w.wander_gain is not None:
+                self.wander_gain = w.wander_gain
             self._next_event += 1
         self._next_event_t = (
             plan[self._next_event].t_s if self._next_event < len(plan) else math.inf
@@ -167,6 +170,9 @@ class ScriptedSurgeon:
         arg += self._phase
         np.sin(arg, sn)
         np.cos(arg, cs)
+        if self.wander_gain != 1.0:
+            sn[3:] *= self.wander_gain
+            cs[3:] *= self.wander_gain
         offset, offset_v = self._offset, self._offset_v
         np.dot(self._offset_maps[seg], sn, offset)
         np.dot(self._velocity_maps[seg], cs, offset_v)

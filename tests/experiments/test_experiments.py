@@ -86,3 +86,31 @@ def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
     redraw = (t > 36.0 * FACTOR) & (t < 50.0 * FACTOR)  # pressed at 32 s, faded by 34.5 s
     assert k[redraw].max() < 1.0  # the first faded out while the pedal was held
     assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-5
+
+
+def test_plot_redraws_the_figure_from_the_log_and_compare_writes_the_table(pose, tmp_path):
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    _, out, _ = pose
+    target = tmp_path / "again.png"
+    res = CliRunner().invoke(app, ["plot", str(out / "run.mcap"), "--out", str(target)])
+    assert res.exit_code == 0, res.output
+    assert target.stat().st_size > 10_000
+    res = CliRunner().invoke(app, ["experiment", "compare", "--out", str(out.parent)])
+    assert res.exit_code == 0, res.output
+    assert "| passivity margin min [mJ] |" in res.output
+    assert (out.parent / "compare.md").is_file()
+
+
+def test_plot_rejects_a_log_that_is_not_an_experiment(tmp_path):
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    bogus = tmp_path / "x.mcap"
+    bogus.write_bytes(b"not an mcap")
+    res = CliRunner().invoke(app, ["plot", str(bogus)])
+    assert res.exit_code == 2
+    assert "error:" in res.output

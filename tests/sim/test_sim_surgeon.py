@@ -141,3 +141,20 @@ def test_plan_events_reach_the_pedals(static_scenario: Scenario, make_variant: A
     assert seen[400][1:3] == (released, False)
     assert seen[499][3].any()
     assert seen[500][0] is pressed and not seen[500][3].any()  # hand off the handle
+
+
+def test_wander_gain_scales_the_wander_from_its_waypoint_on() -> None:
+    # No tremor, no damping, handle on target: the force is K·wander. Gain 0.25 from t = 1 s.
+    plan = (
+        Waypoint(t_s=0.0, position_m=(0.0, -0.44, -0.08)),
+        Waypoint(t_s=1.0, position_m=(0.05, -0.44, -0.08), wander_gain=0.25),
+        Waypoint(t_s=3.0, position_m=(0.10, -0.44, -0.08)),
+    )
+    base = SurgeonSetup(plan=plan)
+    surgeon = _surgeon(
+        plan=plan, tremor=base.tremor.model_copy(update={"amplitude_m": 0.0}), damping_n_s_per_m=0.0
+    )
+    force = np.linalg.norm(_force_with_handle_on_target(surgeon, 3000), axis=1)
+    k, a = surgeon.k, surgeon.setup.wander.amplitude_m
+    assert force[:1000].max() > 0.1  # full wander before
+    assert force[1001:].max() <= 0.25 * k * a * np.sqrt(3) * (1 + 1e-9)  # a quarter after
