@@ -118,3 +118,29 @@ def test_lockstep_run_of_the_whole_system_is_deterministic():
     # alignment, which differs between runs); the stable closed loop keeps that at the
     # round-off level: anything beyond 1e-9 (m, N, J) is a real nondeterminism.
     assert np.max(np.abs(a - b)) < 1e-9
+
+
+def test_record_writes_mcap_with_ros2_and_json_schemas(tmp_path):
+    from mcap.reader import make_reader
+
+    from pvf.recorder import McapRecorder
+
+    server, settings, keys = _sim_alone()
+    path = tmp_path / "rec.mcap"
+    with server, zenoh.open(build_config(settings)) as session:
+        with McapRecorder(session, keys, path, {"note": "test"}) as rec:
+            server.run(200)
+            assert wait_until(lambda: rec.count >= 200, 10.0)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        encodings = {
+            summary.channels[c].topic: summary.schemas[summary.channels[c].schema_id].encoding
+            for c in summary.channels
+        }
+        messages = list(reader.iter_messages())
+    assert encodings["/" + keys.mtm.measured_js] == "ros2msg"
+    assert encodings["/" + keys.pvf.sim_tick] == "jsonschema"
+    js = [m for _, ch, m in messages if ch.topic == "/" + keys.mtm.measured_js]
+    assert len(js) >= 100
+    assert TYPESTORE.deserialize_cdr(js[0].data, ros.JOINT_STATE).position.shape == (7,)
