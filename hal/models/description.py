@@ -11,13 +11,14 @@ for a prismatic joint the table's d is added too (it is 0 in the dVRK tables).
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+
+from hal.config_io import format_validation_errors, load_yaml
 
 BUILTIN_ARMS: tuple[str, ...] = ("mtm", "psm")
 _MODELS_DIR = Path(__file__).resolve().parent
@@ -186,29 +187,6 @@ class ArmDescription(_Frozen):
         return T
 
 
-class _YamlLoader(yaml.SafeLoader):
-    """SafeLoader that also reads 1e-7 and 1.5e3 as floats (YAML 1.2), not as strings."""
-
-
-_YamlLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?[0-9]+(?:\.[0-9]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def _format_errors(source: str, err: ValidationError) -> str:
-    lines = [f"invalid robot description {source}:"]
-    for e in err.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        line = f"  {loc or '<root>'}: {e['msg']}"
-        if e["type"] != "missing" and not isinstance(e.get("input"), dict):
-            got = repr(e.get("input"))
-            line += f" (got {got if len(got) <= 80 else got[:77] + '...'})"
-        lines.append(line)
-    return "\n".join(lines)
-
-
 def parse_arm(data: Any, source: str = "<data>") -> ArmDescription:
     """Validate an already-parsed mapping; raises DescriptionError naming the field."""
     if not isinstance(data, dict):
@@ -216,7 +194,9 @@ def parse_arm(data: Any, source: str = "<data>") -> ArmDescription:
     try:
         return ArmDescription.model_validate(data)
     except ValidationError as err:
-        raise DescriptionError(_format_errors(source, err)) from err
+        raise DescriptionError(
+            format_validation_errors(f"invalid robot description {source}", err)
+        ) from err
 
 
 def load_arm(name_or_path: str | Path) -> ArmDescription:
@@ -231,7 +211,7 @@ def load_arm(name_or_path: str | Path) -> ArmDescription:
                 "or the path of an existing YAML file"
             )
     try:
-        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_YamlLoader)
+        data = load_yaml(path.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as err:
         raise DescriptionError(f"cannot read robot description {path}: {err}") from err
     return parse_arm(data, str(path))

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from functools import cache
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -20,6 +19,7 @@ import numpy as np
 import yaml
 from pydantic import Field, Strict, ValidationError, model_validator
 
+from hal.config_io import format_validation_errors, load_yaml
 from hal.models import ArmDescription, load_arm
 from hal.mujoco.errors import ScenarioError
 from hal.mujoco.fields import (
@@ -210,30 +210,6 @@ class Scenario(Frozen):
         return self
 
 
-class _YamlLoader(yaml.SafeLoader):
-    """SafeLoader that also reads 1e-7 and 1.5e3 as floats (YAML 1.2), not as strings."""
-
-
-_YamlLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?[0-9]+(?:\.[0-9]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def _format_errors(source: str, err: ValidationError) -> str:
-    lines = [f"invalid scenario {source}:"]
-    for e in err.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        msg = e["msg"].removeprefix("Value error, ")
-        line = f"  {loc}: {msg}" if loc else f"  {msg}"
-        if e["type"] != "missing" and loc and not isinstance(e.get("input"), dict | list):
-            got = repr(e.get("input"))
-            line += f" (got {got if len(got) <= 80 else got[:77] + '...'})"
-        lines.append(line)
-    return "\n".join(lines)
-
-
 def parse_scenario(data: Any, source: str = "<data>") -> Scenario:
     """Validate an already-parsed mapping; raises ScenarioError naming the field."""
     if not isinstance(data, dict):
@@ -241,7 +217,7 @@ def parse_scenario(data: Any, source: str = "<data>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:
-        raise ScenarioError(_format_errors(source, err)) from err
+        raise ScenarioError(format_validation_errors(f"invalid scenario {source}", err)) from err
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -255,7 +231,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"no scenario file '{path}'; built-in scenarios: {builtins}")
     try:
         text = p.read_text(encoding="utf-8")
-        data = json.loads(text) if p.suffix == ".json" else yaml.load(text, Loader=_YamlLoader)
+        data = json.loads(text) if p.suffix == ".json" else load_yaml(text)
     except (OSError, yaml.YAMLError, json.JSONDecodeError) as err:
         raise ScenarioError(f"cannot read scenario {p}: {err}") from err
     return parse_scenario(data, str(p))

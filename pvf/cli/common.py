@@ -10,6 +10,7 @@ from typing import TypeVar
 import yaml
 from pydantic import BaseModel
 
+from hal.config_io import load_yaml
 from pvf.cli.errors import CLIError
 from pvf.keys import Keys
 from pvf.zenoh_session import ZenohSettings
@@ -63,7 +64,7 @@ def load_config(model: type[M], path: Path | None) -> M:
     if path is None:
         return model()
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = load_yaml(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise CLIError(f"cannot read config {path}: {exc}") from None
     return model.model_validate(data)
