@@ -1,24 +1,30 @@
 """Loop latency of the whole system, services as processes on loopback (SPEC §6, §8).
 
     python bench/loop_latency.py [--seconds 15] [--lockstep-seconds 10] [--rtt-seconds 3]
+                                 [--profile] [--fifo sim|all]
 
 1. Raw Zenoh round trip, 200 B, paced at 1 kHz (the reference): a router process pings, a
-   client process echoes from a :class:`LatestSample` hand-off (callback → condition →
-   control thread → put), as every service does; the ping's return is stamped in the
-   router's callback. Variants: echo from a native ``RingChannel(1)`` (no Python callback),
-   and router + two clients (pinger and echo both clients).
-2. Real time (``pvf sim --realtime`` and the four services, each its own process): the
-   command latency from the sim putting MTMR/measured_js of tick k to the sim's callback
-   receiving PSM1/servo_jp stamped k (master → slave) — the same path as the reference
-   round trip plus the slave's work — and likewise MTMR/servo_jf (the master loop); the
-   1 kHz period jitter and deadline misses of the sim's RealTimeClock; the services' loop
-   rates from the streams the sim hears; each process's CPU use while ticking.
-3. Lockstep: real-time factor of ``pvf sim`` with the four services (``--lockstep``) over a
-   fixed simulated time, against the bare ``SimRunner.run_lockstep`` (no controller).
+   client process echoes from a :class:`LatestSample` hand-off (zenoh's callback thread →
+   condition → control thread → put), as every service does; the echo's arrival is stamped
+   in the router's callback, as the sim stamps commands. Variants: back to back (no idle
+   between pings), ``Callback(indirect=False)`` at both ends, an echo blocking on a native
+   ``RingChannel(1)``, and router + two clients. CPU per trip: both processes, all threads.
+2. Real time (the simulator as ``pvf sim --realtime`` builds it, plus ``pvf master|slave|
+   trocar|vf``, each its own process): master → slave command latency, from the sim putting
+   MTMR/measured_js of tick k (``SimServer(probe=...)``) to the sim's callback receiving
+   PSM1/servo_jp stamped k, i.e. the reference round trip plus the slave's work; likewise
+   MTMR/servo_jf (the master's loop); the sim's RealTimeClock jitter and deadline misses;
+   the share of ticks each loop answered; CPU use per process and thread while ticking.
+3. Lockstep: real-time factor of ``pvf sim`` + the four services (``--lockstep``) over a
+   fixed simulated time, against bare ``SimRunner.run_lockstep`` (no controller) in this
+   process; CPU per simulated tick of every process, hence the CPU-bound ceiling.
 
-The first 0.5 s of a real-time run are left out (subscriptions settling). Every child runs
-in its own process group and is killed on exit. Figures depend on the machine's load (the
-load average is printed): on 2 cores five Python processes compete for the CPU.
+``--profile`` adds py-spy profiles of sim, slave and master during the real-time run (it
+perturbs it); ``--fifo sim|all`` runs the sim (and the services) under SCHED_FIFO, an
+experiment that needs root.
+The first 0.5 s of a run are left out (subscriptions settling). Every child runs in its
+own process group and is killed on exit. On 2 cores the figures depend on whatever else
+runs: the load average and the CPU taken by other processes are printed.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads OpenBLA
 
 import argparse
 import atexit
+import contextlib
 import json
 import re
 import signal
@@ -67,7 +74,8 @@ def _kill_children() -> None:
         try:
             p.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
             p.wait()
     _children.clear()
 
@@ -191,6 +199,13 @@ def _cpu_per_tick(
 # ---------------------------------------------------------------- child: ping / echo / sim
 
 
+def _check_clocks() -> None:
+    """LatestSample stamps arrivals with monotonic_ns; the probes use perf_counter_ns."""
+    mono, perf = (time.get_clock_info(c).implementation for c in ("monotonic", "perf_counter"))
+    if mono != perf:
+        raise RuntimeError(f"monotonic ({mono}) and perf_counter ({perf}) are not one clock")
+
+
 def _latest(session: Any, key: str, handler: str) -> tuple[Any, Any]:
     """A :class:`LatestSample` fed by ``key``: through zenoh's callback thread (``indirect``,
     zenoh-python's default, as in every service) or straight from its network thread."""
@@ -213,6 +228,7 @@ def child_ping(
         open_session,
     )
 
+    _check_clocks()
     port = int(endpoint.rsplit(":", 1)[1])
     settings = (
         loopback_router_settings(port) if mode == "router" else loopback_client_settings(port)
@@ -297,10 +313,7 @@ def child_sim(endpoint: str, scenario: str, seconds: float, out: Path) -> None:
     from pvf.messages import FixtureCommandMsg, TrocarState, decode
     from pvf.zenoh_session import LatestSample, ReceivedSample
 
-    if time.get_clock_info("monotonic").implementation != (
-        time.get_clock_info("perf_counter").implementation
-    ):
-        raise RuntimeError("monotonic and perf_counter differ: arrival stamps not comparable")
+    _check_clocks()
     sc = load_scenario(scenario)
     runner = SimRunner(sc)
     keys = keys_for(namespace_default())
@@ -413,19 +426,19 @@ def phase_rtt(tmp: Path, seconds: float) -> dict[str, dict]:
     return results
 
 
-def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo: bool) -> dict:
+def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo: str) -> dict:
     from pvf.zenoh_session import free_loopback_port
 
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     out = tmp / "realtime.json"
     sim_cmd = _me("--child", "sim", ep, scenario, str(seconds), str(out))
-    sim = _spawn(sim_cmd, tmp / "rt_sim.log", FIFO_SIM * fifo)
+    sim = _spawn(sim_cmd, tmp / "rt_sim.log", FIFO_SIM if fifo else 0)
     _wait_log(tmp / "rt_sim.log", "sim: listening", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
         cmd = _pvf(s, "--connect", ep, *extra)
-        procs[s] = _spawn(cmd, tmp / f"rt_{s}.log", FIFO_SERVICES * fifo)
+        procs[s] = _spawn(cmd, tmp / f"rt_{s}.log", FIFO_SERVICES if fifo == "all" else 0)
     _wait_log(tmp / "rt_sim.log", "sim: ticking", sim, 60)
     time.sleep(1.0)
     window = max(1.0, seconds - 2.5)
@@ -435,7 +448,7 @@ def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo
         for name in ("sim", "slave", "master"):
             cmd = [str(spy), "record", "-p", str(procs[name].pid), "-d", str(int(window))]
             cmd += ["-f", "raw", "-o", str(tmp / f"spy_{name}.txt"), "--nonblocking"]
-            spies.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
+            spies.append(_spawn(cmd, tmp / f"spy_{name}.log"))
     cpu = _cpu_window(procs, window)
     for spy_proc in spies:
         spy_proc.wait(timeout=30)
@@ -451,20 +464,20 @@ def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo
 _DONE = re.compile(r"(\d+) ticks, (\d+) lockstep timeouts.*?([\d.]+) s wall \(([\d.]+)× real time")
 
 
-def phase_lockstep(tmp: Path, sim_seconds: float, scenario: str, fifo: bool) -> dict:
+def phase_lockstep(tmp: Path, sim_seconds: float, scenario: str, fifo: str) -> dict:
     from hal.mujoco.runner import SimRunner
     from hal.mujoco.scenario import load_scenario
     from pvf.zenoh_session import free_loopback_port
 
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     args = ("--duration", str(sim_seconds), "--listen", ep, "--scenario", scenario)
-    sim = _spawn(_pvf("sim", *args), tmp / "ls_sim.log", FIFO_SIM * fifo)
+    sim = _spawn(_pvf("sim", *args), tmp / "ls_sim.log", FIFO_SIM if fifo else 0)
     _wait_log(tmp / "ls_sim.log", "listening on", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
         cmd = _pvf(s, "--lockstep", "--connect", ep, *extra)
-        procs[s] = _spawn(cmd, tmp / f"ls_{s}.log", FIFO_SERVICES * fifo)
+        procs[s] = _spawn(cmd, tmp / f"ls_{s}.log", FIFO_SERVICES if fifo == "all" else 0)
     cpu = _cpu_per_tick(sim, procs, ep)
     _kill_children()
     m = _DONE.search((tmp / "ls_sim.log").read_text())
@@ -522,13 +535,16 @@ def _ok(good: bool) -> str:
     return "[green]meets[/]" if good else "[red]MISSES[/]"
 
 
-def report(load: tuple[float, ...], rtt: dict, rt: dict, ls: dict, tmp: Path) -> None:
+def report(load: tuple[float, ...], fifo: str, rtt: dict, rt: dict, ls: dict, tmp: Path) -> None:
     from rich.console import Console
 
     con = Console(width=120)
     con.print(
         f"load average at start: {' '.join(f'{v:.2f}' for v in load)}, {os.cpu_count()} cores"
     )
+    sched = {"": "default (CFS)", "sim": f"sim SCHED_FIFO {FIFO_SIM}, services CFS"}
+    sched["all"] = f"sim SCHED_FIFO {FIFO_SIM}, services SCHED_FIFO {FIFO_SERVICES}"
+    con.print(f"scheduling of the sim and services: {sched[fifo]}")
     t = _table(
         "1. raw Zenoh round trip, 200 B at 1 kHz [µs]",
         *("path", "p50 callback", "p99 callback", "p50 woken", "p99 woken", "lost"),
@@ -681,8 +697,10 @@ def main() -> None:
     )
     parser.add_argument(
         "--fifo",
-        action="store_true",
-        help=f"SCHED_FIFO: sim {FIFO_SIM}, services {FIFO_SERVICES} (needs root; experiment)",
+        choices=("sim", "all"),
+        default="",
+        help=f"experiment (root): SCHED_FIFO {FIFO_SIM} for the sim, and {FIFO_SERVICES} for "
+        "the services with 'all'",
     )
     args = parser.parse_args()
     load = os.getloadavg()
@@ -692,7 +710,7 @@ def main() -> None:
     rtt = phase_rtt(tmp, args.rtt_seconds)
     rt = phase_realtime(tmp, args.seconds, args.scenario, args.profile, args.fifo)
     ls = phase_lockstep(tmp, args.lockstep_seconds, args.scenario, args.fifo)
-    report(load, rtt, rt, ls, tmp)
+    report(load, args.fifo, rtt, rt, ls, tmp)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ for ``--debug``.
 from __future__ import annotations
 
 import sys
+from importlib.metadata import version as _metadata_version
 
 import typer
 
@@ -28,13 +29,12 @@ def version() -> None:
     import mujoco
     import numpy
     import pinocchio
-    import zenoh
 
     typer.echo(f"passive-vf {__version__}")
     typer.echo(
         f"python {sys.version.split()[0]}, numpy {numpy.__version__}, "
         f"pinocchio {pinocchio.__version__}, mujoco {mujoco.__version__}, "
-        f"zenoh {getattr(zenoh, '__version__', 'unknown')}"
+        f"zenoh {_metadata_version('eclipse-zenoh')}"
     )
 
 

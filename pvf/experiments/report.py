@@ -8,6 +8,7 @@ import platform
 import queue
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from importlib.metadata import version as _metadata_version
 from pathlib import Path
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -112,7 +113,6 @@ def _versions() -> dict[str, str]:
     import mujoco
     import numpy
     import pinocchio
-    import zenoh
 
     return {
         "passive_vf": __version__,
@@ -120,6 +120,6 @@ def _versions() -> dict[str, str]:
         "numpy": numpy.__version__,
         "pinocchio": pinocchio.__version__,
         "mujoco": mujoco.__version__,
-        "zenoh": getattr(zenoh, "__version__", "unknown"),
+        "zenoh": _metadata_version("eclipse-zenoh"),
         "machine": f"{platform.machine()}, {mp.cpu_count()} cores",
     }
