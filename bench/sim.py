@@ -43,7 +43,8 @@ def _pressing_runner(scenario_name: str) -> tuple[SimRunner, Callable[[], None]]
     q[2] += 0.018 + 1.0 / 300.0  # ~1 N into the phantom
     runner.psm.servo_jp(q)
     runner.run_lockstep(1500)
-    assert np.linalg.norm(runner.world.contact_force_n) > 0.5, "the tool should be pressing"
+    if np.linalg.norm(runner.world.contact_force_n) <= 0.5:
+        raise RuntimeError("the tool should be pressing the phantom for the contact case")
     return runner, runner.tick
 
 

@@ -18,6 +18,7 @@ from typing import Generic, Self, TypeVar
 
 import zenoh
 
+from hal.crtk.codec import JointStateData, decode_joint_state
 from pvf.keys import Keys
 from pvf.zenoh_session import (
     LatestSample,
@@ -50,6 +51,23 @@ def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
     Keyed on the sample time, so every service agrees on which ticks they are.
     """
     return round(t_s / TICK_S) % period_ticks == 0
+
+
+def joint_state_decoder(n_joints: int) -> Callable[[bytes], JointStateData]:
+    """A CDR decoder of ``sensor_msgs/JointState`` that also requires ``n_joints``
+    positions and velocities, so a wrong-sized sample is rejected and counted in the
+    inbox rather than failing inside a core."""
+
+    def decode(payload: bytes) -> JointStateData:
+        js = decode_joint_state(payload)
+        if js.position.shape != (n_joints,) or js.velocity.shape != (n_joints,):
+            raise ValueError(
+                f"JointState needs {n_joints} positions and velocities, got "
+                f"{js.position.shape[0]} and {js.velocity.shape[0]}"
+            )
+        return js
+
+    return decode
 
 
 def msg_stamp_s(value: object) -> float:

@@ -250,6 +250,13 @@ class SimServer:
         self.stats.rejected_commands = decode_rejected + self._device_rejected
         if t_wanted < 0.0 and msg is None:
             return  # first tick of a delayed stream: the arm keeps its initial setpoint
+        if msg is not None and crtk_stamp_s(msg) > t + self.watchdog_s:
+            # Stamped in the future (another run's clock?): never applied, and it must not
+            # mask fresh commands by moving last_t ahead.
+            self._device_rejected += 1
+            self.stats.last_error = f"{what}: stamp {crtk_stamp_s(msg):.3f} s is in the future"
+            msg = None
+            cmd.inbox.value = None
         if msg is None or t - crtk_stamp_s(msg) > self.watchdog_s:
             self._hold(cmd, arm)
             return

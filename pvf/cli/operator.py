@@ -46,8 +46,11 @@ def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Sessi
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:
         session = zenoh.open(build_config(client_settings(endpoint)))
-    except Exception:
-        raise CLIError(f"no Zenoh router answers at {endpoint}; is the system up?") from None
+    except zenoh.ZError as exc:
+        reason = str(exc).split("!")[0]
+        raise CLIError(
+            f"no Zenoh router answers at {endpoint}; is the system up? ({reason})"
+        ) from None
     alive = alive_services(session, keys)
     if not alive:
         session.close()

@@ -1,10 +1,11 @@
 """One master tick (1 kHz): observer, fixture force, impedance torque, port metering.
 
 Pure: measured joints and the newest fixture command in, joint torque and the port
-report out. The fixture force is never computed from a stale command: past
-``command_timeout_s`` the stiffness fades to zero over ``stale_fade_s`` (fading releases
-spring energy, so the fade itself is passive), and a command is ignored outright once
-older than ``command_timeout_s + stale_fade_s``.
+report out. A stale command is faded out, never kept: past ``command_timeout_s`` its
+stiffness falls to zero over ``stale_fade_s`` (SPEC: "stale fixture command → the master
+fades the fixture out"; lowering the stiffness releases spring energy, so the fade is
+passive), and it is ignored outright once older than ``command_timeout_s + stale_fade_s``
+or when stamped in the future.
 """
 
 from __future__ import annotations
@@ -124,6 +125,8 @@ class MasterCore:
         c = self.config
         k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
         age = t_s - command.t_s
+        if age < -c.command_timeout_s:
+            return 0.0, False  # stamped in the future: another clock, never trusted
         if age <= c.command_timeout_s:
             return k, True
         u = (age - c.command_timeout_s) / c.stale_fade_s

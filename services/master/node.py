@@ -12,11 +12,11 @@ import threading
 
 import numpy as np
 
-from hal.crtk.codec import JointStateData, decode_joint_state, encode_joint_state
+from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s, joint_state_decoder, msg_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.master.core import MasterConfig, MasterCore
 from services.vf_engine.io_types import FixtureCommand
@@ -38,6 +38,17 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
 
 
 COMMAND_LATENCY_TICKS = 2  # lockstep: the engine's command at VF tick j applies from j + 2
+
+
+def decode_command(payload: bytes) -> FixtureCommandMsg:
+    """Parse a fixture command and check its projector: symmetric, idempotent, with
+    eigenvalues in [0, 1] (1e-6); anything else is no constrained-axes projector and
+    would render a non-conservative force, so the sample is rejected and counted."""
+    msg = decode(FixtureCommandMsg, payload)
+    P = np.array(msg.projector).reshape(3, 3)
+    if not (np.allclose(P, P.T, atol=1e-6) and np.allclose(P @ P, P, atol=1e-6)):
+        raise ValueError("FixtureCommandMsg.projector is not a symmetric idempotent projector")
+    return msg
 
 
 def required_command_tick(tick: int) -> int:
@@ -64,10 +75,8 @@ def run_master(
     core = MasterCore(desc, config)
     ftmax = desc.ftmax
     with Node(SERVICE, settings, keys) as node:
-        js_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s)
-        cmd_in = node.inbox(
-            keys.pvf.vf_command, lambda b: decode(FixtureCommandMsg, b), msg_stamp_s
-        )
+        js_in = node.inbox(keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s)
+        cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s)
         jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         names = list(desc.joint_names)

@@ -15,14 +15,13 @@ from pydantic import BaseModel, ConfigDict, Field
 from hal.crtk.codec import (
     JointStateData,
     JoyData,
-    decode_joint_state,
     decode_joy,
     encode_joint_state,
 )
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import Node, crtk_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s, joint_state_decoder, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
@@ -68,17 +67,22 @@ def run_slave(
     cfg = config or SlaveConfig()
     desc = load_arm("psm")
     ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
-    mtm_fk = ToolFK(load_arm("mtm"))
+    mtm_desc = load_arm("mtm")
+    mtm_fk, mtm_n = ToolFK(mtm_desc), mtm_desc.n_joints
     R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
     teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
     names = list(desc.joint_names)
     with Node(SERVICE, settings, keys) as node:
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
-        psm_in = node.inbox(keys.psm.measured_js, decode_joint_state, crtk_stamp_s, fifo=lockstep)
+        psm_in = node.inbox(
+            keys.psm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s, fifo=lockstep
+        )
         # The MTM pose from its joints (FK on the same description) rather than from
         # measured_cp: one stream fewer at 1 kHz, and the same numbers.
-        mtm_in = node.inbox(keys.mtm.measured_js, decode_joint_state, crtk_stamp_s, fifo=lockstep)
+        mtm_in = node.inbox(
+            keys.mtm.measured_js, joint_state_decoder(mtm_n), crtk_stamp_s, fifo=lockstep
+        )
         clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
         present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
         jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)

@@ -11,7 +11,7 @@ from pvf.keys import Keys
 from pvf.messages import TrocarState, encode, vec3
 from pvf.node import Node, crtk_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
-from services.trocar_sensor.core import TrocarConfig, TrocarCore
+from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
 
@@ -45,9 +45,14 @@ def run_trocar(
             if tare.poll() is not None:
                 tare.value = None
                 core.tare()
-            out = core.update(w.stamp_ns * 1e-9, np.asarray(w.force))
-            if out is None or not on_state_tick(out.t_s):
+            t = w.stamp_ns * 1e-9
+            out = core.update(t, np.asarray(w.force))
+            if not on_state_tick(t):
                 continue
+            if out is None:
+                # A rejected sample on a state tick still gets a state, saying "no
+                # contact": the engine waits for this tick's state in lockstep.
+                out = TrocarOutput(t, np.zeros(3), 0.0, False, False)
             msg = TrocarState(
                 t_s=out.t_s,
                 seq=seq,

@@ -67,6 +67,7 @@ class VFEngineCore:
         self._t_prev: float | None = None
         self._command: FixtureCommand | None = None
         self._dt = NOMINAL_DT_S
+        self._withheld = ""  # why the last command was withheld (zero), if it was
 
     # ------------------------------------------------------------------ public
     @property
@@ -80,13 +81,17 @@ class VFEngineCore:
 
     def step(self, inp: EngineInputs) -> EngineOutput:
         """Advance one VF tick and return the command the master should render."""
+        previous = self.tank.last_report
         self.tank.account(inp.master)
+        stale_report = previous is not None and inp.master.ticks <= previous.ticks
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt
         last = self.tank.last_report
-        if not inp.inputs_fresh or last is None:
-            return self._zero_output(inp, "inputs stale" if last is not None else "")
+        if not inp.inputs_fresh or last is None or stale_report:
+            reason = "master report not newer" if stale_report else "inputs stale"
+            return self._zero_output(inp, reason if last is not None else "")
+        self._withheld = ""
         x_m = last.x_m
         self.life.record(inp)
         if self.life.update(inp, self._k):
@@ -108,6 +113,13 @@ class VFEngineCore:
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
         self._command = self._make_command(inp.t_s, cand, self._k, x_m)
+        c = self._command
+        if not (
+            math.isfinite(c.stiffness_n_per_m)
+            and np.all(np.isfinite(c.x_d_m))
+            and np.all(np.isfinite(c.projector))
+        ):
+            return self._zero_output(inp, "non-finite fixture command withheld")
         return EngineOutput(
             self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale)
         )
@@ -230,7 +242,7 @@ class VFEngineCore:
         self._k_d_prev = 0.0
         x = np.zeros(3) if self.tank.last_report is None else self.tank.last_report.x_m
         self._command = FixtureCommand(inp.t_s, x, np.zeros((3, 3)), 0.0, 0.0)
-        self.life.last_error = reason
+        self._withheld = reason
         return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _state(
@@ -261,7 +273,7 @@ class VFEngineCore:
             n_points=len(self.life.drawing)
             if self.life.mode is Mode.GEOMETRY
             else len(self.life.pose_points),
-            last_error=self.life.last_error,
+            last_error=self._withheld or self.life.last_error,
             fixture_origin_m=None
             if self.life.fixture is None
             else np.asarray(self.life.fixture.geometry.position(0.5), dtype=np.float64).reshape(3),

@@ -155,7 +155,7 @@ class FixtureLifecycle:
             return  # no new point since the last fit: the target stands
         self._pose_fit_count = self.pose_points.total_recorded
         n = min(len(self.pose_points), c.pose_points)
-        if n < max(10, min(c.pose_points, 10)):
+        if n < min(c.pose_points, 10):
             self.pose_target = None
             return
         pts = self.pose_points.points(last=c.pose_points)

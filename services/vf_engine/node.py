@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import math
 import threading
+from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import decode_joy
 from pvf.keys import Keys
@@ -28,12 +29,13 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, msg_stamp_s
+from pvf.node import Node, msg_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.slave.node import pedal_pressed
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
+from services.vf_engine.errors import VFError
 from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
 from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
@@ -42,18 +44,24 @@ SERVICE = "vf_engine"
 DT_MASTER_S = 0.001
 
 
+def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:
+    R = np.array(values).reshape(3, 3)
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0.0):
+        raise ValueError("initial_line_rotation must be a rotation matrix (row-major, det +1)")
+    return values
+
+
 class EngineNodeConfig(BaseModel):
     """VF engine service parameters."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     engine: EngineConfig = EngineConfig()
-    period_ticks: int = Field(5, ge=1, le=100, description="master ticks per VF tick")
     initial_mode: Mode = Mode.OFF
     initial_line_origin_m: tuple[float, float, float] | None = Field(
         None, description="pose mode's predefined line centre, slave frame [m]"
     )
-    initial_line_rotation: tuple[float, ...] = Field(
+    initial_line_rotation: Annotated[tuple[float, ...], AfterValidator(_check_rotation)] = Field(
         (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), min_length=9, max_length=9
     )
     input_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="slave/trocar watchdog")
@@ -81,7 +89,7 @@ def run_vf_engine(
     core = VFEngineCore(cfg.engine, _initial_line(cfg))
     with Node(SERVICE, settings, keys) as node:
         master_in = node.inbox(keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s)
-        slave_in = node.inbox(keys.pvf.slave_state, lambda b: decode(SlaveState, b), msg_stamp_s)
+        slave_in = node.inbox(keys.pvf.slave_state, decode_slave_state, msg_stamp_s)
         trocar_in = node.inbox(keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s)
         mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
         coag_in = node.inbox(keys.footpedals.coag, decode_joy)
@@ -98,7 +106,7 @@ def run_vf_engine(
             if ms is None:
                 continue
             last_t = ms.t_s
-            if round(ms.t_s / DT_MASTER_S) % cfg.period_ticks != 0:
+            if not on_state_tick(ms.t_s):  # the VF ticks: every STATE_PERIOD_TICKS
                 continue
             if lockstep:
                 slave_in.wait_stamp(ms.t_s, input_wait_s)
@@ -131,6 +139,27 @@ def run_vf_engine(
             seq += 1
 
 
+def decode_slave_state(payload: bytes) -> SlaveState:
+    """Parse a slave state and check that its map is one (a rotation, a positive scale):
+    a sample that is not is rejected and counted, not fatal to the engine."""
+    msg = decode(SlaveState, payload)
+    try:
+        teleop_map(msg)
+    except VFError as exc:
+        raise ValueError(f"SlaveState: {exc}") from None
+    return msg
+
+
+def teleop_map(sl: SlaveState) -> TeleopMap:
+    """The master ↔ slave map a slave state carries."""
+    return TeleopMap(
+        sl.scale,
+        np.array(sl.rotation_slave_from_master).reshape(3, 3),
+        np.array(sl.master_anchor_m),
+        np.array(sl.slave_anchor_m),
+    )
+
+
 def _inputs(
     ms: MasterState,
     sl: SlaveState | None,
@@ -143,12 +172,7 @@ def _inputs(
     slave_fresh = sl is not None and t - sl.t_s <= cfg.input_timeout_s
     trocar_fresh = tr is not None and t - tr.t_s <= cfg.input_timeout_s
     if sl is not None:
-        teleop = TeleopMap(
-            sl.scale,
-            np.array(sl.rotation_slave_from_master).reshape(3, 3),
-            np.array(sl.master_anchor_m),
-            np.array(sl.slave_anchor_m),
-        )
+        teleop = teleop_map(sl)
         tip = np.array(sl.tip_m)
     else:
         teleop, tip = TeleopMap(), np.zeros(3)

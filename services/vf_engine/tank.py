@@ -74,6 +74,7 @@ class TankStats:
     port_work_j: float = 0.0  # Σ f_kᵀ Δx_k: energy the controller gave the master
     discarded_j: float = 0.0  # harvest thrown away above T̄ (φ = 0)
     underflows: int = 0  # ticks that ended with T < ε (must stay 0 for our law)
+    restarts: int = 0  # reports whose tick count went backwards (the master restarted)
     min_energy_j: float = math.inf
     max_energy_j: float = -math.inf
 
@@ -113,7 +114,13 @@ class EnergyTank:
         Reports that are not newer than the last one (duplicates, reordering) are ignored.
         """
         prev = self._last
-        if prev is not None and report.ticks <= prev.ticks:
+        if prev is not None and report.ticks < prev.ticks:
+            # The master restarted its meter: nothing is known of the port in between, so
+            # take the new report as the baseline (spending nothing, creating nothing).
+            self.stats.restarts += 1
+            self._last = report
+            return
+        if prev is not None and report.ticks == prev.ticks:
             return
         self._last = report
         if prev is None:

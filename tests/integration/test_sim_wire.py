@@ -144,3 +144,22 @@ def test_record_writes_mcap_with_ros2_and_json_schemas(tmp_path):
     js = [m for _, ch, m in messages if ch.topic == "/" + keys.mtm.measured_js]
     assert len(js) >= 100
     assert TYPESTORE.deserialize_cdr(js[0].data, ros.JOINT_STATE).position.shape == (7,)
+
+
+def test_a_future_stamped_command_is_rejected_and_does_not_mask_the_watchdog():
+    from hal.crtk.codec import encode_joint_state
+
+    server, settings, keys = _sim_alone()
+    with server, zenoh.open(build_config(settings)) as session:
+        stop = threading.Event()
+        th = threading.Thread(target=server.run, args=(100_000, stop), daemon=True)
+        th.start()
+        try:
+            session.put(keys.mtm.servo_jf, encode_joint_state(10**15, [], [], [], np.zeros(7)))
+            assert wait_until(lambda: "in the future" in server.stats.last_error, 10.0)
+            holds = server.stats.watchdog_holds
+            assert wait_until(lambda: server.stats.watchdog_holds > holds + 10, 10.0)
+        finally:
+            stop.set()
+            th.join(10.0)
+    assert server.stats.rejected_commands >= 1

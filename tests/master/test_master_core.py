@@ -108,3 +108,55 @@ def test_stale_command_fades_out_and_is_then_ignored():
     assert ks[235] == 0.0  # past timeout + fade: ignored
     last = core.step(0.4, q, qd, cmd)
     assert not last.command_fresh and np.all(last.f_vf_n == 0.0)
+
+
+def test_a_command_stamped_in_the_future_is_never_rendered():
+    from services.master.core import MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+
+    core = MasterCore(load_arm("mtm"))
+    q, qd = Q0.copy(), np.zeros(7)
+    x = core.dynamics.terms(q, qd).x_m
+    cmd = FixtureCommand(1e6, x + np.array([0.004, 0, 0]), np.eye(3), 500.0, 0.0)
+    out = core.step(100.0, q, qd, cmd)
+    assert out.stiffness_n_per_m == 0.0 and not out.command_fresh
+    assert np.all(out.f_vf_n == 0.0)
+
+
+def test_decode_command_rejects_what_is_not_a_projector():
+    import pytest
+
+    from pvf.messages import FixtureCommandMsg, encode
+    from services.master.node import decode_command
+
+    def msg(P):
+        return encode(
+            FixtureCommandMsg(
+                t_s=0.0,
+                seq=0,
+                x_d_m=(0, 0, 0),
+                projector=tuple(np.ravel(P)),
+                stiffness_n_per_m=100.0,
+                damping_n_s_per_m=1.0,
+            )
+        )
+
+    assert decode_command(msg(np.diag([1.0, 0.0, 0.0]))).stiffness_n_per_m == 100.0
+    with pytest.raises(ValueError, match="projector"):
+        decode_command(msg([[0, 1000, 0], [-1000, 0, 0], [0, 0, 1]]))  # skew, huge
+    with pytest.raises(ValueError, match="projector"):
+        decode_command(msg(2.0 * np.eye(3)))  # not idempotent
+
+
+def test_joint_state_decoder_rejects_the_wrong_size():
+    import pytest
+
+    from hal.crtk.codec import encode_joint_state
+    from pvf.node import joint_state_decoder
+
+    dec = joint_state_decoder(7)
+    assert dec(encode_joint_state(1, [], np.zeros(7), np.zeros(7))).position.shape == (7,)
+    with pytest.raises(ValueError, match="7 positions"):
+        dec(encode_joint_state(1, [], np.zeros(6), np.zeros(6)))
+    with pytest.raises(ValueError, match="velocities"):
+        dec(encode_joint_state(1, [], np.zeros(7)))  # no velocity

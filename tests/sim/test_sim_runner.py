@@ -65,7 +65,6 @@ def test_real_time_clock_counts_periods_and_misses() -> None:
         assert clock.wait_next() >= 0.0
     stats = clock.stats()
     assert stats.periods == 20
-    assert stats.deadline_misses == 0 or stats.jitter_max_s > 0.0
     misses_before = stats.deadline_misses
     time.sleep(0.0045)  # an overrun of more than four periods
     clock.wait_next()

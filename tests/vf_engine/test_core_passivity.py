@@ -73,7 +73,9 @@ def pose_scenario(seed, law=TankLaw.PORT):
 
 
 @given(seed=st.integers(0, 2**31 - 1))
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 def test_port_tank_keeps_bounds_and_passivity_in_pose_mode(seed):
     ledger, states, core = pose_scenario(seed)
     energies = [s.tank_energy_j for s in states]
@@ -150,3 +152,21 @@ def test_stale_inputs_give_a_zero_command():
     out = core.step(EngineInputs(5.005, Mode.POSE, False, meter.add(s), *args, inputs_fresh=False))
     assert out.command.stiffness_n_per_m == 0.0 and out.state.last_error == "inputs stale"
     assert out.state.phase is Phase.ACTIVE
+
+
+def test_a_master_restart_gives_a_zero_command_and_rebaselines_the_tank():
+    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    tm = TeleopMap()
+    args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
+    meter = PortMeter()
+    s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, DT)
+    for i in range(1000):
+        out = core.step(EngineInputs(i * 0.005, Mode.POSE, False, meter.add(s), *args))
+    assert out.command.stiffness_n_per_m > 0.0
+    fresh = PortMeter()  # the master restarted: its tick count starts again
+    out = core.step(EngineInputs(5.0, Mode.POSE, False, fresh.add(s), *args))
+    assert out.command.stiffness_n_per_m == 0.0
+    assert out.state.last_error == "master report not newer"
+    assert core.tank.stats.restarts == 1
+    out = core.step(EngineInputs(5.005, Mode.POSE, False, fresh.add(s), *args))
+    assert out.state.last_error == ""  # and it carries on from the new baseline

@@ -36,7 +36,7 @@ def test_spatial_beta_is_continuous_and_monotone():
 
 
 @given(t=st.floats(-10, 10), t0=st.floats(-5, 5), dur=st.floats(0.1, 5))
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 def test_fades_are_complementary_and_bounded(t, t0, dur):
     out, inn = fade_out(t, t0, dur), fade_in(t, t0, dur)
     assert 0.0 <= out <= 1.0 and 0.0 <= inn <= 1.0
