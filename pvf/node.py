@@ -13,12 +13,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import TracebackType
-from typing import Generic, Self, TypeVar
+from typing import Generic, TypeVar
 
 import zenoh
 
 from hal.crtk.codec import JointStateData, decode_joint_state
+from hal.lifecycle import Lifecycle
 from pvf.keys import Keys
 from pvf.zenoh_session import (
     LatestSample,
@@ -186,7 +186,7 @@ class Inbox(Generic[T]):
         self.received_mono_s = received_ns * 1e-9
 
 
-class Node:
+class Node(Lifecycle):
     """One service's Zenoh session with its liveliness token; use as a context manager."""
 
     def __init__(self, service: str, settings: ZenohSettings, keys: Keys):
@@ -205,7 +205,7 @@ class Node:
             raise RuntimeError(f"node {self.service!r} is not open; use it as a context manager")
         return self._session
 
-    def open(self) -> None:
+    def connect(self) -> None:
         """Open the session (the service is not announced until :meth:`announce`)."""
         self._session = zenoh.open(build_config(self.settings))
 
@@ -219,25 +219,16 @@ class Node:
         """Undeclare everything and close the session (idempotent)."""
         if self._session is None:
             return
-        for sub in self._subscribers:
-            sub.undeclare()
-        self._subscribers.clear()
-        if self._token is not None:
-            self._token.undeclare()
-        self._session.close()
-        self._session = None
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+        try:
+            for sub in self._subscribers:
+                sub.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
+        finally:
+            self._subscribers.clear()
+            self._token = None
+            self._session.close()  # whatever failed above, the session is closed
+            self._session = None
 
     def inbox(
         self,

@@ -16,13 +16,12 @@ itself) like an enabled dVRK arm; `close()` disables it (motors off: zero effort
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import TracebackType
-from typing import Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hal.interfaces import CartesianPose, JointMeasurement, OperatingState, PedalState, Sent
+from hal.lifecycle import Lifecycle
 from hal.mujoco.errors import (
     CommandError,
     CommandRangeError,
@@ -40,7 +39,7 @@ POSITION_TOLERANCE = 0.1  # fraction of a joint's range clamped rather than reje
 EFFORT_REJECT_FACTOR = 10.0  # |effort| above this many ftmax is rejected, not clamped
 
 
-class _Device:
+class _Device(Lifecycle):
     """connect / close / context manager, and the rejected-command counter."""
 
     name: str
@@ -54,18 +53,6 @@ class _Device:
 
     def close(self) -> None:
         self.connected = False
-
-    def __enter__(self) -> Self:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _require_connected(self) -> None:
         if not self.connected:

@@ -13,11 +13,10 @@ per wall-clock period (`RealTimeClock`). No Zenoh here: a sim server wraps this.
 from __future__ import annotations
 
 from collections.abc import Callable
-from types import TracebackType
-from typing import Self
 
 import numpy as np
 
+from hal.lifecycle import Lifecycle
 from hal.mujoco.clock import RealTimeClock, TimingStats
 from hal.mujoco.devices import SimArm, SimFootPedals, SimForceSensor
 from hal.mujoco.scenario import Scenario
@@ -29,7 +28,7 @@ from hal.mujoco.world import SimWorld
 Controller = Callable[["SimRunner"], object]  # its return value is ignored
 
 
-class SimRunner:
+class SimRunner(Lifecycle):
     """Steps a `SimWorld` with its surgeon, sensor and devices.
 
     Attributes:
@@ -69,18 +68,6 @@ class SimRunner:
     def close(self) -> None:
         for device in self.devices:
             device.close()
-
-    def __enter__(self) -> Self:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # --- stepping ------------------------------------------------------------------------
 

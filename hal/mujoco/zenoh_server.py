@@ -19,13 +19,12 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
 
 import numpy as np
 
 from hal.crtk import codec
 from hal.interfaces import PedalState
+from hal.lifecycle import Lifecycle
 from hal.mujoco.errors import SimError
 from hal.mujoco.runner import SimRunner
 from pvf.keys import Keys
@@ -61,7 +60,7 @@ class _Command:
     hold_q: np.ndarray | None = None  # joints latched when the watchdog fired
 
 
-class SimServer:
+class SimServer(Lifecycle):
     """Wrap a :class:`SimRunner` with the CRTK topics; call :meth:`run` in a thread."""
 
     def __init__(
@@ -97,10 +96,17 @@ class SimServer:
         self._pedals: dict[str, object] = {}
         self._seq = 0
 
-    def open(self) -> None:
+    def connect(self) -> None:
         """Open the session, declare publishers and command inboxes, announce ``sim``."""
         node, k = self.node, self.keys
-        node.open()
+        node.connect()
+        try:
+            self._declare(node, k)
+        except BaseException:
+            node.close()  # a half-opened server must not leak its session
+            raise
+
+    def _declare(self, node: Node, k: Keys) -> None:
         self._pub = {
             name: node.control_publisher(key, self.lockstep)
             for name, key in {
@@ -123,20 +129,10 @@ class SimServer:
 
     def close(self) -> None:
         """Disconnect the simulated devices and close the session (idempotent)."""
-        self.runner.close()
-        self.node.close()
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+        try:
+            self.runner.close()
+        finally:
+            self.node.close()
 
     def run(
         self,
