@@ -68,6 +68,7 @@ class VFEngineCore:
         self._command: FixtureCommand | None = None
         self._dt = NOMINAL_DT_S
         self._withheld = ""  # why the last command was withheld (zero), if it was
+        self._origin_cache: tuple[Fixture, Vec3] | None = None
 
     # ------------------------------------------------------------------ public
     @property
@@ -114,11 +115,8 @@ class VFEngineCore:
         self._k_d_prev = k_d
         self._command = self._make_command(inp.t_s, cand, self._k, x_m)
         c = self._command
-        if not (
-            math.isfinite(c.stiffness_n_per_m)
-            and np.all(np.isfinite(c.x_d_m))
-            and np.all(np.isfinite(c.projector))
-        ):
+        # One sum: NaN and inf propagate through it (inf − inf is NaN).
+        if not math.isfinite(c.stiffness_n_per_m + float(c.x_d_m.sum() + c.projector.sum())):
             return self._zero_output(inp, "non-finite fixture command withheld")
         return EngineOutput(
             self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale)
@@ -245,6 +243,15 @@ class VFEngineCore:
         self._withheld = reason
         return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))
 
+    def _fixture_origin(self) -> Vec3 | None:
+        """Γ(½) of the rendered fixture, cached per fixture object (telemetry only)."""
+        fx = self.life.fixture
+        if fx is None:
+            return None
+        if self._origin_cache is None or self._origin_cache[0] is not fx:
+            self._origin_cache = (fx, _origin_of(fx))
+        return self._origin_cache[1]
+
     def _state(
         self,
         inp: EngineInputs,
@@ -274,10 +281,12 @@ class VFEngineCore:
             if self.life.mode is Mode.GEOMETRY
             else len(self.life.pose_points),
             last_error=self._withheld or self.life.last_error,
-            fixture_origin_m=None
-            if self.life.fixture is None
-            else np.asarray(self.life.fixture.geometry.position(0.5), dtype=np.float64).reshape(3),
+            fixture_origin_m=self._fixture_origin(),
         )
+
+
+def _origin_of(fixture: Fixture) -> Vec3:
+    return np.asarray(fixture.geometry.position(0.5), dtype=np.float64).reshape(3)
 
 
 def _stiffness_for_energy(energy_j: float, rho_m: float, max_force_n: float) -> float:

@@ -64,11 +64,11 @@ class Fixture:
         t = np.asarray(self.geometry.d1(s), dtype=np.float64).reshape(3)
         t = t / norm3(t)
         if not self.free_normal:
-            return np.eye(3) - np.outer(t, t)
+            return np.eye(3) - t[:, None] * t[None, :]
         b = cross3(t, self.normal)
         nb = norm3(b)
         if nb < 1e-6:
             # Tangent along the normal: no lateral axis is defined, so constrain both.
-            return np.eye(3) - np.outer(t, t)
+            return np.eye(3) - t[:, None] * t[None, :]
         b = b / nb
-        return np.outer(b, b)
+        return b[:, None] * b[None, :]
