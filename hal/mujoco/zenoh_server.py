@@ -33,6 +33,7 @@ from pvf.node import Inbox, Node, crtk_stamp_s
 from pvf.zenoh_session import ZenohSettings
 
 SERVICE = "sim"
+PRESENCE_REPEAT_TICKS = 200  # 5 Hz
 NS_PER_S = 1_000_000_000
 _PEDAL_BUTTON = {PedalState.RELEASED: 0, PedalState.PRESSED: 1, PedalState.TAP: 2}
 
@@ -206,7 +207,11 @@ class SimServer(Lifecycle):
             ("clutch", pedals.clutch()),
             ("present", PedalState.PRESSED if pedals.operator_present() else PedalState.RELEASED),
         ):
-            if self._pedals.get(name) != state:  # events, as the dVRK console sends them
+            # Pedals are events, as the dVRK console sends them; presence is also repeated
+            # (every PRESENCE_REPEAT_TICKS) so that a restarted slave, which treats an
+            # unheard presence as absent, can engage again.
+            repeat = name == "present" and self.stats.ticks % PRESENCE_REPEAT_TICKS == 0
+            if self._pedals.get(name) != state or repeat:
                 self._pedals[name] = state
                 p[name].put(codec.encode_joy(stamp, [_PEDAL_BUTTON[state]]))
         if self.stats.ticks % self.truth_every == 0:

@@ -115,7 +115,9 @@ def run_slave(
                     p_psm,
                     R_psm,
                     clutch=pedal_pressed(clutch_in.poll()),
-                    operator_present=present_in.poll() is None or pedal_pressed(present_in.value),
+                    # Teleoperation only while the operator is known to be present: a
+                    # presence never heard (e.g. after a restart) counts as absent.
+                    operator_present=pedal_pressed(present_in.poll()),
                     master_fresh=fresh,
                 )
             if (

@@ -158,3 +158,25 @@ def test_cli_says_clearly_when_nothing_answers():
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__, "-q"])
+
+
+def test_the_slave_does_not_follow_without_the_operator():
+    # Same hand motion as above, but the operator's head is not in the console: the PSM
+    # must hold (SPEC §7: teleoperation only while the operator is present).
+    base = load_scenario("default")
+    scenario = base.model_copy(
+        update={"surgeon": base.surgeon.model_copy(update={"operator_present_at_start": False})}
+    )
+    trace = []
+    with loopback_system(scenario, SystemConfig()) as (server, _, _):
+
+        def on_tick(r):
+            if r.world.tick % 100 == 0:
+                tr = r.truth()
+                trace.append((tr.mtm_tool_pose[:3, 3].copy(), tr.psm_tool_pose[:3, 3].copy()))
+
+        stats = server.run(3200, require=SystemConfig().services, on_tick=on_tick)
+    assert stats.lockstep_timeouts == 0
+    (h0, p0), (h1, p1) = trace[5], trace[-1]
+    assert np.linalg.norm(h1 - h0) > 0.05  # the hand moved the MTM
+    assert np.linalg.norm(p1 - p0) < 1e-3  # the PSM held (PID settling only)
