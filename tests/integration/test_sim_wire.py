@@ -20,6 +20,7 @@ from pvf.topics import topic_types
 from pvf.zenoh_session import (
     build_config,
     free_loopback_port,
+    has_matching_subscribers,
     loopback_client_settings,
     loopback_router_settings,
     wait_until,
@@ -50,6 +51,8 @@ def test_crtk_topics_decode_as_the_ros2_types_they_claim():
         sub = session.declare_subscriber(
             "**", lambda s: got.setdefault(str(s.key_expr), s.payload.to_bytes())
         )
+        # Pedal events go out once, at tick 0: start only when the sim sees the subscriber.
+        assert wait_until(lambda: has_matching_subscribers(server._pub["coag"]), 5.0)
         server.run(20)
         assert wait_until(lambda: keys.trocar.measured_cf in got, 5.0)
         sub.undeclare()
