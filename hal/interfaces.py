@@ -36,6 +36,14 @@ class PedalState(StrEnum):
     TAP = "tap"
 
 
+# buttons[0] of the dVRK's sensor_msgs/Joy pedal messages, per state (SPEC §1).
+PEDAL_BUTTON: dict[PedalState, int] = {
+    PedalState.RELEASED: 0,
+    PedalState.PRESSED: 1,
+    PedalState.TAP: 2,
+}
+
+
 @dataclass(frozen=True)
 class JointMeasurement:
     """measured_js: joint position (n,) [rad | m], velocity (n,), effort (n,) [N m | N]."""

@@ -12,21 +12,22 @@ import queue
 import threading
 import time
 from pathlib import Path
-from types import TracebackType
-from typing import BinaryIO, Self, cast
+from typing import BinaryIO, cast
 
 import zenoh
 from mcap.writer import Writer
 
 from hal.crtk.types import TYPESTORE
+from hal.lifecycle import Lifecycle
 from pvf.keys import Keys
 from pvf.topics import TopicType, topic_types
 
 _STOP = object()
 
 
-class McapRecorder:
-    """Subscribe to ``<ns>/**`` on an open session and write an MCAP file until closed."""
+class McapRecorder(Lifecycle):
+    """Subscribe to ``<ns>/**`` on an open session and write an MCAP file until closed;
+    use it as a context manager (``connect`` opens the file, ``close`` finishes it)."""
 
     def __init__(
         self,
@@ -40,18 +41,25 @@ class McapRecorder:
         self.types = topic_types(keys)
         self.count = 0
         self.unknown = 0
+        self._session = session
+        self._metadata = metadata
         self._queue: queue.SimpleQueue[tuple[str, bytes, int] | object] = queue.SimpleQueue()
-        self._file: BinaryIO = self.path.open("wb")
-        self._writer = Writer(self._file)
-        self._writer.start(profile="ros2", library="passive-vf")
-        if metadata:
-            self._writer.add_metadata("passive-vf", metadata)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._file: BinaryIO | None = None
+
+    def connect(self) -> None:
+        """Open the file, start the writer thread, subscribe to ``<ns>/**``."""
+        self._file = self.path.open("wb")
+        self._writer = Writer(self._file)
+        self._writer.start(profile="ros2", library="passive-vf")
+        if self._metadata:
+            self._writer.add_metadata("passive-vf", self._metadata)
+        keys = self.keys
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
         self._thread = threading.Thread(target=self._drain, name="pvf-recorder", daemon=True)
         self._thread.start()
-        self._sub = session.declare_subscriber(selector, self._on_sample)
+        self._sub = self._session.declare_subscriber(selector, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
@@ -98,21 +106,10 @@ class McapRecorder:
 
     def close(self) -> None:
         """Stop subscribing, write what is queued, finish the file (idempotent)."""
-        if self._file.closed:
+        if self._file is None or self._file.closed:
             return
         self._sub.undeclare()
         self._queue.put(_STOP)
         self._thread.join()
         self._writer.finish()
         self._file.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

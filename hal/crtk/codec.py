@@ -241,6 +241,11 @@ def decode_joy(data: Bytes) -> JoyData:
     return JoyData(stamp_ns, buttons, _vec(msg.axes, "axes"), frame_id)
 
 
+def pedal_pressed(joy: JoyData | None) -> bool:
+    """A dVRK pedal is pressed while buttons[0] is 1 (2 is a quick tap: press + release)."""
+    return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 1
+
+
 def decode_operating_state(data: Bytes) -> OperatingStateData:
     """Decode a ``crtk_msgs/OperatingState``."""
     msg = _deserialize(data, t.OPERATING_STATE)

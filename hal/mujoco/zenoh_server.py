@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hal.crtk import codec
-from hal.interfaces import PedalState
+from hal.interfaces import PEDAL_BUTTON, PedalState
 from hal.lifecycle import Lifecycle
 from hal.mujoco.errors import SimError
 from hal.mujoco.runner import SimRunner
@@ -35,7 +35,6 @@ from pvf.zenoh_session import ZenohSettings
 SERVICE = "sim"
 PRESENCE_REPEAT_TICKS = 200  # 5 Hz
 NS_PER_S = 1_000_000_000
-_PEDAL_BUTTON = {PedalState.RELEASED: 0, PedalState.PRESSED: 1, PedalState.TAP: 2}
 
 
 @dataclass
@@ -213,7 +212,7 @@ class SimServer(Lifecycle):
             repeat = name == "present" and self.stats.ticks % PRESENCE_REPEAT_TICKS == 0
             if self._pedals.get(name) != state or repeat:
                 self._pedals[name] = state
-                p[name].put(codec.encode_joy(stamp, [_PEDAL_BUTTON[state]]))
+                p[name].put(codec.encode_joy(stamp, [PEDAL_BUTTON[state]]))
         if self.stats.ticks % self.truth_every == 0:
             self._publish_truth(runner)
         if slow:

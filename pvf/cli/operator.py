@@ -9,10 +9,12 @@ from pathlib import Path
 import typer
 import zenoh
 
+from hal.interfaces import PEDAL_BUTTON, PedalState
 from pvf.cli.common import client_settings, endpoint_default, keys_for, namespace_default
 from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
 from pvf.zenoh_session import build_config
+from services.vf_engine.io_types import Mode
 
 CONNECT = typer.Option(
     None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
@@ -31,13 +33,12 @@ class PedalAction(StrEnum):
     TAP = "tap"
 
 
-class ModeName(StrEnum):
-    OFF = "off"
-    POSE = "pose"
-    GEOMETRY = "geometry"
-
-
-_BUTTON = {PedalAction.RELEASE: 0, PedalAction.PRESS: 1, PedalAction.TAP: 2}
+# The verbs say "press"; the pedal states (and their Joy buttons) are the HAL's.
+_STATE = {
+    PedalAction.RELEASE: PedalState.RELEASED,
+    PedalAction.PRESS: PedalState.PRESSED,
+    PedalAction.TAP: PedalState.TAP,
+}
 
 
 def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Session, Keys, str]:
@@ -86,14 +87,14 @@ def register(app: typer.Typer) -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
                 key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
-                session.put(key, encode_joy(time.time_ns(), [_BUTTON[action]]))
+                session.put(key, encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]))
             typer.echo(f"pedal {name.value}: {action.value}")
 
         run_guarded(body)
 
     @app.command()
     def mode(
-        name: ModeName = typer.Argument(..., help="off, pose or geometry"),
+        name: Mode = typer.Argument(..., help="off, pose or geometry"),
         connect: str = CONNECT,
         namespace: str = NAMESPACE,
         timeout: float = typer.Option(

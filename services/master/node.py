@@ -16,14 +16,20 @@ from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
-from pvf.node import Node, crtk_stamp_s, joint_state_decoder, msg_stamp_s, on_state_tick
+from pvf.node import (
+    STATE_PERIOD_TICKS,
+    TICK_S,
+    Node,
+    crtk_stamp_s,
+    joint_state_decoder,
+    msg_stamp_s,
+    on_state_tick,
+)
 from pvf.zenoh_session import ZenohSettings
 from services.master.core import MasterConfig, MasterCore
 from services.vf_engine.io_types import FixtureCommand
 
 SERVICE = "master"
-DT_S = 0.001
-VF_PERIOD_TICKS = 5
 
 
 def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
@@ -58,7 +64,7 @@ def required_command_tick(tick: int) -> int:
     so the 200 Hz loop is off the 1 kHz critical path; the schedule is fixed, so a
     lockstep run stays deterministic.
     """
-    return VF_PERIOD_TICKS * ((tick - COMMAND_LATENCY_TICKS) // VF_PERIOD_TICKS)
+    return STATE_PERIOD_TICKS * ((tick - COMMAND_LATENCY_TICKS) // STATE_PERIOD_TICKS)
 
 
 def run_master(
@@ -91,9 +97,9 @@ def run_master(
             if js is None:
                 continue
             t = last_t = crtk_stamp_s(js)
-            tick = round(t / DT_S)
+            tick = round(t / TICK_S)
             if lockstep and tick >= COMMAND_LATENCY_TICKS:
-                need_t = required_command_tick(tick) * DT_S - 0.5 * DT_S
+                need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
                 cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
             msg = cmd_in.poll()
             if msg is not None and msg.seq != cmd_seq:
@@ -120,7 +126,7 @@ def run_master(
                         work_j=r.work_j,
                         dissipated_j=r.dissipated_j,
                         stiffness_n_per_m=out.stiffness_n_per_m,
-                        dt_s=DT_S,
+                        dt_s=TICK_S,
                         command_seq=cmd_seq,
                         command_fresh=out.command_fresh,
                     )

@@ -14,21 +14,20 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
     JointStateData,
-    JoyData,
     decode_joy,
     encode_joint_state,
+    pedal_pressed,
 )
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import Node, crtk_stamp_s, joint_state_decoder, on_state_tick
+from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
 
 SERVICE = "slave"
-DT_S = 0.001
 
 
 class SlaveConfig(BaseModel):
@@ -47,11 +46,6 @@ class SlaveConfig(BaseModel):
     max_joint_speed: tuple[float, ...] = Field(
         (2.0, 2.0, 0.3, 4.0, 4.0, 4.0), min_length=6, max_length=6, description="[rad/s], [m/s]"
     )
-
-
-def pedal_pressed(joy: JoyData | None) -> bool:
-    """A dVRK pedal is pressed while buttons[0] is 1 (2 is a quick tap: press + release)."""
-    return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 1
 
 
 def run_slave(
@@ -125,7 +119,7 @@ def run_slave(
                 and out.target_position_m is not None
                 and out.target_rotation is not None
             ):
-                q_hold = ik.solve(q_hold, out.target_position_m, out.target_rotation, DT_S).q
+                q_hold = ik.solve(q_hold, out.target_position_m, out.target_rotation, TICK_S).q
             jp_pub.put(encode_joint_state(js.stamp_ns, names, q_hold))
             if not on_state_tick(t):
                 continue

@@ -14,7 +14,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from hal.crtk.codec import decode_joy
+from hal.crtk.codec import decode_joy, pedal_pressed
 from pvf.keys import Keys
 from pvf.messages import (
     FixtureCommandMsg,
@@ -31,7 +31,6 @@ from pvf.messages import (
 )
 from pvf.node import Node, msg_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
-from services.slave.node import pedal_pressed
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -41,7 +40,6 @@ from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
 
 SERVICE = "vf_engine"
-DT_MASTER_S = 0.001
 
 
 def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:
