@@ -1,10 +1,9 @@
-"""Benchmarks of the VF engine core (SPEC §6): nearest point and curve fit.
+"""Benchmarks of the VF engine core (SPEC §6): nearest point, curve fit, one core step.
 
 Run ``python bench/vf_core.py``. Every figure is a median (and p99) of
 ``time.perf_counter_ns`` samples after a warm-up, printed with its ratio to a reference
-measured in the same run. Sections are plain functions returning rows; to add one (e.g.
-the full VF core step), write ``def section_x() -> list[Row]`` and append it to
-``SECTIONS``.
+measured in the same run (or to its SPEC target). Sections are plain functions returning
+rows; to add one, write ``def section_x() -> list[Row]`` and append it to ``SECTIONS``.
 
 BLAS runs single-threaded unless OPENBLAS_NUM_THREADS is set: on the 2-core target the
 multi-threaded OpenBLAS makes the small matrix work of a fit 5–10× slower and jittery
@@ -29,7 +28,13 @@ from functools import partial
 
 import numpy as np
 
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.core import VFEngineCore
 from services.vf_engine.curve import Curve, fit_curve
+from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
+from services.vf_engine.line import LineFixture
+from services.vf_engine.synthetic import HandModel, Plan, PlanPoint, run_synthetic
 
 SEED = 20240601
 N_NEAREST = 4000  # timed queries per nearest-point variant
@@ -212,44 +217,78 @@ def section_fit() -> list[Row]:
     return rows
 
 
-def _core_in_phase(mode: str) -> tuple[object, Callable[[int], object]]:
-    """A VFEngineCore with its fixture active, and a step function along a moving hand."""
-    from services.slave.teleop_map import TeleopMap
-    from services.vf_engine.config import EngineConfig
-    from services.vf_engine.core import VFEngineCore
-    from services.vf_engine.io_types import EngineInputs, Mode
-    from services.vf_engine.line import LineFixture
-    from services.vf_engine.port import PortMeter, PortSample
+CORE_TIMED_STEPS = 4000  # VF ticks timed per mode (20 s at 200 Hz)
+CORE_SETTLE_S = 6.0  # untimed: pedal drawing (geometry) and the 2.5 s fade-in, then settle
+PRESS_M = -0.010  # master depth target → 2 mm indentation of the slave tissue (contact)
 
-    tm = TeleopMap(scale=0.2)
+
+def _core_plan(mode: str) -> Plan:
+    """The hand's plan (master frame): the ``pvf demo`` task, or a line for pose mode.
+
+    geometry: trace an S-shaped path for 3 s with the coag pedal held, release (a curve
+    is fitted and fades in), then follow it there and back with lateral wander.
+    pose: trace a straight path in contact, 2 mm off and 0.2 rad turned from the initial
+    line, so the line is refitted on new points and tracked towards them all along.
+    """
+    scale = 0.2
+
+    def plan(t: float) -> PlanPoint:
+        if mode == "geometry":
+            u = t / 3.0 if t < 3.0 else 0.5 + 0.5 * math.cos(2 * math.pi * (t - 3.0) / 8.0)
+            y = -0.015 + 0.03 * u  # slave frame [m]
+            x = 0.004 * math.sin(math.pi * y / 0.015)
+            m, coag = Mode.GEOMETRY, t < 3.0
+        else:
+            w = 0.03 * (0.5 - 0.5 * math.cos(2 * math.pi * t / 6.0) - 0.5)  # along the path [m]
+            x, y = 0.002 + math.sin(0.2) * w, math.cos(0.2) * w
+            m, coag = Mode.POSE, False
+        return PlanPoint(np.array([x / scale, y / scale, PRESS_M]), m, coag)
+
+    return plan
+
+
+def _core_closed_loop(mode: str) -> tuple[np.ndarray, float]:
+    """Durations in [µs] of ``VFEngineCore.step`` in closed loop, and the share of timed
+    ticks at which the tank held the stiffness or the pose step.
+
+    The inputs are what the engine gets in operation: the synthetic plant of
+    :mod:`services.vf_engine.synthetic` renders each command on a simulated 1 kHz master
+    (port reports with the real force, spring energy and work, 5 master ticks per VF
+    tick), a hand with wander and tremor, a tissue giving contact. Only the call to
+    ``core.step`` itself is timed: the plant and building the inputs are not.
+    """
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     core = VFEngineCore(EngineConfig(), initial_line=line if mode == "pose" else None)
-    meter = PortMeter()
-    m = Mode.POSE if mode == "pose" else Mode.GEOMETRY
+    real_step = core.step
+    samples: list[float] = []
+    held: list[bool] = []
+    n_settle = round(CORE_SETTLE_S / 0.005)
+    clock = time.perf_counter_ns
 
-    def inputs(i: int, coag: bool) -> EngineInputs:
-        t = i * 0.005
-        u = 0.5 - 0.5 * np.cos(2 * np.pi * t / 6.0)  # there and back along y in 6 s
-        x = np.array([0.004 * np.sin(3 * u), -0.06 + 0.12 * u, -0.01])  # master frame [m]
-        rep = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
-        tip = tm.to_slave(x)
-        f = np.array([0.0, 0.0, 1.0])
-        return EngineInputs(t, m, coag, rep, np.zeros(3), tip, True, f, tm)
+    def timed_step(inp: EngineInputs) -> EngineOutput:
+        t0 = clock()
+        out = real_step(inp)
+        dt_ns = clock() - t0
+        if inp.t_s >= CORE_SETTLE_S - 1e-9:
+            samples.append(dt_ns * 1e-3)
+            held.append(out.state.stiffness_held or out.state.motion_scale < 1.0)
+        return out
 
-    n_record = 600 if mode == "geometry" else 0  # 3 s with the pedal held, then release
-    for i in range(n_record):
-        core.step(inputs(i, True))
-    for i in range(n_record, n_record + 1200):  # fade in and settle
-        core.step(inputs(i, False))
-    start = n_record + 1200
-    return core, lambda k: core.step(inputs(start + k, False))
+    core.step = timed_step  # type: ignore[method-assign]
+    duration_s = (n_settle + CORE_TIMED_STEPS) * 0.005
+    hand = HandModel(wander_m=0.006, wander_hz=0.25)
+    gc.disable()
+    try:
+        run_synthetic(core, _core_plan(mode), duration_s, SEED, TeleopMap(scale=0.2), hand)
+    finally:
+        gc.enable()
+    return np.array(samples[:CORE_TIMED_STEPS]), float(np.mean(held[:CORE_TIMED_STEPS]))
 
 
 def section_core_step() -> list[Row]:
     rows = []
     for mode in ("geometry", "pose"):
-        _, step = _core_in_phase(mode)
-        samples = timed(step, 4000, warmup=200)
+        samples, held = _core_closed_loop(mode)
         med, p99 = _stats(samples)
         note = (
             "curve fixture, warm nearest" if mode == "geometry" else "line, pose refit + tracking"
@@ -263,7 +302,8 @@ def section_core_step() -> list[Row]:
                 f"{30.0 / med:.2f}× the 30 µs target"
                 if med <= 30.0
                 else f"OVER 30 µs ({med / 30.0:.1f}×)",
-                f"{note}; {5000.0 / med:.0f}× inside the 5 ms VF period",
+                f"{note}, closed loop; tank held k or pose on {100 * held:.0f} % of ticks; "
+                f"{5000.0 / med:.0f}× inside the 5 ms VF period",
             )
         )
     return rows

@@ -7,11 +7,11 @@ fixture command and telemetry out. No clock is read, no message is sent.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import (
@@ -24,27 +24,17 @@ from services.vf_engine.io_types import (
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
-from services.vf_engine.render import damping_gain, spring_energy
+from services.vf_engine.render import damping_gain
 from services.vf_engine.shaping import spatial_beta
-from services.vf_engine.so3 import track_pose
+from services.vf_engine.so3 import track_pose_xyz
 from services.vf_engine.tank import EnergyTank, TankLaw
-from services.vf_engine.vec3 import norm3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
+F3 = tuple[float, float, float]
 
 NOMINAL_DT_S = 0.005  # VF loop period of the paper, used before two ticks are seen
 MOTION_SCALES = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.0)  # pose steps tried when the tank is low
-
-
-@dataclass(frozen=True)
-class _Candidate:
-    fixture: Fixture
-    s: float
-    x_d_m: Vec3  # (3,) master frame
-    projector: Mat3  # (3, 3) master frame
-    rho_m: float
-    near: NearestPoint
 
 
 class VFEngineCore:
@@ -69,6 +59,8 @@ class VFEngineCore:
         self._dt = NOMINAL_DT_S
         self._withheld = ""  # why the last command was withheld (zero), if it was
         self._origin_cache: tuple[Fixture, Vec3] | None = None
+        # The pose target (origin, R) as floats, keyed on the target tuple (a new one per fit).
+        self._target_xyz: tuple[object, list[float], list[float]] = (None, [], [])
 
     # ------------------------------------------------------------------ public
     @property
@@ -93,50 +85,40 @@ class VFEngineCore:
             reason = "master report not newer" if stale_report else "inputs stale"
             return self._zero_output(inp, reason if last is not None else "")
         self._withheld = ""
-        x_m = last.x_m
-        self.life.record(inp)
-        if self.life.update(inp, self._k):
+        x_m: F3 = last.x_m.tolist()  # the 200 Hz path runs on floats (see candidate.py)
+        life, c = self.life, self.config
+        life.record(inp)
+        if life.update(inp, self._k):
             self._near_prev = None
-        cand = self._candidate(x_m, inp, motion_scale=1.0)
+        fx = life.fixture
+        cand = None if fx is None else self._candidate(fx, x_m, inp, motion_scale=1.0)
         beta_s = (
-            0.0
-            if cand is None
-            else spatial_beta(cand.rho_m, self.config.full_radius_m, self.config.vanish_radius_m)
+            0.0 if cand is None else spatial_beta(cand.rho_m, c.full_radius_m, c.vanish_radius_m)
         )
-        beta_t = self.life.beta_time(inp.t_s)
-        k_d = beta_s * beta_t * self.config.k_max_n_per_m if cand is not None else 0.0
+        beta_t = life.beta_time(inp.t_s)
+        k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
-        k_new, cand, scale = self._gate(x_m, inp, cand, k_cand)
+        k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
         if cand is not None:
             self._near_prev = cand.near
-            if cand.fixture is not self.life.fixture and self.life.fixture is not None:
-                self.life.fixture = cand.fixture  # the tank accepted (part of) the pose step
+            if cand.fixture is not fx and fx is not None:
+                life.fixture = cand.fixture  # the tank accepted (part of) the pose step
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
-        self._command = self._make_command(inp.t_s, cand, self._k, x_m)
-        c = self._command
-        # One sum: NaN and inf propagate through it (inf − inf is NaN).
-        if not math.isfinite(c.stiffness_n_per_m + float(c.x_d_m.sum() + c.projector.sum())):
+        command = self._make_command(inp.t_s, cand, self._k, x_m)
+        if command is None:
             return self._zero_output(inp, "non-finite fixture command withheld")
-        return EngineOutput(
-            self._command, self._state(inp, cand, beta_s, beta_t, k_d, k_cand, scale)
-        )
+        self._command = command
+        state = self._state(inp, life.fixture, cand, beta_s, beta_t, k_d, k_cand, scale)
+        return EngineOutput(command, state)
 
     # ----------------------------------------------------- geometry and gating
-    def _candidate(self, x_m: Vec3, inp: EngineInputs, motion_scale: float) -> _Candidate | None:
-        """Nearest point on the (possibly pose-stepped) fixture, rendered in master space."""
-        fx = self.life.fixture
-        if fx is None:
-            return None
+    def _candidate(self, fx: Fixture, x_m: F3, inp: EngineInputs, motion_scale: float) -> Candidate:
+        """Nearest point on the rendered fixture ``fx``, pose-stepped by ``motion_scale``
+        of a tracking step if it is a line with a pose target, in master space."""
         if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self.life.pose_target is not None:
             fx = self._stepped_line(fx, motion_scale)
-        tm = inp.teleop
-        near = fx.geometry.nearest(tm.to_slave(x_m), self._near_prev)
-        R = tm.rotation_slave_from_master
-        P = R.T @ fx.constrained_projector(near.s) @ R  # (3, 3) master frame
-        x_d = tm.to_master(near.point)
-        rho = norm3(P @ (x_d - x_m))
-        return _Candidate(fx, near.s, x_d, P, rho, near)
+        return render_candidate(fx, x_m, inp.teleop, self._near_prev)
 
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
         line = fx.geometry
@@ -144,17 +126,20 @@ class VFEngineCore:
         if target is None or not isinstance(line, LineFixture):
             return fx
         c = self.config
-        origin, R = track_pose(
-            line.origin_m,
-            line.R,
-            target[0],
-            target[1],
+        if self._target_xyz[0] is not target:  # a new fit: its floats, once
+            self._target_xyz = (target, target[0].tolist(), target[1].ravel().tolist())
+        origin, r = track_pose_xyz(
+            line.origin_xyz,
+            line.rotation_xyz,
+            self._target_xyz[1],
+            self._target_xyz[2],
             c.pose_gain_position_per_s,
             c.pose_gain_orientation_per_s,
             self._dt * motion_scale,
         )
-        moved = LineFixture(origin, R, line.length_m)
-        return Fixture(fx.kind, moved, R[:, 2], fx.free_normal, fx.version)
+        moved = LineFixture.from_xyz(origin, r, line.length_m)
+        normal = np.array((r[2], r[5], r[8]))  # R[:, 2], without building R
+        return Fixture(fx.kind, moved, normal, fx.free_normal, fx.version)
 
     def _track_stiffness(self, k_d: float, dt: float) -> float:
         """Discrete (27) with α = 1: k + Λ_k dt (k_d − k) + Δk_d, clipped to [0, K_max]."""
@@ -164,10 +149,20 @@ class VFEngineCore:
         return min(max(k, 0.0), c.k_max_n_per_m)
 
     def _gate(
-        self, x_m: Vec3, inp: EngineInputs, cand: _Candidate | None, k_cand: float
-    ) -> tuple[float, _Candidate | None, float]:
-        """Choose the stiffness and pose step the tank can pay for; returns (k, candidate, λ)."""
-        if cand is None:
+        self,
+        fx: Fixture | None,
+        x_m: F3,
+        inp: EngineInputs,
+        cand: Candidate | None,
+        k_cand: float,
+        v_now: float,
+    ) -> tuple[float, Candidate | None, float]:
+        """Choose the stiffness and pose step the tank can pay for; returns (k, candidate, λ).
+
+        ``fx`` is the fixture rendered now, ``v_now`` the spring energy V in [J] the master
+        reported with it (after its own fades and saturation).
+        """
+        if fx is None or cand is None:
             return 0.0, None, 0.0
         law = self.tank.law
         if law is TankLaw.NONE:
@@ -179,24 +174,23 @@ class VFEngineCore:
                 k_new = self._k
             self.tank.on_stiffness_change(0.5 * cand.rho_m**2, k_new - self._k)
             return k_new, cand, 1.0
-        v_now = self._command_energy(x_m)
-        speed = norm3(inp.master_velocity_m_per_s)
+        v0, v1, v2 = inp.master_velocity_m_per_s.tolist()
+        speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         k_keep = min(self._k, k_cand)
-        scales = MOTION_SCALES if cand.fixture is not self.life.fixture else (1.0,)
+        # A pose step that cannot be paid for is retried shorter; the common case (it can,
+        # or the fixture does not move) evaluates the candidate once, in step().
+        scales = MOTION_SCALES if cand.fixture is not fx else (1.0,)
         k_afford = 0.0
         for scale in scales:
             if scale != 1.0:
-                stepped = self._candidate(x_m, inp, scale)
-                if stepped is None:
-                    break
-                cand = stepped
+                cand = self._candidate(fx, x_m, inp, scale)
             budget = self.tank.budget_j(self._reserve_j(cand, k_cand, speed))
             k_afford = _stiffness_for_energy(v_now + budget, cand.rho_m, f_max)
             if k_afford >= k_keep:
                 return min(k_cand, k_afford), cand, scale
         return min(k_cand, k_afford), cand, 0.0
 
-    def _reserve_j(self, cand: _Candidate, k_cand: float, speed_m_per_s: float) -> float:
+    def _reserve_j(self, cand: Candidate, k_cand: float, speed_m_per_s: float) -> float:
         """Energy in [J] set aside for what the next ticks may drain before they are seen.
 
         Two terms: the zero-order-hold leak ½ k ‖Δx‖² of each master tick until the
@@ -211,28 +205,20 @@ class VFEngineCore:
         df = abs(k_cand * cand.rho_m - f_now)
         return ticks * 0.5 * k_cand * step * step + df * speed_m_per_s * horizon_s + 1e-6
 
-    def _command_energy(self, x_m: Vec3) -> float:
-        """V now, as the master rendered it (after its own fades and saturation)."""
-        report = self.tank.last_report
-        if report is not None:
-            return report.spring_energy_j
-        cmd = self._command
-        if cmd is None:
-            return 0.0
-        rho = norm3(cmd.projector @ (cmd.x_d_m - x_m))
-        return spring_energy(cmd.stiffness_n_per_m, rho, self.config.max_spring_force_n)
-
     # ------------------------------------------------------------- outputs
     def _make_command(
-        self, t: float, cand: _Candidate | None, k: float, x_m: Vec3
-    ) -> FixtureCommand:
+        self, t: float, cand: Candidate | None, k: float, x_m: F3
+    ) -> FixtureCommand | None:
+        """The command to render, or ``None`` if any of its numbers is not finite."""
         if cand is None or k <= 0.0:
-            P = np.zeros((3, 3)) if cand is None else cand.projector
-            x_d = np.array(x_m, dtype=np.float64) if cand is None else cand.x_d_m
-            return FixtureCommand(t, x_d, P, 0.0, 0.0)
-        return FixtureCommand(
-            t, cand.x_d_m, cand.projector, k, damping_gain(k, self.config.mass_kg)
-        )
+            k = d = 0.0
+            x_d, P = (x_m, _ZERO_P) if cand is None else (cand.x_d_m, cand.projector)
+        else:
+            x_d, P, d = cand.x_d_m, cand.projector, damping_gain(k, self.config.mass_kg)
+        # One sum: NaN and inf propagate through it (inf − inf is NaN).
+        if not math.isfinite(k + sum(x_d) + sum(P)):
+            return None
+        return FixtureCommand(t, np.array(x_d), np.array(P).reshape(3, 3), k, d)
 
     def _zero_output(self, inp: EngineInputs, reason: str) -> EngineOutput:
         # Dropping the stiffness releases spring energy: always passive, never stale.
@@ -241,11 +227,11 @@ class VFEngineCore:
         x = np.zeros(3) if self.tank.last_report is None else self.tank.last_report.x_m
         self._command = FixtureCommand(inp.t_s, x, np.zeros((3, 3)), 0.0, 0.0)
         self._withheld = reason
-        return EngineOutput(self._command, self._state(inp, None, 0.0, 0.0, 0.0, 0.0, 0.0))
+        state = self._state(inp, self.life.fixture, None, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return EngineOutput(self._command, state)
 
-    def _fixture_origin(self) -> Vec3 | None:
-        """Γ(½) of the rendered fixture, cached per fixture object (telemetry only)."""
-        fx = self.life.fixture
+    def _fixture_origin(self, fx: Fixture | None) -> Vec3 | None:
+        """Γ(½) of the rendered fixture ``fx``, cached per fixture object (telemetry only)."""
         if fx is None:
             return None
         if self._origin_cache is None or self._origin_cache[0] is not fx:
@@ -255,38 +241,49 @@ class VFEngineCore:
     def _state(
         self,
         inp: EngineInputs,
-        cand: _Candidate | None,
+        fx: Fixture | None,
+        cand: Candidate | None,
         beta_s: float,
         beta_t: float,
         k_d: float,
         k_cand: float,
         scale: float,
     ) -> EngineState:
-        return EngineState(
-            t_s=inp.t_s,
-            mode=self.life.mode,
-            phase=self.life.phase,
-            fixture_version=0 if self.life.fixture is None else self.life.fixture.version,
-            s_nearest=math.nan if cand is None else cand.s,
-            distance_m=math.nan if cand is None else cand.rho_m,
-            beta_space=beta_s,
-            beta_time=beta_t,
-            k_desired_n_per_m=k_d,
-            k_n_per_m=self._k,
-            stiffness_held=self._k < k_cand - 1e-9,
-            motion_scale=scale,
-            tank_energy_j=self.tank.energy_j,
-            tank_underflows=self.tank.stats.underflows,
-            n_points=len(self.life.drawing)
-            if self.life.mode is Mode.GEOMETRY
-            else len(self.life.pose_points),
-            last_error=self._withheld or self.life.last_error,
-            fixture_origin_m=self._fixture_origin(),
+        life = self.life
+        mode = life.mode
+        return EngineState.from_fields(
+            {
+                "t_s": inp.t_s,
+                "mode": mode,
+                "phase": life.phase,
+                "fixture_version": 0 if fx is None else fx.version,
+                "s_nearest": math.nan if cand is None else cand.s,
+                "distance_m": math.nan if cand is None else cand.rho_m,
+                "beta_space": beta_s,
+                "beta_time": beta_t,
+                "k_desired_n_per_m": k_d,
+                "k_n_per_m": self._k,
+                "stiffness_held": self._k < k_cand - 1e-9,
+                "motion_scale": scale,
+                "tank_energy_j": self.tank.energy_j,
+                "tank_underflows": self.tank.stats.underflows,
+                "n_points": len(life.drawing if mode is Mode.GEOMETRY else life.pose_points),
+                "last_error": self._withheld or life.last_error,
+                "fixture_origin_m": self._fixture_origin(fx),
+            }
         )
 
 
+_ZERO_P = (0.0,) * 9  # no constrained axis
+
+
 def _origin_of(fixture: Fixture) -> Vec3:
-    return np.asarray(fixture.geometry.position(0.5), dtype=np.float64).reshape(3)
+    g = fixture.geometry
+    if isinstance(g, LineFixture):
+        # Γ(½) is the centre; a pose-tracked line is a new fixture every tick, so skip the
+        # evaluation (it only differs in the sign of a zero: O + 0·s).
+        return np.array(g.origin_xyz)
+    return np.asarray(g.position(0.5), dtype=np.float64).reshape(3)
 
 
 def _stiffness_for_energy(energy_j: float, rho_m: float, max_force_n: float) -> float:

@@ -69,11 +69,15 @@ class Curve:
     _length_m: float = field(init=False, repr=False)
     _solver: NearestSolver = field(init=False, repr=False)
     _breaks_list: list[float] = field(init=False, repr=False)
+    _d1_coefs: list[tuple[float, ...]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for arr in (self.breaks, self.coefs, self.points, self.params):
-            arr.setflags(write=False)
+            arr.setflags(write=False)  # read-only: the float copies below mirror them
         object.__setattr__(self, "_breaks_list", [float(b) for b in self.breaks])
+        # Per piece: c1, 2 c2, 3 c3 (x, y, z each), the coefficients of Γ' as floats.
+        d1 = np.concatenate([self.coefs[:, 1], 2.0 * self.coefs[:, 2], 3.0 * self.coefs[:, 3]], 1)
+        object.__setattr__(self, "_d1_coefs", [tuple(row) for row in d1.tolist()])
         object.__setattr__(self, "_length_m", _arc_length(self.breaks, self.coefs))
         object.__setattr__(self, "_solver", NearestSolver(self.breaks, self.coefs))
 
@@ -111,6 +115,22 @@ class Curve:
             out = c[1] + u * (2.0 * c[2] + u * (3.0 * c[3]))
         return out
 
+    def d1_xyz(self, s: float) -> tuple[float, float, float]:
+        """dΓ/ds at one float ``s`` (clamped to [0, 1]) as three floats, in [m].
+
+        The same operations as :meth:`d1` on a float, hence the same bits, without the
+        numpy calls on (3,) operands that cost more than the arithmetic.
+        """
+        b = self._breaks_list
+        last = len(b) - 2
+        s = b[0] if b[0] > s else s  # min(max(s, b[0]), b[-1]), spelled out
+        s = b[-1] if b[-1] < s else s
+        k = bisect_right(b, s) - 1
+        k = 0 if k < 0 else (last if k > last else k)
+        u = s - b[k]
+        ax, ay, az, bx, by, bz, cx, cy, cz = self._d1_coefs[k]
+        return ax + u * (bx + u * cx), ay + u * (by + u * cy), az + u * (bz + u * cz)
+
     def d2(self, s: ArrayLike) -> FloatArray:
         """d²Γ/ds² in [m], same shapes as :meth:`position`."""
         return eval_piecewise_cubic(self.breaks, self.coefs, _check_s(s), 2, extrapolate=False)
@@ -122,6 +142,15 @@ class Curve:
         then makes the call a few Newton steps. ``s0=None`` runs the global search.
         """
         return self._solver.nearest(x, s0)
+
+    def closest_xyz(
+        self, x: tuple[float, float, float], s0: NearestPoint | None = None
+    ) -> tuple[float, tuple[float, float, float], NearestPoint]:
+        """:meth:`nearest` for a query given as floats, in [m]: (s, Γ(s), the answer, to pass
+        back as ``s0`` with the next query)."""
+        near = self._solver.nearest_xyz(x, s0)
+        p0, p1, p2 = near.point.tolist()
+        return near.s, (p0, p1, p2), near
 
 
 def fit_curve(

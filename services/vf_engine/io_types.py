@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,6 +112,18 @@ class EngineState:
     n_points: int
     last_error: str
     fixture_origin_m: Vec3 | None = None  # line: its centre; curve: Γ(½); slave frame
+
+    @classmethod
+    def from_fields(cls, fields: dict[str, Any]) -> EngineState:
+        """The same state as ``EngineState(**fields)``, for the 200 Hz path; give every field.
+
+        The generated frozen ``__init__`` stores the 17 fields by one ``object.__setattr__``
+        each (~2 µs a tick); adopting the dict as the instance's ``__dict__`` gives the same
+        frozen object at a fraction of that. The tests check it against the constructor.
+        """
+        state = object.__new__(cls)
+        object.__setattr__(state, "__dict__", fields)
+        return state
 
 
 @dataclass(frozen=True)

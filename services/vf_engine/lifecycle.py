@@ -183,5 +183,7 @@ class FixtureLifecycle:
                 else 0.0
             )
         if self._phase is Phase.ACTIVE and self._mode is not Mode.OFF:
+            if t - self._t_fade_in >= c.fade_in_s:
+                return 1.0  # faded in: what fade_in gives there, without its checks per tick
             return fade_in(t, self._t_fade_in, c.fade_in_s)
         return 0.0

@@ -7,7 +7,8 @@ x, y, z): points O + u·s for u in [−L/2, L/2]. The frame's z axis is the surf
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import FrozenInstanceError
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,19 +24,78 @@ Mat3 = NDArray[np.float64]
 MIN_POINTS_FOR_LINE = 3
 
 
-@dataclass(frozen=True)
 class LineFixture:
     """A straight segment of length ``length_m`` through ``origin_m`` along ``R[:, 1]``.
 
+    Immutable. The pose is held as floats (``origin_xyz``, ``rotation_xyz``), which the
+    200 Hz path reads (nearest point, Γ', pose tracking): on (3,) operands each numpy call
+    costs more than its arithmetic. The arrays are built from the floats when first read,
+    as a pose-tracked line is replaced at every tick and its arrays are seldom looked at.
+
     Attributes:
-        origin_m: Segment centre O_vf (3,) in the slave (patient) frame, in [m].
-        R: Fixture frame rotation (3, 3) in the slave frame; column 1 is the line direction.
+        origin_m: Segment centre O_vf (3,) in the slave (patient) frame, in [m]; read-only.
+        R: Fixture frame rotation (3, 3) in the slave frame; column 1 is the line direction;
+            read-only.
         length_m: Segment length L in [m].
+        origin_xyz: ``origin_m`` as three floats.
+        rotation_xyz: ``R`` as nine floats, row-major.
     """
 
-    origin_m: Vec3
-    R: Mat3
+    __slots__ = ("_R", "_origin_m", "length_m", "origin_xyz", "rotation_xyz")
     length_m: float
+    origin_xyz: tuple[float, float, float]
+    rotation_xyz: tuple[float, ...]
+    _origin_m: Vec3 | None  # built on first read
+    _R: Mat3 | None
+
+    def __init__(self, origin_m: ArrayLike, R: ArrayLike, length_m: float) -> None:
+        o0, o1, o2 = np.asarray(origin_m, dtype=np.float64).reshape(3).tolist()
+        r = np.asarray(R, dtype=np.float64).reshape(3, 3).ravel().tolist()
+        self._init((o0, o1, o2), tuple(r), length_m)
+
+    @classmethod
+    def from_xyz(
+        cls, origin: tuple[float, float, float], rotation: tuple[float, ...], length_m: float
+    ) -> LineFixture:
+        """The line at a pose given as floats: ``origin`` (3,) in [m], ``rotation`` R
+        row-major (9,) (the pose-tracking path: no array is made)."""
+        line = object.__new__(cls)
+        line._init(origin, rotation, length_m)
+        return line
+
+    def _init(
+        self, origin: tuple[float, float, float], rotation: tuple[float, ...], length_m: float
+    ) -> None:
+        object.__setattr__(self, "origin_xyz", origin)
+        object.__setattr__(self, "rotation_xyz", rotation)
+        object.__setattr__(self, "length_m", length_m)
+        object.__setattr__(self, "_origin_m", None)
+        object.__setattr__(self, "_R", None)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise FrozenInstanceError(f"cannot assign to field {name!r}: LineFixture is immutable")
+
+    def __reduce__(self) -> tuple[type[LineFixture], tuple[Vec3, Mat3, float]]:
+        return LineFixture, (self.origin_m, self.R, self.length_m)
+
+    def __repr__(self) -> str:
+        return f"LineFixture(origin_m={self.origin_m!r}, R={self.R!r}, length_m={self.length_m!r})"
+
+    @property
+    def origin_m(self) -> Vec3:
+        o = self._origin_m
+        if o is None:
+            o = _read_only(np.array(self.origin_xyz))
+            object.__setattr__(self, "_origin_m", o)
+        return o
+
+    @property
+    def R(self) -> Mat3:
+        R = self._R
+        if R is None:
+            R = _read_only(np.array(self.rotation_xyz).reshape(3, 3))
+            object.__setattr__(self, "_R", R)
+        return R
 
     @property
     def direction(self) -> Vec3:
@@ -47,22 +107,47 @@ class LineFixture:
 
         ``s0`` is accepted for interface parity with curves; the answer is closed-form.
         """
-        x = np.asarray(x_m, dtype=np.float64)
-        half = 0.5 * self.length_m
-        u = float(np.clip(self.direction @ (x - self.origin_m), -half, half))
-        point = self.origin_m + u * self.direction
+        x0, x1, x2 = np.asarray(x_m, dtype=np.float64).reshape(3).tolist()
+        s, (p0, p1, p2), _ = self.closest_xyz((x0, x1, x2))
+        e0, e1, e2 = x0 - p0, x1 - p1, x2 - p2
         return NearestPoint(
-            s=(u + half) / self.length_m, point=point, distance_m=float(np.linalg.norm(x - point))
+            s=s, point=np.array((p0, p1, p2)), distance_m=math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
         )
+
+    def closest_xyz(
+        self, x: tuple[float, float, float], s0: NearestPoint | None = None
+    ) -> tuple[float, tuple[float, float, float], None]:
+        """:meth:`nearest` on floats: (s, Γ(s) in [m], None: a line needs no warm start)."""
+        x0, x1, x2 = x
+        o0, o1, o2 = self.origin_xyz
+        _, d0, _, _, d1, _, _, d2, _ = self.rotation_xyz  # column 1: the direction
+        half = 0.5 * self.length_m
+        u = d0 * (x0 - o0) + d1 * (x1 - o1) + d2 * (x2 - o2)
+        u = min(max(u, -half), half)  # a NaN stays NaN, as with np.clip
+        return (u + half) / self.length_m, (o0 + u * d0, o1 + u * d1, o2 + u * d2), None
 
     def position(self, s: ArrayLike) -> Vec3:
         """Γ(s) (3,) for a scalar ``s`` in [0, 1] (clamped), in [m]."""
-        u = min(max(float(np.asarray(s)), 0.0), 1.0)
-        return self.origin_m + (u - 0.5) * self.length_m * self.direction
+        u = min(max(s if type(s) is float else float(np.asarray(s)), 0.0), 1.0)
+        f = (u - 0.5) * self.length_m
+        o0, o1, o2 = self.origin_xyz
+        _, d0, _, _, d1, _, _, d2, _ = self.rotation_xyz
+        return np.array((o0 + f * d0, o1 + f * d1, o2 + f * d2))
 
     def d1(self, s: ArrayLike) -> Vec3:
         """dΓ/ds (3,) at ``s``, in [m]: the direction times the length, constant on a line."""
-        return self.length_m * self.direction
+        return np.array(self.d1_xyz(0.0))
+
+    def d1_xyz(self, s: float) -> tuple[float, float, float]:
+        """:meth:`d1` as three floats."""
+        length = self.length_m
+        _, d0, _, _, d1, _, _, d2, _ = self.rotation_xyz
+        return length * d0, length * d1, length * d2
+
+
+def _read_only(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a.setflags(write=False)  # the floats the line holds must stay what the arrays show
+    return a
 
 
 def fit_line_pose(

@@ -94,6 +94,20 @@ class NearestSolver:
             InvalidInputError: x is not 3 finite numbers or s0 is not finite.
         """
         x0, x1, x2 = _coerce_point(x)
+        return self._nearest(x0, x1, x2, s0)
+
+    def nearest_xyz(
+        self, x: tuple[float, float, float], s0: float | NearestPoint | None = None
+    ) -> NearestPoint:
+        """:meth:`nearest` for a query given as three floats (no array to unpack)."""
+        x0, x1, x2 = x
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+            raise InvalidInputError(f"x: all entries must be finite, got {x!r}")
+        return self._nearest(x0, x1, x2, s0)
+
+    def _nearest(
+        self, x0: float, x1: float, x2: float, s0: float | NearestPoint | None
+    ) -> NearestPoint:
         if s0 is None:
             return self._global(x0, x1, x2)
         cert: Certificate | None = None

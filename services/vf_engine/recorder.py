@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -30,6 +31,7 @@ class InteractionRecorder:
     _points: deque[Vec3] = field(init=False, repr=False)
     _normals: deque[Vec3] = field(init=False, repr=False)
     total_recorded: int = field(default=0, init=False)
+    _last_xyz: tuple[float, float, float] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._points = deque(maxlen=self.capacity)
@@ -44,8 +46,14 @@ class InteractionRecorder:
         Returns:
             True if the point was kept.
         """
-        if self._points and norm3(tip_m - self._points[-1]) < self.spacing_m:
-            return False
+        # Floats, not numpy: this runs at every tick in contact, mostly to say no.
+        x0, x1, x2 = np.asarray(tip_m, dtype=np.float64).tolist()
+        if self._last_xyz is not None:
+            p0, p1, p2 = self._last_xyz
+            d0, d1, d2 = x0 - p0, x1 - p1, x2 - p2
+            if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < self.spacing_m:
+                return False
+        self._last_xyz = (x0, x1, x2)
         f_norm = norm3(contact_force_n)
         normal = contact_force_n / f_norm if f_norm > 0.0 else np.zeros(3)
         self._points.append(np.array(tip_m, dtype=np.float64))
@@ -57,6 +65,7 @@ class InteractionRecorder:
         """Forget every point (a new drawing starts)."""
         self._points.clear()
         self._normals.clear()
+        self._last_xyz = None
 
     def points(self, last: int | None = None) -> NDArray[np.float64]:
         """The kept points (N, 3), oldest first; only the newest ``last`` if given."""

@@ -1,14 +1,22 @@
-"""Rotation helpers on SO(3): exponential map, pose error (16) and its tracking (17)."""
+"""Rotation helpers on SO(3): exponential map, pose error (16) and its tracking (17).
+
+The arithmetic runs on plain floats (``*_xyz`` functions; a (3, 3) matrix is a row-major
+9-tuple): the pose is stepped at 200 Hz, and on (3,) and (3, 3) operands each numpy call
+costs more than the few multiplications it does. The array functions wrap them.
+"""
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from services.vf_engine.vec3 import cross3
-
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
+F3 = tuple[float, float, float]
+F9 = tuple[float, float, float, float, float, float, float, float, float]  # row-major (3, 3)
 
 
 def hat(w: Vec3) -> Mat3:
@@ -18,12 +26,31 @@ def hat(w: Vec3) -> Mat3:
 
 def exp_so3(w: Vec3) -> Mat3:
     """Rotation matrix exp(hat(w)) by Rodrigues' formula; ``w`` (3,) is an axis-angle in [rad]."""
-    theta = float(np.linalg.norm(w))
-    W = hat(w)
+    w0, w1, w2 = np.asarray(w, dtype=np.float64).reshape(3).tolist()
+    return np.array(exp_so3_xyz(w0, w1, w2)).reshape(3, 3)
+
+
+def exp_so3_xyz(w0: float, w1: float, w2: float) -> F9:
+    """exp(hat(w)) = I + (sin θ / θ) W + ((1 − cos θ) / θ²) W², θ = ‖w‖, row-major."""
+    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if theta < 1e-9:
         # Second-order series keeps the result orthogonal to ~1e-18 at tiny angles.
-        return np.eye(3) + W + 0.5 * (W @ W)
-    return np.eye(3) + (np.sin(theta) / theta) * W + ((1.0 - np.cos(theta)) / theta**2) * (W @ W)
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    # W² = w wᵀ − θ² I, entry by entry as hat(w) @ hat(w) forms it.
+    q01, q02, q12 = w0 * w1, w0 * w2, w1 * w2
+    return (
+        1.0 + b * (-(w2 * w2) - w1 * w1),
+        -(a * w2) + b * q01,
+        a * w1 + b * q02,
+        a * w2 + b * q01,
+        1.0 + b * (-(w2 * w2) - w0 * w0),
+        -(a * w0) + b * q12,
+        -(a * w1) + b * q02,
+        a * w0 + b * q12,
+        1.0 + b * (-(w1 * w1) - w0 * w0),
+    )
 
 
 def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
@@ -33,8 +60,19 @@ def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
         R: Current fixture rotation (3, 3), columns n, s, a in the world frame.
         R_d: Desired fixture rotation (3, 3), same convention.
     """
-    return 0.5 * (
-        cross3(R[:, 0], R_d[:, 0]) + cross3(R[:, 1], R_d[:, 1]) + cross3(R[:, 2], R_d[:, 2])
+    r = np.asarray(R, dtype=np.float64).ravel().tolist()
+    r_d = np.asarray(R_d, dtype=np.float64).ravel().tolist()
+    return np.array(orientation_error_xyz(r, r_d))
+
+
+def orientation_error_xyz(r: Sequence[float], d: Sequence[float]) -> F3:
+    """e_O of eq. (16) for row-major rotations ``r`` and ``d`` (column j = r[j], r[3+j], r[6+j])."""
+    n0, s0, a0, n1, s1, a1, n2, s2, a2 = r
+    m0, t0, b0, m1, t1, b1, m2, t2, b2 = d  # n_d, s_d, a_d
+    return (
+        0.5 * ((n1 * m2 - n2 * m1) + (s1 * t2 - s2 * t1) + (a1 * b2 - a2 * b1)),
+        0.5 * ((n2 * m0 - n0 * m2) + (s2 * t0 - s0 * t2) + (a2 * b0 - a0 * b2)),
+        0.5 * ((n0 * m1 - n1 * m0) + (s0 * t1 - s1 * t0) + (a0 * b1 - a1 * b0)),
     )
 
 
@@ -65,17 +103,70 @@ def track_pose(
     Returns:
         The new (origin (3,), rotation (3, 3)).
     """
-    decay = 1.0 - np.exp(-gain_position_per_s * dt_s)
-    origin_new = origin_m + decay * (origin_d_m - origin_m)
-    omega = gain_orientation_per_s * orientation_error(R, R_d)  # (3,) world-frame rate
-    R_new = exp_so3(omega * dt_s) @ R
-    return origin_new, orthonormalize(R_new)
+    o, r = track_pose_xyz(
+        np.asarray(origin_m, dtype=np.float64).tolist(),
+        np.asarray(R, dtype=np.float64).ravel().tolist(),
+        np.asarray(origin_d_m, dtype=np.float64).tolist(),
+        np.asarray(R_d, dtype=np.float64).ravel().tolist(),
+        gain_position_per_s,
+        gain_orientation_per_s,
+        dt_s,
+    )
+    return np.array(o), np.array(r).reshape(3, 3)
+
+
+def track_pose_xyz(
+    o: Sequence[float],
+    r: Sequence[float],
+    o_d: Sequence[float],
+    r_d: Sequence[float],
+    gain_position_per_s: float,
+    gain_orientation_per_s: float,
+    dt_s: float,
+) -> tuple[F3, F9]:
+    """:func:`track_pose` on floats: origins (3,) in [m], rotations row-major (9,)."""
+    decay = 1.0 - math.exp(-gain_position_per_s * dt_s)
+    origin = (
+        o[0] + decay * (o_d[0] - o[0]),
+        o[1] + decay * (o_d[1] - o[1]),
+        o[2] + decay * (o_d[2] - o[2]),
+    )
+    e0, e1, e2 = orientation_error_xyz(r, r_d)
+    g = gain_orientation_per_s
+    E = exp_so3_xyz(g * e0 * dt_s, g * e1 * dt_s, g * e2 * dt_s)  # ω dt, ω = Λ_o e_O
+    # E @ R, then Gram–Schmidt against the round-off that many steps accumulate.
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = E
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    m = (
+        e00 * r00 + e01 * r10 + e02 * r20,
+        e00 * r01 + e01 * r11 + e02 * r21,
+        e00 * r02 + e01 * r12 + e02 * r22,
+        e10 * r00 + e11 * r10 + e12 * r20,
+        e10 * r01 + e11 * r11 + e12 * r21,
+        e10 * r02 + e11 * r12 + e12 * r22,
+        e20 * r00 + e21 * r10 + e22 * r20,
+        e20 * r01 + e21 * r11 + e22 * r21,
+        e20 * r02 + e21 * r12 + e22 * r22,
+    )
+    return origin, orthonormalize_xyz(m)
 
 
 def orthonormalize(R: Mat3) -> Mat3:
     """Gram–Schmidt on the columns of ``R`` (3, 3), against round-off accumulated over
     many steps; for a matrix already orthonormal to ~1e-15 this changes it by as much."""
-    x = R[:, 0] / np.linalg.norm(R[:, 0])
-    y = R[:, 1] - (x @ R[:, 1]) * x
-    y = y / np.linalg.norm(y)
-    return np.column_stack([x, y, cross3(x, y)])
+    r = np.asarray(R, dtype=np.float64).ravel().tolist()
+    return np.array(orthonormalize_xyz(r)).reshape(3, 3)
+
+
+def orthonormalize_xyz(r: Sequence[float]) -> F9:
+    """:func:`orthonormalize` on a row-major 9-tuple: columns x, y ⟂ x, z = x × y."""
+    x0, x1, x2 = r[0], r[3], r[6]
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) or math.nan  # 0/0 gives NaN, as numpy does
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    c0, c1, c2 = r[1], r[4], r[7]
+    p = x0 * c0 + x1 * c1 + x2 * c2
+    y0, y1, y2 = c0 - p * x0, c1 - p * x1, c2 - p * x2
+    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2) or math.nan
+    y0, y1, y2 = y0 / n, y1 / n, y2 / n
+    z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+    return (x0, y0, z0, x1, y1, z1, x2, y2, z2)

@@ -1,0 +1,198 @@
+"""The core's 200 Hz float path agrees with the array formulas it replaces (SPEC §3.2–3.4).
+
+The engine renders a fixture in master space and steps a line's pose on plain floats
+(``candidate.py``, ``so3.py``, the ``*_xyz`` geometry methods). These tests hold them to
+the straightforward numpy forms of the same math, to round-off.
+"""
+
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.candidate import render_candidate
+from services.vf_engine.core import VFEngineCore
+from services.vf_engine.curve import fit_curve
+from services.vf_engine.errors import InvalidInputError
+from services.vf_engine.fixture import Fixture, FixtureKind
+from services.vf_engine.io_types import EngineInputs, EngineState, Mode
+from services.vf_engine.line import LineFixture
+from services.vf_engine.port import PortMeter, PortSample
+from services.vf_engine.so3 import exp_so3, orthonormalize, track_pose
+
+TOL = 1e-14  # a few ulps of the O(1) and O(0.1 m) quantities involved
+
+
+def _rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def _curve():
+    t = np.linspace(0.0, np.pi, 60)
+    pts = np.stack([0.03 * np.cos(t), 0.03 * np.sin(t), 0.002 * t], axis=1)
+    return fit_curve(pts)
+
+
+def _fixtures(rng):
+    line = LineFixture(np.array([0.003, -0.002, 0.001]), _rotation(rng), 0.1)
+    normal = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    for free in (True, False):
+        yield Fixture(FixtureKind.LINE, line, line.R[:, 2], free)
+        yield Fixture(FixtureKind.CURVE, _curve(), normal, free)
+
+
+def _reference(fx, x_m, tm):
+    """The array form: map to the slave, project, map back (the engine before floats)."""
+    near = fx.geometry.nearest(tm.to_slave(x_m))
+    R = tm.rotation_slave_from_master
+    P = R.T @ fx.constrained_projector(near.s) @ R
+    x_d = tm.to_master(near.point)
+    return near.s, x_d, P, float(np.linalg.norm(P @ (x_d - x_m)))
+
+
+def test_rendered_candidate_matches_the_array_formulas():
+    rng = np.random.default_rng(5)
+    maps = [
+        TeleopMap(scale=0.2),
+        TeleopMap(0.35, _rotation(rng), rng.normal(scale=0.02, size=3), rng.normal(size=3) * 1e-3),
+    ]
+    for fx in _fixtures(rng):
+        for tm in maps:
+            for _ in range(20):
+                x_m = rng.normal(scale=0.05, size=3)
+                s, x_d, P, rho = _reference(fx, x_m, tm)
+                cand = render_candidate(fx, tuple(x_m.tolist()), tm, None)
+                assert cand.s == pytest.approx(s, abs=TOL)
+                assert np.allclose(cand.x_d_m, x_d, rtol=0, atol=TOL)
+                assert np.allclose(np.reshape(cand.projector, (3, 3)), P, rtol=0, atol=TOL)
+                assert cand.rho_m == pytest.approx(rho, abs=TOL)
+
+
+def test_float_geometry_matches_the_array_geometry():
+    rng = np.random.default_rng(6)
+    curve = _curve()
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), _rotation(rng), 0.08)
+    for s in np.linspace(0.0, 1.0, 41).tolist():
+        assert curve.d1_xyz(s) == tuple(curve.d1(s).tolist())  # same operations, same bits
+        assert line.d1_xyz(s) == tuple(line.d1(s).tolist())
+    for _ in range(50):
+        x = rng.normal(scale=0.04, size=3)
+        for g in (curve, line):
+            near = g.nearest(x)
+            s, p, warm = g.closest_xyz(tuple(x.tolist()))
+            assert s == near.s and p == tuple(near.point.tolist())
+            assert warm is None if g is line else warm.certificate is not None
+    with pytest.raises(InvalidInputError, match="finite"):
+        curve.closest_xyz((0.0, float("nan"), 0.0))
+
+
+def test_projector_of_a_tangent_along_the_normal_constrains_both_axes():
+    line = LineFixture(np.zeros(3), np.eye(3), 0.1)  # direction y
+    fx = Fixture(FixtureKind.LINE, line, np.array([0.0, 1.0, 0.0]))  # normal along it
+    assert np.allclose(fx.constrained_projector(0.5), np.diag([1.0, 0.0, 1.0]), atol=1e-15)
+
+
+def test_pose_step_matches_the_array_formulas():
+    """track_pose against eqs. (16), (17) written with numpy: Rodrigues, then Gram–Schmidt."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        R, R_d = _rotation(rng), _rotation(rng)
+        o, o_d = rng.normal(size=3) * 0.01, rng.normal(size=3) * 0.01
+        gp, go, dt = 1.5, 2.0, 0.005 * rng.uniform(0.0, 1.0)
+        e_o = 0.5 * sum(np.cross(R[:, i], R_d[:, i]) for i in range(3))
+        w = go * e_o * dt
+        theta = np.linalg.norm(w)
+        W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        E = np.eye(3) + np.sin(theta) / theta * W + (1 - np.cos(theta)) / theta**2 * (W @ W)
+        x = (E @ R)[:, 0] / np.linalg.norm((E @ R)[:, 0])
+        y = (E @ R)[:, 1] - (x @ (E @ R)[:, 1]) * x
+        y = y / np.linalg.norm(y)
+        o_new, R_new = track_pose(o, R, o_d, R_d, gp, go, dt)
+        assert np.allclose(o_new, o + (1 - np.exp(-gp * dt)) * (o_d - o), rtol=0, atol=TOL)
+        assert np.allclose(R_new, np.column_stack([x, y, np.cross(x, y)]), rtol=0, atol=TOL)
+        assert np.allclose(orthonormalize(R_new), R_new, rtol=0, atol=TOL)
+    assert np.allclose(exp_so3(np.array([1e-12, 0.0, 0.0])), np.eye(3), atol=1e-12)
+
+
+def test_a_non_finite_handle_position_gives_a_withheld_zero_command():
+    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    tm = TeleopMap()
+    meter = PortMeter()
+    args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
+    s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.001)
+    for i in range(1000):
+        out = core.step(EngineInputs(i * 0.005, Mode.POSE, False, meter.add(s), *args))
+    assert out.command.stiffness_n_per_m > 0.0
+    bad = PortSample(np.array([0.0, np.nan, 0.0]), np.zeros(3), 0.0, 0.0, 0.001)
+    out = core.step(EngineInputs(5.0, Mode.POSE, False, meter.add(bad), *args))
+    assert out.state.last_error == "non-finite fixture command withheld"
+    assert out.command.stiffness_n_per_m == 0.0 and not out.command.projector.any()
+
+
+def _states_of_a_pose_run(n):
+    core = VFEngineCore(initial_line=LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1))
+    tm, meter, states = TeleopMap(scale=0.2), PortMeter(), []
+    for i in range(n):
+        x = np.array([0.004 * np.sin(i / 50), -0.02 + 0.00003 * i, -0.01])
+        tip = tm.to_slave(x)
+        s = PortSample(x, np.zeros(3), 0.0, 0.0, 0.001)
+        f = np.array([0.0, 0.0, 1.0])
+        inp = EngineInputs(i * 0.005, Mode.POSE, False, meter.add(s), np.zeros(3), tip, True, f, tm)
+        states.append(core.step(inp).state)
+    return states
+
+
+def test_engine_state_from_fields_is_the_constructed_state():
+    states = _states_of_a_pose_run(600)
+    assert states[-1].fixture_origin_m is not None and states[-1].k_n_per_m > 0.0
+    names = [f.name for f in dataclasses.fields(EngineState)]
+    for st in states[::50]:
+        assert sorted(vars(st)) == sorted(names)  # every field, nothing else
+        ref = EngineState(**{n: getattr(st, n) for n in names})
+        for n in names:
+            a, b = getattr(st, n), getattr(ref, n)
+            assert (
+                np.array_equal(a, b, equal_nan=True)
+                if isinstance(a, np.ndarray)
+                else (a == b or (a != a and b != b))
+            )
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            st.k_n_per_m = 0.0  # type: ignore[misc]
+
+
+def test_line_fixture_is_immutable_and_its_floats_mirror_its_arrays():
+    rng = np.random.default_rng(8)
+    o, R = rng.normal(size=3), _rotation(rng)
+    line = LineFixture(o, R, 0.1)
+    o[0] += 1.0  # the caller's array is copied, not adopted
+    assert line.origin_xyz[0] == line.origin_m[0] == o[0] - 1.0
+    assert np.array_equal(line.R, R) and line.rotation_xyz == tuple(R.ravel().tolist())
+    with pytest.raises(ValueError, match="read-only"):
+        line.origin_m[0] = 0.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        line.length_m = 1.0  # type: ignore[misc]
+    same = LineFixture.from_xyz(line.origin_xyz, line.rotation_xyz, 0.1)
+    back = pickle.loads(pickle.dumps(same))
+    for other in (same, back):
+        assert np.array_equal(other.origin_m, line.origin_m) and np.array_equal(other.R, R)
+        assert other.rotation_xyz == line.rotation_xyz and other.length_m == 0.1
+    assert "LineFixture(origin_m=" in repr(back)
+
+
+def test_the_pose_step_follows_a_new_target_at_once():
+    """The target's floats are cached per target: a new fit must be used at the next tick."""
+    rng = np.random.default_rng(9)
+    line = LineFixture(np.zeros(3), np.eye(3), 0.1)
+    core = VFEngineCore(initial_line=line)
+    fx = Fixture(FixtureKind.LINE, line, line.R[:, 2], True, 1)
+    c = core.config
+    for _ in range(3):
+        target = (rng.normal(size=3) * 0.01, _rotation(rng))
+        core.life.pose_target = target
+        moved = core._stepped_line(fx, 1.0).geometry
+        gains = (c.pose_gain_position_per_s, c.pose_gain_orientation_per_s)
+        o, R = track_pose(line.origin_m, line.R, *target, *gains, core._dt)
+        assert np.array_equal(moved.origin_m, o) and np.array_equal(moved.R, R)
