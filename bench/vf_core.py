@@ -247,9 +247,10 @@ def _core_plan(mode: str) -> Plan:
     return plan
 
 
-def _core_closed_loop(mode: str) -> tuple[np.ndarray, float]:
-    """Durations in [µs] of ``VFEngineCore.step`` in closed loop, and the share of timed
-    ticks at which the tank held the stiffness or the pose step.
+def _core_closed_loop(mode: str) -> tuple[np.ndarray, float, float]:
+    """Durations in [µs] of ``VFEngineCore.step`` in closed loop, the share of timed
+    ticks at which the tank held the stiffness or the pose step, and the share at which
+    the fixture was rendered (k > 0).
 
     The inputs are what the engine gets in operation: the synthetic plant of
     :mod:`services.vf_engine.synthetic` renders each command on a simulated 1 kHz master
@@ -262,6 +263,7 @@ def _core_closed_loop(mode: str) -> tuple[np.ndarray, float]:
     real_step = core.step
     samples: list[float] = []
     held: list[bool] = []
+    engaged: list[bool] = []  # a stiff fixture, so the timed path is the full one
     n_settle = round(CORE_SETTLE_S / 0.005)
     clock = time.perf_counter_ns
 
@@ -272,6 +274,7 @@ def _core_closed_loop(mode: str) -> tuple[np.ndarray, float]:
         if inp.t_s >= CORE_SETTLE_S - 1e-9:
             samples.append(dt_ns * 1e-3)
             held.append(out.state.stiffness_held or out.state.motion_scale < 1.0)
+            engaged.append(out.state.k_n_per_m > 0.0)
         return out
 
     core.step = timed_step  # type: ignore[method-assign]
@@ -282,13 +285,14 @@ def _core_closed_loop(mode: str) -> tuple[np.ndarray, float]:
         run_synthetic(core, _core_plan(mode), duration_s, SEED, TeleopMap(scale=0.2), hand)
     finally:
         gc.enable()
-    return np.array(samples[:CORE_TIMED_STEPS]), float(np.mean(held[:CORE_TIMED_STEPS]))
+    n = CORE_TIMED_STEPS
+    return np.array(samples[:n]), float(np.mean(held[:n])), float(np.mean(engaged[:n]))
 
 
 def section_core_step() -> list[Row]:
     rows = []
     for mode in ("geometry", "pose"):
-        samples, held = _core_closed_loop(mode)
+        samples, held, engaged = _core_closed_loop(mode)
         med, p99 = _stats(samples)
         note = (
             "curve fixture, warm nearest" if mode == "geometry" else "line, pose refit + tracking"
@@ -302,7 +306,8 @@ def section_core_step() -> list[Row]:
                 f"{30.0 / med:.2f}× the 30 µs target"
                 if med <= 30.0
                 else f"OVER 30 µs ({med / 30.0:.1f}×)",
-                f"{note}, closed loop; tank held k or pose on {100 * held:.0f} % of ticks; "
+                f"{note}, closed loop; k > 0 on {100 * engaged:.0f} %, tank held k or pose on "
+                f"{100 * held:.0f} % of ticks; "
                 f"{5000.0 / med:.0f}× inside the 5 ms VF period",
             )
         )

@@ -13,6 +13,7 @@ ROWS = (
     ("master force peak at switch [N]", "master_force_peak_switch_n", 1, "{:.2f}"),
     ("path error RMS [mm]", "lateral_error_rms_m", 1e3, "{:.3f}"),
     ("path error max [mm]", "lateral_error_max_m", 1e3, "{:.3f}"),
+    ("path error RMS, whole dissection [mm]", "lateral_error_rms_whole_m", 1e3, "{:.3f}"),
 )
 COLUMNS = ("ours", "paper", "no_tank", "no_fixture")
 
@@ -44,5 +45,11 @@ def compare_table(summaries: list[dict[str, object]]) -> str:
         out.append("| real-time factor | " + " | ".join(rtf) + " |")
         red = s.get("path_error_rms_reduction")
         if isinstance(red, float):
-            out.append(f"\nThe fixture cuts the RMS path error by {red * 100:.0f} %.\n")
+            whole = s.get("path_error_rms_reduction_whole")
+            tail = (
+                f" ({whole * 100:.0f} % over the whole dissections)"
+                if isinstance(whole, float)
+                else ""
+            )
+            out.append(f"\nThe fixture cuts the RMS path error by {red * 100:.0f} %{tail}.\n")
     return "\n".join(out)

@@ -30,6 +30,7 @@ class RunMetrics:
     fixture_force_peak_n: float
     lateral_error_rms_m: float  # slave tip vs the planned path, guided windows
     lateral_error_max_m: float
+    lateral_error_rms_whole_m: float  # the same over the whole dissections (learning included)
     fixtures_fitted: int
 
     def as_dict(self) -> dict[str, object]:
@@ -48,13 +49,17 @@ def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
     return t, (S[0] - S) - (W - W[0])
 
 
-def lateral_error(log: RunLog, scenario: Scenario, paths: list[TruePath]) -> np.ndarray:
-    """In-plane distance (M,) [m] of the slave tip from the planned path in its guided window."""
+def lateral_error(
+    log: RunLog, scenario: Scenario, paths: list[TruePath], whole: bool = False
+) -> np.ndarray:
+    """In-plane distance (M,) [m] of the slave tip from the planned path in its guided
+    window (``whole``: over the whole dissection, from first contact)."""
     T = scenario.psm.base.matrix()
     tip_w = log.truth["psm_tip_m"] @ T[:3, :3].T + T[:3, 3]
     out = []
     for p in paths:
-        sel = (log.truth.t_s >= p.guided_from_s) & (log.truth.t_s <= p.t_end_s)
+        t0 = p.t_start_s if whole else p.guided_from_s
+        sel = (log.truth.t_s >= t0) & (log.truth.t_s <= p.t_end_s)
         if not np.any(sel):
             continue
         d = np.linalg.norm(tip_w[sel, None, :2] - p.points_world_m[None, ::4, :2], axis=2)
@@ -90,6 +95,7 @@ def run_metrics(
     """Every metric of one run."""
     _, margin = passivity_margin(log)
     err = lateral_error(log, scenario, paths)
+    err_whole = lateral_error(log, scenario, paths, whole=True)
     ms = log.master
     win = (ms.t_s >= switch_window_s[0]) & (ms.t_s <= switch_window_s[1])
     fh = np.linalg.norm(ms["f_h_hat_n"], axis=1)
@@ -107,7 +113,12 @@ def run_metrics(
         k_max_n_per_m=float(log.vf["k_n_per_m"].max()),
         master_force_peak_switch_n=float(fh[win].max()) if np.any(win) else math.nan,
         fixture_force_peak_n=float(np.linalg.norm(ms["f_vf_n"], axis=1).max()),
-        lateral_error_rms_m=float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
+        lateral_error_rms_m=_rms(err),
         lateral_error_max_m=float(err.max()) if len(err) else math.nan,
+        lateral_error_rms_whole_m=_rms(err_whole),
         fixtures_fitted=len({f.version for f in log.fixtures if f.kind == "curve"}),
     )
+
+
+def _rms(err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(err**2))) if len(err) else math.nan

@@ -105,6 +105,9 @@ def summarise(
         summary["path_error_rms_reduction"] = (
             1.0 - ours.lateral_error_rms_m / off.lateral_error_rms_m
         )
+        summary["path_error_rms_reduction_whole"] = (
+            1.0 - ours.lateral_error_rms_whole_m / off.lateral_error_rms_whole_m
+        )
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
     return summary
 

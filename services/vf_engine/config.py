@@ -23,6 +23,23 @@ class EngineConfig(BaseModel):
     pose_gain_position_per_s: float = Field(1.5, gt=0.0, le=50.0, description="Λ_p [1/s]")
     pose_gain_orientation_per_s: float = Field(1.5, gt=0.0, le=50.0, description="Λ_o [1/s]")
     pose_points: int = Field(50, ge=3, le=5000, description="n_p, points of a pose fit")
+    pose_engage_on_fit: bool = Field(
+        True,
+        description="pose mode: render the line only once it sits on a fit of the "
+        "surgeon's own points (False: at once, on the predefined line)",
+    )
+    pose_lock_on_m: float = Field(
+        2.5e-4, ge=0.0, le=0.01, description="gap to the fit that engages the line [m], slave"
+    )
+    pose_lock_off_m: float = Field(
+        1.5e-3, gt=0.0, le=0.05, description="gap to the fit that releases the line [m], slave"
+    )
+    pose_lock_span_m: float = Field(
+        0.02, ge=0.0, le=0.2, description="extent of the fitted points to engage [m], slave"
+    )
+    pose_point_spacing_m: float = Field(
+        1e-3, ge=0.0, le=0.01, description="spacing of the pose-fit points [m], slave"
+    )
     point_spacing_m: float = Field(5e-4, ge=0.0, le=0.01, description="de-dup distance [m]")
     line_length_m: float = Field(0.12, gt=0.0, le=1.0, description="line fixture length [m]")
     free_normal: bool = Field(True, description="leave the surface normal unconstrained")
@@ -43,6 +60,11 @@ class EngineConfig(BaseModel):
             raise ValueError(
                 f"full_radius_m ({self.full_radius_m}) must be below vanish_radius_m "
                 f"({self.vanish_radius_m})"
+            )
+        if not self.pose_lock_on_m < self.pose_lock_off_m:
+            raise ValueError(
+                f"pose_lock_on_m ({self.pose_lock_on_m}) must be below pose_lock_off_m "
+                f"({self.pose_lock_off_m})"
             )
         if not self.tank_lower_j < self.tank_upper_j:
             raise ValueError(

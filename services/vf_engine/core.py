@@ -24,6 +24,7 @@ from services.vf_engine.io_types import (
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
+from services.vf_engine.pose_lock import lateral_gap_m, point_on_line_near
 from services.vf_engine.render import damping_gain
 from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.so3 import track_pose_xyz
@@ -61,6 +62,8 @@ class VFEngineCore:
         self._origin_cache: tuple[Fixture, Vec3] | None = None
         # The pose target (origin, R) as floats, keyed on the target tuple (a new one per fit).
         self._target_xyz: tuple[object, list[float], list[float]] = (None, [], [])
+        self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
+        self._lock_checked: object = None  # the pose target the lock last looked at
 
     # ------------------------------------------------------------------ public
     @property
@@ -87,15 +90,19 @@ class VFEngineCore:
         self._withheld = ""
         x_m: F3 = last.x_m.tolist()  # the 200 Hz path runs on floats (see candidate.py)
         life, c = self.life, self.config
-        life.record(inp)
+        life.record(inp, outside=self._beta_s_prev == 0.0)
         if life.update(inp, self._k):
             self._near_prev = None
+            life.pose_lock.release()
         fx = life.fixture
         cand = None if fx is None else self._candidate(fx, x_m, inp, motion_scale=1.0)
         beta_s = (
             0.0 if cand is None else spatial_beta(cand.rho_m, c.full_radius_m, c.vanish_radius_m)
         )
+        self._beta_s_prev = beta_s
         beta_t = life.beta_time(inp.t_s)
+        if cand is not None and life.mode is Mode.POSE and c.pose_engage_on_fit:
+            beta_t *= 1.0 if self._pose_engaged(cand, inp) else 0.0
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
@@ -120,19 +127,46 @@ class VFEngineCore:
             fx = self._stepped_line(fx, motion_scale)
         return render_candidate(fx, x_m, inp.teleop, self._near_prev)
 
+    def _pose_engaged(self, cand: Candidate, inp: EngineInputs) -> bool:
+        """Whether pose mode may render the line now (see :mod:`pose_lock`): the gap is
+        taken at the tool, between the tracked line and the newest fit.
+
+        An engaged line only closes in on its fit between two fits, so once engaged the
+        gap is checked when a new fit arrives rather than at every tick.
+        """
+        life = self.life
+        if life.pose_lock.locked and self._lock_checked is life.pose_target:
+            return True
+        self._lock_checked = life.pose_target
+        target = self._target_floats()
+        line = cand.fixture.geometry
+        if target is None or not isinstance(line, LineFixture):
+            return life.pose_lock.locked
+        q = point_on_line_near(inp.slave_tip_m.tolist(), line.origin_xyz, line.rotation_xyz)
+        gap = lateral_gap_m(q, target[0], target[1], cand.fixture.free_normal)
+        return life.pose_lock.update(gap, life.pose_span_m)
+
+    def _target_floats(self) -> tuple[list[float], list[float]] | None:
+        """The pose target (origin (3,), R row-major (9,)) as floats, once per fit."""
+        target = self.life.pose_target
+        if target is None:
+            return None
+        if self._target_xyz[0] is not target:
+            self._target_xyz = (target, target[0].tolist(), target[1].ravel().tolist())
+        return self._target_xyz[1], self._target_xyz[2]
+
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
         line = fx.geometry
         target = self.life.pose_target
         if target is None or not isinstance(line, LineFixture):
             return fx
         c = self.config
-        if self._target_xyz[0] is not target:  # a new fit: its floats, once
-            self._target_xyz = (target, target[0].tolist(), target[1].ravel().tolist())
+        t_origin, t_r = self._target_floats() or ([], [])
         origin, r = track_pose_xyz(
             line.origin_xyz,
             line.rotation_xyz,
-            self._target_xyz[1],
-            self._target_xyz[2],
+            t_origin,
+            t_r,
             c.pose_gain_position_per_s,
             c.pose_gain_orientation_per_s,
             self._dt * motion_scale,

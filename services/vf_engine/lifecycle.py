@@ -20,6 +20,7 @@ from services.vf_engine.errors import VFError
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import EngineInputs, Mode, Phase
 from services.vf_engine.line import LineFixture, fit_line_pose
+from services.vf_engine.pose_lock import PoseLock
 from services.vf_engine.recorder import InteractionRecorder
 from services.vf_engine.shaping import fade_in, fade_out
 
@@ -38,7 +39,7 @@ class FixtureLifecycle:
     def __init__(self, config: EngineConfig, initial_line: LineFixture | None):
         self.config = config
         self._initial_line = initial_line
-        self.pose_points = InteractionRecorder(spacing_m=config.point_spacing_m)
+        self.pose_points = InteractionRecorder(spacing_m=config.pose_point_spacing_m)
         self.drawing = InteractionRecorder(spacing_m=config.point_spacing_m)
         self._mode = Mode.OFF
         self._phase = Phase.NO_FIXTURE
@@ -51,6 +52,11 @@ class FixtureLifecycle:
         self.last_error = ""
         self.pose_target: tuple[Vec3, Mat3] | None = None
         self._pose_fit_count = -1  # recorder count at the last pose fit
+        self._contact_prev = False
+        self.pose_lock = PoseLock(
+            config.pose_lock_on_m, config.pose_lock_off_m, config.pose_lock_span_m
+        )
+        self.pose_span_m = 0.0  # extent of the points of the newest pose fit, along it [m]
 
     @property
     def mode(self) -> Mode:
@@ -70,10 +76,21 @@ class FixtureLifecycle:
         # The engine accepts a (tank-limited) pose step of the same fixture.
         self._fixture = value
 
-    def record(self, inp: EngineInputs) -> None:
-        """Keep the tool tip as an interaction point while in contact."""
+    def record(self, inp: EngineInputs, outside: bool = False) -> None:
+        """Keep the tool tip as an interaction point while in contact.
+
+        ``outside``: the tool is beyond the fixture's vanishing radius. A contact that
+        starts there is work in a new region (SPEC §3.6), so the pose fit restarts from
+        its points rather than averaging them with the region left behind.
+        """
+        onset = inp.contact and not self._contact_prev
+        self._contact_prev = inp.contact
         if not inp.contact:
             return
+        if onset and outside and self._mode is Mode.POSE:
+            self.pose_points.clear()
+            self.pose_target = None
+            self.pose_lock.release()
         self.pose_points.offer(inp.slave_tip_m, inp.contact_force_n)
         if self._phase is Phase.RECORDING:
             self.drawing.offer(inp.slave_tip_m, inp.contact_force_n)
@@ -167,6 +184,8 @@ class FixtureLifecycle:
             self.pose_target = None
             return
         self.pose_target = (origin, R)
+        along = (pts - origin) @ R[:, 1]  # (N,) [m]
+        self.pose_span_m = float(along.max() - along.min())
         if self._fixture is None and self._phase is Phase.NO_FIXTURE:
             self._versions += 1
             line = LineFixture(origin, R, c.line_length_m)

@@ -62,13 +62,12 @@ def test_pose_stiffness_reaches_k_max_and_the_user_can_leave(pose):
     assert abs(x[-1] - x[np.searchsorted(t, 20.0 * FACTOR)]) > 0.005  # the line moved to region 2
 
 
-def test_pose_tank_bounds_holds_and_passivity(pose):
+def test_pose_tank_bounds_and_passivity(pose):
     _, _, summary = pose
     ours = _m(summary, "ours")
     assert ours["tank_min_j"] >= EPS - 1e-9
     assert ours["tank_max_j"] <= T_BAR + 1e-12
     assert ours["tank_underflows"] == 0
-    assert ours["stiffness_holds"] >= 1  # held while the tank was empty
     assert ours["passivity_margin_min_j"] >= -ROUND_OFF_J
     assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-4  # the baseline creates energy
 
@@ -77,6 +76,7 @@ def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
     _, out, summary = geometry
     ours = _m(summary, "ours")
     assert ours["fixtures_fitted"] == 2
+    assert ours["stiffness_holds"] >= 1  # held while the tank was empty (the second fade-in)
     assert ours["passivity_margin_min_j"] >= -ROUND_OFF_J
     assert ours["tank_min_j"] >= EPS - 1e-9 and ours["tank_max_j"] <= T_BAR + 1e-12
     log = read_run(out / "run.mcap")

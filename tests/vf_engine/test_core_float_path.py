@@ -13,6 +13,7 @@ import pytest
 
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.candidate import render_candidate
+from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
 from services.vf_engine.curve import fit_curve
 from services.vf_engine.errors import InvalidInputError
@@ -23,6 +24,8 @@ from services.vf_engine.port import PortMeter, PortSample
 from services.vf_engine.so3 import exp_so3, orthonormalize, track_pose
 
 TOL = 1e-14  # a few ulps of the O(1) and O(0.1 m) quantities involved
+# The predefined line rendered at once, so these pose runs exercise a stiff moving line.
+STIFF_AT_ONCE = EngineConfig(pose_engage_on_fit=False)
 
 
 def _rotation(rng):
@@ -118,7 +121,7 @@ def test_pose_step_matches_the_array_formulas():
 
 
 def test_a_non_finite_handle_position_gives_a_withheld_zero_command():
-    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
     tm = TeleopMap()
     meter = PortMeter()
     args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
@@ -133,7 +136,9 @@ def test_a_non_finite_handle_position_gives_a_withheld_zero_command():
 
 
 def _states_of_a_pose_run(n):
-    core = VFEngineCore(initial_line=LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1))
+    core = VFEngineCore(
+        STIFF_AT_ONCE, initial_line=LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    )
     tm, meter, states = TeleopMap(scale=0.2), PortMeter(), []
     for i in range(n):
         x = np.array([0.004 * np.sin(i / 50), -0.02 + 0.00003 * i, -0.01])
@@ -186,7 +191,7 @@ def test_the_pose_step_follows_a_new_target_at_once():
     """The target's floats are cached per target: a new fit must be used at the next tick."""
     rng = np.random.default_rng(9)
     line = LineFixture(np.zeros(3), np.eye(3), 0.1)
-    core = VFEngineCore(initial_line=line)
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=line)
     fx = Fixture(FixtureKind.LINE, line, line.R[:, 2], True, 1)
     c = core.config
     for _ in range(3):

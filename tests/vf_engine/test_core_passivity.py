@@ -21,6 +21,8 @@ from services.vf_engine.tank import TankLaw
 
 DT = 0.001
 MARGIN_TOL_J = 1e-12  # round-off of summing ~1e4 products of size ~1e-4 J
+# Adversarial: the predefined line is rendered stiff at once (no waiting for a pose fit).
+STIFF_AT_ONCE = EngineConfig(pose_engage_on_fit=False)
 
 
 def smooth_random_trajectory(rng, duration_s, amp_m, max_hz):
@@ -68,7 +70,7 @@ def pose_scenario(seed, law=TankLaw.PORT):
     x[:, 2] -= 0.004  # master 4 mm below the anchor → slave tip 0.8 mm in the tissue
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
-    core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+    core = VFEngineCore(STIFF_AT_ONCE.model_copy(update={"tank_law": law}), initial_line=line)
     return (*drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False), core)
 
 
@@ -104,7 +106,7 @@ def test_no_tank_baseline_violates_passivity():
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     results = {}
     for law in (TankLaw.NONE, TankLaw.PORT):
-        core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+        core = VFEngineCore(STIFF_AT_ONCE.model_copy(update={"tank_law": law}), initial_line=line)
         ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
         results[law] = (ledger.margin_min_j, max(s.k_n_per_m for s in states))
     margin_none, k_none = results[TankLaw.NONE]
@@ -128,7 +130,7 @@ def test_paper_law_misses_the_energy_of_a_moving_fixture():
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     margins, offsets = {}, {}
     for law in (TankLaw.PAPER, TankLaw.PORT):
-        core = VFEngineCore(EngineConfig(tank_law=law), initial_line=line)
+        core = VFEngineCore(STIFF_AT_ONCE.model_copy(update={"tank_law": law}), initial_line=line)
         ledger, _ = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False, tips=tips)
         margins[law] = ledger.margin_min_j
         offsets[law] = core.fixture.geometry.origin_m[0]
@@ -140,7 +142,7 @@ def test_paper_law_misses_the_energy_of_a_moving_fixture():
 
 
 def test_stale_inputs_give_a_zero_command():
-    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
     tm = TeleopMap()
     meter = PortMeter()
     s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, DT)
@@ -155,7 +157,7 @@ def test_stale_inputs_give_a_zero_command():
 
 
 def test_a_master_restart_gives_a_zero_command_and_rebaselines_the_tank():
-    core = VFEngineCore(initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
     tm = TeleopMap()
     args = (np.zeros(3), np.zeros(3), False, np.zeros(3), tm)
     meter = PortMeter()
