@@ -3,35 +3,48 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections import defaultdict
 
 import zenoh
 
 from pvf.keys import Keys
 from pvf.messages import MessageError, VFState, decode
+from pvf.stamp_latency import StampLatency, sample_stamp_ns
+from pvf.topics import topic_types
 
 
 class StatusProbe:
-    """Counts messages per key and keeps the newest VF state, from ``<ns>/**``."""
+    """Counts messages per key, times each stream after the MTM joint state with the same
+    sample stamp (see :mod:`pvf.stamp_latency`), and keeps the newest VF state."""
 
     def __init__(self, session: zenoh.Session, keys: Keys):
         self.keys = keys
         self._lock = threading.Lock()
         self._counts: dict[str, int] = defaultdict(int)
         self._vf: bytes | None = None
+        self._types = topic_types(keys)
+        self._latency = StampLatency(keys.mtm.measured_js)
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
         self._sub = session.declare_subscriber(selector, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        arrival_ns = time.monotonic_ns()
         key = str(sample.key_expr)
+        tt = self._types.get(key)
+        payload = sample.payload.to_bytes()
+        stamp = None if tt is None else sample_stamp_ns(payload, tt)
         with self._lock:
             self._counts[key] += 1
+            if stamp is not None:
+                self._latency.add(key, stamp, arrival_ns)
             if key == self.keys.pvf.vf_state:
-                self._vf = sample.payload.to_bytes()
+                self._vf = payload
 
     def reset(self) -> None:
         with self._lock:
             self._counts.clear()
+            self._latency.clear()
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -41,9 +54,16 @@ class StatusProbe:
         with self._lock:
             counts = dict(self._counts)
             vf_raw = self._vf
-        lines = [f"passive-vf at {endpoint}: services alive: {', '.join(alive) or 'none'}"]
+            lat = {k: self._latency.percentiles_s(k) for k in counts}
+        lines = [
+            f"passive-vf at {endpoint}: services alive: {', '.join(alive) or 'none'}",
+            f"  {'stream':<34} {'rate':>8}    latency after {self.keys.mtm.measured_js} "
+            "(same stamp), p50 / p99",
+        ]
         for key in sorted(counts):
-            lines.append(f"  {key:<34} {counts[key] / window_s:8.1f} Hz")
+            pq = lat[key]
+            tail = "" if pq is None else f"    {pq[0] * 1e3:7.2f} / {pq[1] * 1e3:7.2f} ms"
+            lines.append(f"  {key:<34} {counts[key] / window_s:6.1f} Hz{tail}")
         expected = [self.keys.mtm.measured_js, self.keys.pvf.master_state, self.keys.pvf.vf_command]
         stale = [k for k in expected if counts.get(k, 0) == 0]
         lines.append(f"  stale streams: {', '.join(stale) or 'none'}")
