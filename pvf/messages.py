@@ -15,6 +15,8 @@ from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from hal.crtk import recent
+
 SCHEMA_VERSION = 1
 
 Vec3 = Annotated[tuple[float, float, float], Field(description="(3,)")]
@@ -162,13 +164,24 @@ def mat3(a: object) -> tuple[float, float, float, float, float, float, float, fl
     )
 
 
+# Messages this process encoded, decoded from memory in the in-process system (frozen
+# models: safe to share between services; see hal.crtk.recent).
+_ENCODED: recent.Recent[_Msg] = recent.Recent()
+
+
 def encode(msg: _Msg) -> bytes:
     """The wire bytes of ``msg`` (compact JSON)."""
-    return msg.__pydantic_serializer__.to_json(msg)
+    payload = msg.__pydantic_serializer__.to_json(msg)
+    if recent.active():
+        _ENCODED.remember(payload, msg)
+    return payload
 
 
 def decode(model: type[M], payload: bytes | bytearray | memoryview) -> M:
     """Parse and validate ``payload`` as ``model``; raise :class:`MessageError` if it is not one."""
+    known = _ENCODED.recall(payload)
+    if type(known) is model:
+        return known
     try:
         return model.model_validate_json(bytes(payload))
     except ValidationError as exc:

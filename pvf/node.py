@@ -9,20 +9,21 @@ non-finite sample never reaches a core.
 from __future__ import annotations
 
 import threading
-import time
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import TypeVar
 
 import zenoh
 
 from hal.crtk.codec import JointStateData, decode_joint_state
 from hal.lifecycle import Lifecycle
+from pvf.channels import FifoChannel
+
+# Re-exported: the inbox lives in pvf.inbox; services import it from here with the Node.
+from pvf.inbox import Decoder as Decoder
+from pvf.inbox import Inbox as Inbox
 from pvf.keys import Keys
 from pvf.zenoh_session import (
-    LatestSample,
-    ReceivedSample,
     ZenohSettings,
     build_config,
     declare_alive_token,
@@ -31,7 +32,6 @@ from pvf.zenoh_session import (
 )
 
 T = TypeVar("T")
-Decoder = Callable[[bytes], T]
 
 
 def crtk_stamp_s(value: object) -> float:
@@ -75,128 +75,59 @@ def msg_stamp_s(value: object) -> float:
     return float(value.t_s)  # type: ignore[attr-defined]
 
 
-class FifoChannel:
-    """Every sample in order (bounded): for streams a filter must see whole, unlike the
-    control streams where only the newest matters (:class:`LatestSample`)."""
-
-    def __init__(self, capacity: int = 4096) -> None:
-        self._cond = threading.Condition(threading.Lock())
-        self._items: deque[ReceivedSample] = deque()
-        self._capacity = capacity
-        self.received = 0
-        self.overwritten = 0  # dropped oldest when full
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        att = sample.attachment
-        item = ReceivedSample(
-            str(sample.key_expr),
-            sample.payload.to_bytes(),
-            None if att is None else att.to_bytes(),
-            time.monotonic_ns(),
-        )
-        with self._cond:
-            if len(self._items) >= self._capacity:
-                self._items.popleft()
-                self.overwritten += 1
-            self._items.append(item)
-            self.received += 1
-            self._cond.notify_all()
-
-    def take(self) -> ReceivedSample | None:
-        with self._cond:
-            return self._items.popleft() if self._items else None
-
-    def wait_take(self, timeout_s: float) -> ReceivedSample | None:
-        with self._cond:
-            self._cond.wait_for(lambda: bool(self._items), timeout=timeout_s)
-            return self._items.popleft() if self._items else None
+_BOUND = threading.local()  # .session: what nodes made in this thread borrow by default
 
 
-@dataclass
-class Inbox(Generic[T]):
-    """Newest valid sample of one topic, decoded on the control thread.
+@contextmanager
+def borrowing(session: zenoh.Session) -> Iterator[None]:
+    """Nodes created in this thread inside the block borrow ``session`` (see :class:`Node`).
 
-    Attributes:
-        key: Key expression subscribed to.
-        decoder: Bytes → value; raises ``ValueError`` (or a subclass) on bad input.
-        value: Newest valid value, or ``None`` before the first.
-        received_mono_s: ``time.monotonic()`` when ``value`` arrived, in [s].
-        rejected: Samples that failed to decode.
-        last_error: Message of the newest rejection.
+    For a service whose runner has no ``session`` argument (the VF engine's): the
+    in-process system runs it in its own thread inside this block.
     """
-
-    key: str
-    decoder: Decoder[T]
-    stamp_s: Callable[[T], float] | None = None  # sample time of a value, in [s]
-    channel: LatestSample | FifoChannel = field(default_factory=LatestSample)
-    value: T | None = None
-    received_mono_s: float = -float("inf")
-    rejected: int = 0
-    accepted: int = 0
-    last_error: str = ""
-
-    def poll(self) -> T | None:
-        """Decode the newest pending sample, if any; return the newest valid value."""
-        raw = self.channel.take()
-        if raw is not None:
-            self._accept(raw.payload, raw.received_ns)
-        return self.value
-
-    def wait(self, predicate: Callable[[T], bool], timeout_s: float) -> T | None:
-        """Wait up to ``timeout_s`` [s] for a valid value satisfying ``predicate``."""
-        deadline = time.monotonic() + timeout_s
-        self.poll()
-        while self.value is None or not predicate(self.value):
-            left = deadline - time.monotonic()
-            if left <= 0.0:
-                return None
-            raw = self.channel.wait_take(left)
-            if raw is not None:
-                self._accept(raw.payload, raw.received_ns)
-        return self.value
-
-    def wait_stamp(self, at_least_s: float, timeout_s: float) -> T | None:
-        """Wait for a value stamped at or after ``at_least_s`` [s] (needs ``stamp_s``)."""
-        stamp = self.stamp_s
-        if stamp is None:
-            raise TypeError(f"inbox {self.key!r} has no stamp function")
-        return self.wait(lambda v: stamp(v) >= at_least_s, timeout_s)
-
-    def wait_newer(self, than_s: float, timeout_s: float) -> T | None:
-        """Wait for a value stamped strictly after ``than_s`` [s] (needs ``stamp_s``)."""
-        stamp = self.stamp_s
-        if stamp is None:
-            raise TypeError(f"inbox {self.key!r} has no stamp function")
-        return self.wait(lambda v: stamp(v) > than_s, timeout_s)
-
-    def age_s(self, now_mono_s: float | None = None) -> float:
-        """Seconds since the newest valid value arrived (inf before the first)."""
-        now = time.monotonic() if now_mono_s is None else now_mono_s
-        return now - self.received_mono_s
-
-    def _accept(self, payload: bytes, received_ns: int) -> None:
-        try:
-            value = self.decoder(payload)
-        except ValueError as exc:
-            self.rejected += 1
-            self.last_error = str(exc)
-            return
-        self.value = value
-        self.accepted += 1
-        self.received_mono_s = received_ns * 1e-9
+    before = getattr(_BOUND, "session", None)
+    _BOUND.session = session
+    try:
+        yield
+    finally:
+        _BOUND.session = before
 
 
 class Node(Lifecycle):
-    """One service's Zenoh session with its liveliness token; use as a context manager."""
+    """One service's Zenoh session with its liveliness token; use as a context manager.
 
-    def __init__(self, service: str, settings: ZenohSettings, keys: Keys):
+    With ``session`` (or inside :func:`borrowing`) the node borrows an open session
+    instead of opening its own, as every service of the in-process system does: it then
+    undeclares only what it declared and never closes the session. A borrowing node's
+    subscriber callbacks run on the delivering thread (for an in-process publisher, the
+    publisher's own thread) rather than on a Python thread per subscriber: they only copy
+    bytes into a channel, and the extra thread would cost two GIL hand-offs per sample.
+    """
+
+    def __init__(
+        self,
+        service: str,
+        settings: ZenohSettings | None,
+        keys: Keys,
+        *,
+        session: zenoh.Session | None = None,
+    ):
         self.service = service
         self.settings = settings
         self.keys = keys
+        self._borrowed: zenoh.Session | None = (
+            session if session is not None else getattr(_BOUND, "session", None)
+        )
         self._session: zenoh.Session | None = None
         self._token: zenoh.LivelinessToken | None = None
         self._subscribers: list[zenoh.Subscriber[None]] = []
+        self._publishers: list[zenoh.Publisher] = []
         self.inboxes: list[Inbox[object]] = []
+
+    @property
+    def borrowed(self) -> bool:
+        """Whether the session belongs to someone else (not closed by :meth:`close`)."""
+        return self._borrowed is not None
 
     @property
     def session(self) -> zenoh.Session:
@@ -206,8 +137,14 @@ class Node(Lifecycle):
         return self._session
 
     def connect(self) -> None:
-        """Open the session (the service is not announced until :meth:`announce`)."""
-        self._session = zenoh.open(build_config(self.settings))
+        """Open the session, or take the borrowed one (the service is not announced until
+        :meth:`announce`)."""
+        if self._borrowed is not None:
+            self._session = self._borrowed
+        elif self.settings is None:
+            raise TypeError(f"node {self.service!r}: give settings to open a session, or one")
+        else:
+            self._session = zenoh.open(build_config(self.settings))
 
     def announce(self) -> None:
         """Declare ``<ns>/pvf/alive/<service>``: call once every inbox is declared, so a
@@ -216,18 +153,22 @@ class Node(Lifecycle):
             self._token = declare_alive_token(self.session, self.keys, self.service)
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
+        """Undeclare everything and close the session unless borrowed (idempotent)."""
         if self._session is None:
             return
         try:
             for sub in self._subscribers:
                 sub.undeclare()
+            for pub in self._publishers:
+                pub.undeclare()
             if self._token is not None:
                 self._token.undeclare()
         finally:
             self._subscribers.clear()
+            self._publishers.clear()
             self._token = None
-            self._session.close()  # whatever failed above, the session is closed
+            if self._borrowed is None:
+                self._session.close()  # whatever failed above, an owned session is closed
             self._session = None
 
     def inbox(
@@ -245,7 +186,9 @@ class Node(Lifecycle):
         box: Inbox[T] = Inbox(key, decoder, stamp_s)
         if fifo:
             box.channel = FifoChannel()
-        self._subscribers.append(self.session.declare_subscriber(key, box.channel.on_sample))
+        on_sample = box.channel.on_sample
+        handler = zenoh.handlers.Callback(on_sample, indirect=False) if self.borrowed else on_sample
+        self._subscribers.append(self.session.declare_subscriber(key, handler))
         self.inboxes.append(box)  # type: ignore[arg-type]
         return box
 
@@ -258,17 +201,22 @@ class Node(Lifecycle):
         seen here as rare 2 s lockstep stalls.)
         """
         if lockstep:
-            return self.session.declare_publisher(
+            pub = self.session.declare_publisher(
                 key,
                 priority=zenoh.Priority.REAL_TIME,
                 express=False,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
-        return declare_control_publisher(self.session, key)
+        else:
+            pub = declare_control_publisher(self.session, key)
+        self._publishers.append(pub)
+        return pub
 
     def data_publisher(self, key: str) -> zenoh.Publisher:
         """Publisher for state and telemetry."""
-        return declare_data_publisher(self.session, key)
+        pub = declare_data_publisher(self.session, key)
+        self._publishers.append(pub)
+        return pub
 
     def rejected_total(self) -> int:
         """Samples rejected by every inbox of this node."""

@@ -1,8 +1,20 @@
 """The whole system in one process: a loopback router, the four services and the simulator.
 
-Every service runs in its own thread with its own Zenoh session, exactly as it would in
-its own process, so this exercises the real wire path; it is what the integration tests
-and the in-process experiments use. ``deploy/`` runs the same nodes as processes.
+Every service runs in its own thread; it is what the integration tests and the in-process
+experiments use. ``deploy/`` runs the same nodes as processes. Two transports
+(:attr:`SystemConfig.transport`):
+
+- ``"shared_session"`` (default): the simulator and every service share one router
+  session, and Zenoh delivers their samples in process (no TCP, no per-subscriber Python
+  thread); the CRTK payloads one service encoded decode from memory in the next
+  (:mod:`hal.crtk.recent`); the Python threads share one CPU (:mod:`pvf.affinity`). The
+  fastest lockstep; clients (recorder, CLI, tests) still connect over TCP and get the
+  same bytes.
+- ``"sessions"``: each service opens its own client session to the simulator's router
+  over loopback TCP and parses every payload, exactly as in separate processes: the real
+  wire path.
+
+Both give the same lockstep run: the lockstep is deterministic whatever the timing.
 """
 
 from __future__ import annotations
@@ -11,19 +23,25 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
+from hal.crtk import recent
 from hal.mujoco.runner import SimRunner
 from hal.mujoco.scenario import Scenario
 from hal.mujoco.zenoh_server import ServerStats, SimServer
+from pvf.affinity import one_free_cpu, pinned
 from pvf.keys import Keys
+from pvf.node import borrowing
 from pvf.zenoh_session import (
     ZenohSettings,
     free_loopback_port,
     loopback_client_settings,
     loopback_router_settings,
+    open_session,
 )
 from services.master.core import MasterConfig
 from services.master.node import run_master
@@ -33,6 +51,7 @@ from services.trocar_sensor.node import run_trocar
 from services.vf_engine.node import EngineNodeConfig, run_vf_engine
 
 SERVICES = ("master", "slave", "trocar_sensor", "vf_engine")
+Transport = Literal["shared_session", "sessions"]
 
 
 class SystemConfig(BaseModel):
@@ -47,6 +66,16 @@ class SystemConfig(BaseModel):
     trocar: TrocarConfig = TrocarConfig()
     engine: EngineNodeConfig = EngineNodeConfig()
     services: tuple[str, ...] = Field(SERVICES, description="which services to start")
+    transport: Transport = Field(
+        "shared_session",
+        description="shared_session: one in-process session for the sim and every service "
+        "(fast lockstep); sessions: a client session per service over loopback TCP",
+    )
+    cpu: int | Literal["auto"] | None = Field(
+        "auto",
+        description="shared_session: the one CPU of the system's Python threads "
+        "(pvf.affinity); auto: the caller's, or one no other system here holds; None: any",
+    )
 
 
 def slave_config_for(runner: SimRunner, base: SlaveConfig) -> SlaveConfig:
@@ -64,13 +93,26 @@ class ServiceThreads:
     errors: list[BaseException] = field(default_factory=list)
 
     def start(
-        self, name: str, target: Callable[..., None], *args: object, **kwargs: object
+        self,
+        name: str,
+        target: Callable[..., None],
+        *args: object,
+        bind: zenoh.Session | None = None,
+        **kwargs: object,
     ) -> None:
+        """Run ``target(*args, stop=, ready=, **kwargs)`` in a thread; wait until ready.
+
+        With ``bind``, the nodes the thread creates borrow that session (:func:`borrowing`).
+        """
         ready = threading.Event()
 
         def body() -> None:
             try:
-                target(*args, stop=self.stop, ready=ready, **kwargs)
+                if bind is None:
+                    target(*args, stop=self.stop, ready=ready, **kwargs)
+                else:
+                    with borrowing(bind):
+                        target(*args, stop=self.stop, ready=ready, **kwargs)
             except BaseException as exc:  # surfaced by join(); a dead service must not hide
                 self.errors.append(exc)
                 ready.set()
@@ -90,20 +132,32 @@ class ServiceThreads:
 
 
 def start_services(
-    settings: ZenohSettings, keys: Keys, cfg: SystemConfig, runner: SimRunner, which: Sequence[str]
+    settings: ZenohSettings,
+    keys: Keys,
+    cfg: SystemConfig,
+    runner: SimRunner,
+    which: Sequence[str],
+    session: zenoh.Session | None = None,
 ) -> ServiceThreads:
-    """Start the named services in threads and wait until each has subscribed."""
+    """Start the named services in threads and wait until each has subscribed.
+
+    With ``session`` every service borrows it; else each opens its own from ``settings``.
+    """
     st = ServiceThreads()
     lk = cfg.lockstep
     table: dict[str, tuple[Callable[..., None], dict[str, object]]] = {
         "trocar_sensor": (run_trocar, {"config": cfg.trocar}),
         "master": (run_master, {"config": cfg.master}),
         "slave": (run_slave, {"config": slave_config_for(runner, cfg.slave)}),
+        # No session argument yet (services/vf_engine is not ours to change): it borrows
+        # through the thread binding of ServiceThreads.start.
         "vf_engine": (run_vf_engine, {"config": cfg.engine}),
     }
     for name in which:
         fn, kwargs = table[name]
-        st.start(name, fn, settings, keys, lockstep=lk, **kwargs)
+        if session is not None and name != "vf_engine":
+            kwargs = {**kwargs, "session": session}
+        st.start(name, fn, settings, keys, lockstep=lk, bind=session, **kwargs)
     return st
 
 
@@ -111,20 +165,38 @@ def start_services(
 def loopback_system(
     scenario: Scenario, cfg: SystemConfig | None = None
 ) -> Iterator[tuple[SimServer, ZenohSettings, Keys]]:
-    """A router on a free loopback port, the services running, and a sim server ready."""
+    """A router on a free loopback port, the services running, and a sim server ready.
+
+    The yielded settings are those of a client of the router (for probes, recorders, CLI).
+    """
     cfg = cfg or SystemConfig()
     keys = Keys(namespace=cfg.namespace)
     port = free_loopback_port()
     runner = SimRunner(scenario)
+    router = loopback_router_settings(port)
+    settings = loopback_client_settings(port)
     # The simulator is the router: every service is one hop from it, none from each other
     # on the 1 kHz path (SPEC §8: keep the lockstep hops few and parallel).
-    with SimServer(runner, loopback_router_settings(port), keys, lockstep=cfg.lockstep) as server:
-        settings = loopback_client_settings(port)
-        threads = start_services(settings, keys, cfg, runner, cfg.services)
+    if cfg.transport == "sessions":
+        with SimServer(runner, router, keys, lockstep=cfg.lockstep) as server:
+            threads = start_services(settings, keys, cfg, runner, cfg.services)
+            try:
+                yield server, settings, keys
+            finally:
+                threads.join()
+        return
+    with (
+        recent.sharing(),  # in one process: what a service encoded, the next need not parse
+        open_session(router) as session,  # (its Zenoh threads are not pinned)
+        # The GIL serialises the threads anyway: spare them cross-CPU hand-offs.
+        one_free_cpu() if cfg.cpu == "auto" else pinned(cfg.cpu),
+        SimServer(runner, router, keys, lockstep=cfg.lockstep, session=session) as server,
+    ):
+        threads = start_services(settings, keys, cfg, runner, cfg.services, session)
         try:
             yield server, settings, keys
         finally:
-            threads.join()
+            threads.join()  # before the session closes: the services still use it
 
 
 def run_system(scenario: Scenario, n_ticks: int, cfg: SystemConfig | None = None) -> ServerStats:

@@ -5,9 +5,8 @@
   (zenoh accepts ``tcp/127.0.0.1:notaport`` silently).
 - :func:`open_session` always closes the session: an open session with callback
   subscribers hangs interpreter exit.
-- :class:`LatestSample`: a "ring channel of one" fed by a subscriber callback, read by the
-  control thread. Callbacks run on zenoh's callback thread; they must never block or call
-  zenoh, so the callback only copies bytes and swaps a reference.
+- :class:`LatestSample` (from :mod:`pvf.channels`): a "ring channel of one" fed by a
+  subscriber callback, read by the control thread (:func:`subscribe_latest`).
 - Control publishers: ``Priority.REAL_TIME``, ``express=True`` (no batching) and
   ``CongestionControl.DROP`` (zenoh's default, stated explicitly: for a 1 kHz set-point a
   dropped stale sample is better than a blocked loop).
@@ -24,7 +23,6 @@ import ipaddress
 import json
 import re
 import socket
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,6 +32,9 @@ from typing import Any, Literal
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, FilePath, field_validator, model_validator
 
+# Re-exported (their home is pvf.channels): callers import them from here too.
+from pvf.channels import LatestSample as LatestSample
+from pvf.channels import ReceivedSample as ReceivedSample
 from pvf.keys import Keys
 
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls")
@@ -261,73 +262,6 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 
 
 
 # ---------------------------------------------------------------- receiving: latest only
-
-
-@dataclass(frozen=True)
-class ReceivedSample:
-    """What a callback keeps of a zenoh sample (plain bytes, no zenoh objects)."""
-
-    key_expr: str
-    payload: bytes
-    attachment: bytes | None
-    received_ns: int  # time.monotonic_ns() in the callback
-
-
-class LatestSample:
-    """A ring channel of one: the callback overwrites, the control thread takes the newest.
-
-    ``put`` holds a lock only for a reference swap and two counter updates, so the zenoh
-    callback thread never waits on the control thread's work.
-    """
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition(threading.Lock())
-        self._item: ReceivedSample | None = None
-        self._received = 0
-        self._overwritten = 0
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        """Subscriber callback: copy the sample out of zenoh and keep it as the latest."""
-        att = sample.attachment
-        self.put(
-            ReceivedSample(
-                str(sample.key_expr),
-                sample.payload.to_bytes(),
-                None if att is None else att.to_bytes(),
-                time.monotonic_ns(),
-            )
-        )
-
-    def put(self, item: ReceivedSample) -> None:
-        with self._cond:
-            if self._item is not None:
-                self._overwritten += 1
-            self._item = item
-            self._received += 1
-            self._cond.notify_all()
-
-    def take(self) -> ReceivedSample | None:
-        """The newest sample not yet taken, or ``None``; never waits for the network."""
-        with self._cond:
-            item, self._item = self._item, None
-            return item
-
-    def wait_take(self, timeout_s: float) -> ReceivedSample | None:
-        """Like :meth:`take`, but wait up to ``timeout_s`` [s] for a sample (lockstep use)."""
-        with self._cond:
-            self._cond.wait_for(lambda: self._item is not None, timeout=timeout_s)
-            item, self._item = self._item, None
-            return item
-
-    @property
-    def received(self) -> int:
-        """Samples handed to :meth:`put` so far."""
-        return self._received
-
-    @property
-    def overwritten(self) -> int:
-        """Samples replaced before anyone took them (dropped as stale)."""
-        return self._overwritten
 
 
 def subscribe_latest(

@@ -74,6 +74,13 @@ class SimArm(_Device):
         span = p.qmax - p.qmin
         self._q_reject_lo = p.qmin - POSITION_TOLERANCE * span
         self._q_reject_hi = p.qmax + POSITION_TOLERANCE * span
+        limit = EFFORT_REJECT_FACTOR * p.ftmax
+        self._tau_reject_lo, self._tau_reject_hi = -limit, limit
+        # The same bounds as plain floats, for the per-command range test (see _validate).
+        self._bounds = {
+            "servo_jp": (self._q_reject_lo.tolist(), self._q_reject_hi.tolist()),
+            "servo_jf": (self._tau_reject_lo.tolist(), self._tau_reject_hi.tolist()),
+        }
 
     def connect(self) -> None:
         if not self.connected:
@@ -118,19 +125,18 @@ class SimArm(_Device):
         gives the order; tracked by the arm's PID."""
         p = self._plant
         q = self._checked(position, names, "servo_jp", self._q_reject_lo, self._q_reject_hi)
-        sent = np.clip(q, p.qmin, p.qmax)
+        sent = np.minimum(np.maximum(q, p.qmin), p.qmax)  # np.clip, minus its overhead
         p.command_position(sent, self._world.time_s)
-        return Sent(sent, bool(np.any(sent != q)))
+        return Sent(sent, bool((sent != q).any()))
 
     def servo_jf(self, effort: ArrayLike, names: Sequence[str] | None = None) -> Sent:
         """Joint effort (n,) [N m | N], in `joint_names` order unless `names` gives the
         order; clamped to ±ftmax."""
         p = self._plant
-        limit = EFFORT_REJECT_FACTOR * p.ftmax
-        tau = self._checked(effort, names, "servo_jf", -limit, limit)
-        sent = np.clip(tau, -p.ftmax, p.ftmax)
+        tau = self._checked(effort, names, "servo_jf", self._tau_reject_lo, self._tau_reject_hi)
+        sent = np.minimum(np.maximum(tau, -p.ftmax), p.ftmax)  # np.clip, minus its overhead
         p.command_effort(sent)
-        return Sent(sent, bool(np.any(sent != tau)))
+        return Sent(sent, bool((sent != tau).any()))
 
     def _checked(
         self, value: ArrayLike, names: Sequence[str] | None, command: str, lo: Vec, hi: Vec
@@ -144,30 +150,36 @@ class SimArm(_Device):
     def _validate(
         self, value: ArrayLike, names: Sequence[str] | None, command: str, lo: Vec, hi: Vec
     ) -> Vec:
+        """``value`` as a float64 vector in joint order, if valid (the caller's array is
+        only read, never kept: the commands apply clamped copies)."""
         self._require_connected()
-        where = f"{self.name}.{command}"
         n = self._plant.n
         try:
-            v = np.array(value, dtype=np.float64)
+            v = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError) as err:
-            raise CommandShapeError(f"{where}: not a numeric vector ({err})") from err
+            raise CommandShapeError(f"{self.name}.{command}: not a numeric vector ({err})") from err
         if v.shape != (n,):
             raise CommandShapeError(
-                f"{where}: needs shape ({n},) for joints {list(self.joint_names)}; "
+                f"{self.name}.{command}: needs shape ({n},) for joints {list(self.joint_names)}; "
                 f"got shape {v.shape}"
             )
-        if names is not None:
-            v = self._reorder(v, names, where)
+        if names is not None and tuple(names) != self.joint_names:  # in order: as it is
+            v = self._reorder(v, names, f"{self.name}.{command}")
+        # Fast test first (plain floats; this runs for every command at 1 kHz): within the
+        # finite bounds also means finite, since NaN fails every comparison.
+        for x, low, high in zip(v.tolist(), *self._bounds[command], strict=True):
+            if not low <= x <= high:
+                break
+        else:
+            return v
+        where = f"{self.name}.{command}"
         if not np.all(np.isfinite(v)):
             raise NonFiniteCommandError(f"{where}: values must be finite; got {v.tolist()}")
-        bad = np.flatnonzero((v < lo) | (v > hi))
-        if bad.size:
-            k = int(bad[0])
-            raise CommandRangeError(
-                f"{where}: {self.joint_names[k]} = {v[k]} is out of range; valid "
-                f"[{lo[k]:.6g}, {hi[k]:.6g}] (values beyond the limits are clamped up to there)"
-            )
-        return v
+        k = int(np.flatnonzero((v < lo) | (v > hi))[0])
+        raise CommandRangeError(
+            f"{where}: {self.joint_names[k]} = {v[k]} is out of range; valid "
+            f"[{lo[k]:.6g}, {hi[k]:.6g}] (values beyond the limits are clamped up to there)"
+        )
 
     def _reorder(self, v: Vec, names: Sequence[str], where: str) -> Vec:
         names = list(names)

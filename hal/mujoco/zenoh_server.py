@@ -1,10 +1,10 @@
 """The simulated dVRK served over Zenoh on the CRTK keys, as a real dVRK would be.
 
-Per tick k (time t_k) the server publishes the measurements (measured_js / measured_cp of
-both arms, the trocar wrench, pedal and presence changes, the ground truth every
-``truth_every`` ticks, then ``pvf/sim/tick``), takes the commands (MTM servo_jf, PSM
-servo_jp), applies them and steps the world. In lockstep it waits for the commands
-stamped t_k before stepping, so a run is deterministic and as fast as the controllers;
+Per tick k (time t_k) the server publishes the measurements (:mod:`sim_measurements`:
+pedal changes, measured_js, measured_cp, the trocar wrench, truth, tick), takes the commands
+(MTM servo_jf, PSM servo_jp), applies them and steps the world. In lockstep it waits for
+the commands due at t_k (servo_jf stamped t_k, servo_jp stamped t_{k-1}: see
+``psm_command_delay_ticks``), so a run is deterministic and as fast as the controllers;
 in real time it steps on the wall clock and applies the newest commands.
 
 Commands are validated twice: the CDR decoder rejects malformed or non-finite payloads,
@@ -21,19 +21,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import zenoh
 
 from hal.crtk import codec
-from hal.interfaces import PEDAL_BUTTON, PedalState
 from hal.lifecycle import Lifecycle
 from hal.mujoco.errors import SimError
 from hal.mujoco.runner import SimRunner
+from hal.mujoco.sim_measurements import Measurements
 from pvf.keys import Keys
-from pvf.messages import SimTick, SimTruth, encode, vec3
 from pvf.node import Inbox, Node, crtk_stamp_s
 from pvf.zenoh_session import ZenohSettings
 
 SERVICE = "sim"
-PRESENCE_REPEAT_TICKS = 200  # 5 Hz
 NS_PER_S = 1_000_000_000
 
 
@@ -77,6 +76,7 @@ class SimServer(Lifecycle):
         slow_every: int = 10,
         psm_command_delay_ticks: int = 1,
         probe: Callable[[int], None] | None = None,
+        session: zenoh.Session | None = None,
     ):
         self.runner = runner
         self.keys = keys
@@ -92,9 +92,8 @@ class SimServer(Lifecycle):
         self.probe = probe
         self.stats = ServerStats()
         self._device_rejected = 0  # commands the simulated devices refused (size, range)
-        self.node = Node(SERVICE, settings, keys)
-        self._pedals: dict[str, object] = {}
-        self._seq = 0
+        # session: borrow an open one (the in-process system) instead of opening one.
+        self.node = Node(SERVICE, settings, keys, session=session)
 
     def connect(self) -> None:
         """Open the session, declare publishers and command inboxes, announce ``sim``."""
@@ -107,23 +106,18 @@ class SimServer(Lifecycle):
             raise
 
     def _declare(self, node: Node, k: Keys) -> None:
-        self._pub = {
-            name: node.control_publisher(key, self.lockstep)
-            for name, key in {
-                "mtm_js": k.mtm.measured_js,
-                "mtm_cp": k.mtm.measured_cp,
-                "psm_js": k.psm.measured_js,
-                "psm_cp": k.psm.measured_cp,
-                "trocar": k.trocar.measured_cf,
-                "coag": k.footpedals.coag,
-                "clutch": k.footpedals.clutch,
-                "present": k.footpedals.operator_present,
-                "tick": k.pvf.sim_tick,
-            }.items()
-        }
-        self._truth_pub = node.data_publisher(k.pvf.sim_truth)
+        self.measurements = Measurements(
+            node, k, self.lockstep, truth_every=self.truth_every, slow_every=self.slow_every
+        )
+        self._pub = self.measurements.pub  # (tests wait on these publishers' subscribers)
         self._jf = _Command(node.inbox(k.mtm.servo_jf, codec.decode_joint_state, crtk_stamp_s))
-        self._jp = _Command(node.inbox(k.psm.servo_jp, codec.decode_joint_state, crtk_stamp_s))
+        # Lockstep: the PSM setpoint applied at t_k is exactly the one stamped t_{k-delay};
+        # a slave that already answered t_k must not have it replaced by the newer one
+        # (which one won would depend on thread timing), hence every sample, in order.
+        in_order = self.lockstep and self.wait_for_commands
+        self._jp = _Command(
+            node.inbox(k.psm.servo_jp, codec.decode_joint_state, crtk_stamp_s, fifo=in_order)
+        )
         node.announce()
         self.runner.connect()
 
@@ -169,7 +163,9 @@ class SimServer(Lifecycle):
     def _controller(self, runner: SimRunner) -> None:
         t = runner.time_s
         stamp = round(t * NS_PER_S)
-        self._publish_measurements(runner, stamp)
+        if self.probe is not None:
+            self.probe(stamp)
+        self.measurements.publish(runner, self.stats.ticks, stamp)
         dt = runner.world.dt_s
         self._apply(self._jf, runner.mtm, t, t, "MTM servo_jf", effort=True)
         # The PSM setpoint may lag one tick (its PID tracks it anyway): the slave then
@@ -178,94 +174,40 @@ class SimServer(Lifecycle):
         self._apply(self._jp, runner.psm, t, t_jp, "PSM servo_jp", effort=False)
         self.stats.ticks += 1
 
-    def _publish_measurements(self, runner: SimRunner, stamp: int) -> None:
-        p = self._pub
-        if self.probe is not None:
-            self.probe(stamp)
-        slow = self.stats.ticks % self.slow_every == 0
-        for arm, js_key, cp_key, every_tick in (  # measured_cp: nobody here needs 1 kHz
-            (runner.mtm, "mtm_js", "mtm_cp", False),
-            (runner.psm, "psm_js", "psm_cp", False),
-        ):
-            js = arm.measured_js()
-            p[js_key].put(
-                codec.encode_joint_state(
-                    stamp, arm.joint_names, js.position, js.velocity, js.effort
-                )
-            )
-            if every_tick or slow:
-                cp = arm.measured_cp()
-                p[cp_key].put(
-                    codec.encode_pose(stamp, cp.position_m, cp.rotation, frame_id=arm.name)
-                )
-        _, force = runner.force_sensor.measured_cf()
-        p["trocar"].put(codec.encode_wrench(stamp, force, np.zeros(3), frame_id="PSM1"))
-        pedals = runner.pedals
-        for name, state in (
-            ("coag", pedals.coag()),
-            ("clutch", pedals.clutch()),
-            ("present", PedalState.PRESSED if pedals.operator_present() else PedalState.RELEASED),
-        ):
-            # Pedals are events, as the dVRK console sends them; presence is also repeated
-            # (every PRESENCE_REPEAT_TICKS) so that a restarted slave, which treats an
-            # unheard presence as absent, can engage again.
-            repeat = name == "present" and self.stats.ticks % PRESENCE_REPEAT_TICKS == 0
-            if self._pedals.get(name) != state or repeat:
-                self._pedals[name] = state
-                p[name].put(codec.encode_joy(stamp, [PEDAL_BUTTON[state]]))
-        if self.stats.ticks % self.truth_every == 0:
-            self._publish_truth(runner)
-        if slow:
-            p["tick"].put(encode(SimTick(t_s=runner.time_s, seq=self._seq, tick=runner.world.tick)))
-            self._seq += 1
-
-    def _publish_truth(self, runner: SimRunner) -> None:
-        tr = runner.truth()
-        self._truth_pub.put(
-            encode(
-                SimTruth(
-                    t_s=tr.t_s,
-                    seq=tr.tick,
-                    hand_force_n=vec3(tr.hand_force_n),
-                    contact_force_n=vec3(tr.contact_force_n),
-                    phantom_position_m=vec3(tr.phantom_pose[:3, 3]),
-                    psm_tip_m=vec3(tr.psm_tool_pose[:3, 3]),
-                    mtm_handle_m=vec3(tr.mtm_tool_pose[:3, 3]),
-                )
-            )
-        )
-
     def _apply(
         self, cmd: _Command, arm: object, t: float, t_wanted: float, what: str, effort: bool
     ) -> None:
         """Apply the command stamped ``t_wanted`` (lockstep: wait for it) at tick time ``t``."""
-        if self.lockstep and self.wait_for_commands and t_wanted >= 0.0:
+        if not (self.lockstep and self.wait_for_commands):
+            msg = cmd.inbox.poll()
+        elif t_wanted < 0.0:
+            msg = None  # nothing due yet; an early sample waits for its own tick (in order)
+        else:
             msg = cmd.inbox.wait_stamp(t_wanted - 1e-7, self.command_timeout_s)
             if msg is None:
                 self.stats.lockstep_timeouts += 1
                 self.stats.last_error = f"{what}: no command for t = {t:.3f} s"
-        else:
-            msg = cmd.inbox.poll()
         decode_rejected = self._jf.inbox.rejected + self._jp.inbox.rejected
         self.stats.rejected_commands = decode_rejected + self._device_rejected
         if t_wanted < 0.0 and msg is None:
             return  # first tick of a delayed stream: the arm keeps its initial setpoint
-        if msg is not None and crtk_stamp_s(msg) > t + self.watchdog_s:
+        stamp = -float("inf") if msg is None else crtk_stamp_s(msg)
+        if msg is not None and stamp > t + self.watchdog_s:
             # Stamped in the future (another run's clock?): never applied, and it must not
             # mask fresh commands by moving last_t ahead.
             self._device_rejected += 1
-            self.stats.last_error = f"{what}: stamp {crtk_stamp_s(msg):.3f} s is in the future"
+            self.stats.last_error = f"{what}: stamp {stamp:.3f} s is in the future"
             msg = None
             cmd.inbox.value = None
-        if msg is None or t - crtk_stamp_s(msg) > self.watchdog_s:
+        if msg is None or t - stamp > self.watchdog_s:
             self._hold(cmd, arm)
             return
-        if crtk_stamp_s(msg) <= cmd.last_t:
+        if stamp <= cmd.last_t:
             return  # already applied; the arm keeps it (effort or PID setpoint)
-        cmd.last_t = crtk_stamp_s(msg)
+        cmd.last_t = stamp
         cmd.hold_q = None
         values = np.asarray(msg.effort if effort else msg.position)
-        names = list(msg.names) or None
+        names = msg.names or None
         try:
             if effort:
                 arm.servo_jf(values, names)  # type: ignore[attr-defined]

@@ -56,6 +56,9 @@ class ArmDynamics:
         self.model = build_model(desc)
         self.data = self.model.createData()
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
+        n = int(self.model.nv)
+        self._lower = np.tril_indices(n, -1)  # where B is mirrored from its upper triangle
+        self._zero_acceleration = np.zeros(n)
 
     @property
     def n(self) -> int:
@@ -67,9 +70,13 @@ class ArmDynamics:
         m, d = self.model, self.data
         pin.computeAllTerms(m, d, q, qd)  # B (upper triangle), nle, g, J, kinematics
         pin.computeCoriolisMatrix(m, d, q, qd)
-        B = np.triu(d.M) + np.triu(d.M, 1).T
+        # B from its upper triangle. Index copies rather than np.triu (~10 µs per call at
+        # 1 kHz); the + 0.0 turns −0 into +0 exactly as summing the two triangles did.
+        B = d.M.copy()
+        B[self._lower] = B.T[self._lower]
+        B += 0.0
         J6 = pin.getFrameJacobian(m, d, self.tool_id, LWA)
-        pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
+        pin.forwardKinematics(m, d, q, qd, self._zero_acceleration)
         pin.updateFramePlacements(m, d)
         a_bias = pin.getFrameClassicalAcceleration(m, d, self.tool_id, LWA).linear  # J̇ q̇
         v = pin.getFrameVelocity(m, d, self.tool_id, LWA).linear

@@ -14,6 +14,7 @@ holds them; their gravity is compensated through n.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,16 @@ from numpy.typing import NDArray
 from services.master.dynamics import DynamicsTerms
 
 Vec = NDArray[np.float64]
+_I3 = np.eye(3)
+_I3.flags.writeable = False
+
+
+@functools.cache
+def _identity(n: int) -> Vec:
+    """I (n, n), read-only: built once per size rather than at every 1 kHz tick."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
 
 
 @dataclass(frozen=True)
@@ -59,8 +70,8 @@ def impedance_torque(
     """
     J = terms.J  # (3, n)
     a_d = (f_h_hat_n + f_vf_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
-    JJt = J @ J.T + params.pinv_damping * np.eye(3)
+    JJt = J @ J.T + params.pinv_damping * _I3
     J_pinv = J.T @ np.linalg.inv(JJt)  # (n, 3)
-    null = np.eye(J.shape[1]) - J_pinv @ J
+    null = _identity(J.shape[1]) - J_pinv @ J
     v = J_pinv @ (a_d - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
     return terms.B @ v + terms.nle - J.T @ f_h_hat_n

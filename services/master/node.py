@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import zenoh
 
 from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
@@ -52,9 +53,15 @@ def decode_command(payload: bytes) -> FixtureCommandMsg:
     would render a non-conservative force, so the sample is rejected and counted."""
     msg = decode(FixtureCommandMsg, payload)
     P = np.array(msg.projector).reshape(3, 3)
-    if not (np.allclose(P, P.T, atol=1e-6) and np.allclose(P @ P, P, atol=1e-6)):
+    if not (_close(P, P.T) and _close(P @ P, P)):
         raise ValueError("FixtureCommandMsg.projector is not a symmetric idempotent projector")
     return msg
+
+
+def _close(a: np.ndarray, b: np.ndarray, atol: float = 1e-6, rtol: float = 1e-5) -> bool:
+    """``np.allclose(a, b, rtol, atol)`` for finite arrays (the schema admits no others),
+    without its generic-input overhead."""
+    return bool((np.abs(a - b) <= atol + rtol * np.abs(b)).all())
 
 
 def required_command_tick(tick: int) -> int:
@@ -75,14 +82,18 @@ def run_master(
     lockstep: bool = False,
     ready: threading.Event | None = None,
     command_wait_s: float = 2.0,
+    session: zenoh.Session | None = None,
 ) -> None:
-    """Serve until ``stop`` is set."""
+    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
     desc = load_arm("mtm")
     core = MasterCore(desc, config)
     ftmax = desc.ftmax
-    with Node(SERVICE, settings, keys) as node:
+    neg_ftmax = -ftmax
+    with Node(SERVICE, settings, keys, session=session) as node:
         js_in = node.inbox(keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s)
-        cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s)
+        # Lockstep: in order, so that each tick gets exactly its scheduled command even
+        # when the engine has already sent the next one.
+        cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
         jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         names = list(desc.joint_names)
@@ -98,14 +109,17 @@ def run_master(
                 continue
             t = last_t = crtk_stamp_s(js)
             tick = round(t / TICK_S)
-            if lockstep and tick >= COMMAND_LATENCY_TICKS:
+            if not lockstep:
+                msg = cmd_in.poll()
+            elif tick >= COMMAND_LATENCY_TICKS:
                 need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
-                cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
-            msg = cmd_in.poll()
+                msg = cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
+            else:
+                msg = None  # no command is scheduled yet
             if msg is not None and msg.seq != cmd_seq:
                 cmd, cmd_seq = command_from_msg(msg), msg.seq
             out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), cmd)
-            tau = np.clip(out.tau, -ftmax, ftmax)
+            tau = np.minimum(np.maximum(out.tau, neg_ftmax), ftmax)  # np.clip, minus overhead
             core.commanded(tau)
             jf_pub.put(encode_joint_state(js.stamp_ns, names, [], [], tau))
             if not on_state_tick(t):

@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from services.master.dynamics import DynamicsTerms
 
 Vec = NDArray[np.float64]
+_I3 = np.eye(3)
+_I3.flags.writeable = False
 
 
 @dataclass
@@ -65,5 +67,5 @@ class MomentumObserver:
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
         J = terms.J
-        f = np.linalg.solve(J @ J.T + damping * np.eye(3), J @ residual)
+        f = np.linalg.solve(J @ J.T + damping * _I3, J @ residual)
         return np.asarray(f, dtype=np.float64)

@@ -8,6 +8,7 @@ target never becomes a jump of the arm.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,10 @@ class PsmIK:
         )
         self.w_rot = orientation_weight
         self.qmin, self.qmax = desc.qmin, desc.qmax
+        w = orientation_weight
+        self._W = np.diag([1.0, 1.0, 1.0, w, w, w])  # task weights, fixed: built once
+        self._I6 = np.eye(6)
+        self._W.flags.writeable = self._I6.flags.writeable = False
 
     def forward(self, q: Vec) -> tuple[Vec, Mat3]:
         """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
@@ -100,18 +105,32 @@ class PsmIK:
     ) -> IKResult:
         """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick."""
         q = np.array(q_current, dtype=np.float64)
-        W = np.diag([1.0, 1.0, 1.0, self.w_rot, self.w_rot, self.w_rot])
+        W = self._W
+        damped = damping * self._I6
+        converged = None  # (p, log3) at q once the errors are within tolerance
         for _ in range(iterations):
             p, R = self.forward(q)
-            e = np.concatenate([p_target_m - p, R @ pin.log3(R.T @ R_target)])  # (6,) world
-            if np.linalg.norm(e[:3]) < tolerance_m and np.linalg.norm(e[3:]) < tolerance_rad:
+            log = pin.log3(R.T @ R_target)
+            e = np.concatenate([p_target_m - p, R @ log])  # (6,) world
+            if _norm(e[:3]) < tolerance_m and _norm(e[3:]) < tolerance_rad:
+                converged = p, log
                 break
             J = W @ pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA)
-            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), W @ e)
+            dq = J.T @ np.linalg.solve(J @ J.T + damped, W @ e)
             q = q + dq
         step = self.max_speed * dt_s
-        q_lim = np.clip(np.clip(q, q_current - step, q_current + step), self.qmin, self.qmax)
-        limited = bool(np.any(np.abs(q_lim - q) > 1e-12))
-        p, R = self.forward(q_lim)
-        rot_err = float(np.linalg.norm(pin.log3(R.T @ R_target)))
-        return IKResult(q_lim, float(np.linalg.norm(p - p_target_m)), rot_err, limited)
+        # np.clip twice, as minimum/maximum (the same values, without np.clip's overhead)
+        q_lim = np.minimum(np.maximum(q, q_current - step), q_current + step)
+        q_lim = np.minimum(np.maximum(q_lim, self.qmin), self.qmax)
+        limited = bool((np.abs(q_lim - q) > 1e-12).any())
+        if converged is not None and np.array_equal(q_lim, q):
+            p, log = converged  # the pose at q_lim was just computed (half of a 1 kHz solve)
+        else:
+            p, R = self.forward(q_lim)
+            log = pin.log3(R.T @ R_target)
+        return IKResult(q_lim, _norm(p - p_target_m), _norm(log), limited)
+
+
+def _norm(v: Vec) -> float:
+    """‖v‖ of a 1-D array, computed as ``np.linalg.norm`` does (√(v·v)), minus its overhead."""
+    return math.sqrt(v.dot(v))

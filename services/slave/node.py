@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
@@ -56,8 +57,9 @@ def run_slave(
     lockstep: bool = False,
     ready: threading.Event | None = None,
     input_wait_s: float = 2.0,
+    session: zenoh.Session | None = None,
 ) -> None:
-    """Serve until ``stop`` is set."""
+    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
     cfg = config or SlaveConfig()
     desc = load_arm("psm")
     ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
@@ -66,7 +68,7 @@ def run_slave(
     R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
     teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
     names = list(desc.joint_names)
-    with Node(SERVICE, settings, keys) as node:
+    with Node(SERVICE, settings, keys, session=session) as node:
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
         psm_in = node.inbox(

@@ -83,9 +83,11 @@ class TrocarCore:
         raw = np.asarray(raw_force_n, dtype=np.float64)
         if (
             raw.shape != (3,)
-            or not np.all(np.isfinite(raw))
+            # A non-finite sum: NaN or inf, or else values so large that the force limit
+            # below rejects them anyway (cheaper than np.isfinite on three values).
+            or not math.isfinite(sum(raw.tolist()))
             or not math.isfinite(t_s)
-            or float(np.linalg.norm(raw)) > self.config.max_force_n
+            or _norm(raw) > self.config.max_force_n
             or (self._t_prev is not None and t_s <= self._t_prev)
         ):
             self.rejected += 1
@@ -107,7 +109,7 @@ class TrocarCore:
             a = 1.0 - math.exp(-2.0 * math.pi * self.config.cutoff_hz * (t_s - self._t_prev))
             self._filtered = self._filtered + a * (f - self._filtered)
         self._t_prev = t_s
-        norm = float(np.linalg.norm(self._filtered))
+        norm = _norm(self._filtered)
         self._detect(t_s, norm)
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
 
@@ -122,3 +124,8 @@ class TrocarCore:
         if t_s - self._since >= c.debounce_s:
             self._contact = wants
             self._since = -math.inf
+
+
+def _norm(v: Vec3) -> float:
+    """‖v‖ computed as ``np.linalg.norm`` does (√(v·v)), minus its overhead (1 kHz)."""
+    return math.sqrt(v.dot(v))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import zenoh
 
 from hal.crtk.codec import WrenchData, decode_wrench
 from pvf.keys import Keys
@@ -23,11 +24,13 @@ def run_trocar(
     config: TrocarConfig | None = None,
     lockstep: bool = False,
     ready: threading.Event | None = None,
+    session: zenoh.Session | None = None,
 ) -> None:
-    """Serve until ``stop`` is set. Tares at start (the first ``tare_samples`` samples)."""
+    """Serve until ``stop`` is set (on ``session`` if given, else on its own session).
+    Tares at start (the first ``tare_samples`` samples)."""
     core = TrocarCore(config or TrocarConfig())
     core.tare()
-    with Node(SERVICE, settings, keys) as node:
+    with Node(SERVICE, settings, keys, session=session) as node:
         # FIFO: the filter and the contact debounce must see every sample, in order.
         raw = node.inbox(keys.trocar.measured_cf, decode_wrench, crtk_stamp_s, fifo=True)
         tare = node.inbox(keys.pvf.trocar_tare, lambda b: b)

@@ -99,28 +99,48 @@ def test_bad_commands_are_rejected_counted_and_never_applied():
     assert np.allclose(q_after, q_before, atol=1e-3)  # still holding where it was
 
 
-def test_lockstep_run_of_the_whole_system_is_deterministic():
-    def run_once() -> list[tuple[float, ...]]:
-        states: list[MasterState] = []
-        with loopback_system(load_scenario("default"), SystemConfig()) as (server, settings, keys):
-            with zenoh.open(build_config(settings)) as session:
-                session.declare_subscriber(
-                    keys.pvf.master_state,
-                    lambda s: states.append(decode(MasterState, s.payload.to_bytes())),
-                )
-                server.run(1500, require=SystemConfig().services)
-                assert wait_until(lambda: len(states) >= 300, 5.0)
-        return [
-            (m.t_s, *m.x_m, *m.f_h_hat_n, m.work_j) for m in sorted(states, key=lambda m: m.t_s)
-        ]
+def _lockstep_run(transport: str) -> tuple[np.ndarray, np.ndarray]:
+    """1500 lockstep ticks of the default scenario: the master states (t, x, f̂_h, work)
+    and, every 10 ticks, the PSM joints and tool tip (the slave's side of the loop)."""
+    states: list[MasterState] = []
+    psm: list[np.ndarray] = []
+    cfg = SystemConfig(transport=transport)
 
-    a, b = np.array(run_once()), np.array(run_once())
-    assert a.shape == b.shape == (300, 8)
-    assert np.array_equal(a[:, 0], b[:, 0])  # the same ticks
-    # Runs may differ in the last bits (BLAS and SIMD reductions depend on memory
-    # alignment, which differs between runs); the stable closed loop keeps that at the
-    # round-off level: anything beyond 1e-9 (m, N, J) is a real nondeterminism.
-    assert np.max(np.abs(a - b)) < 1e-9
+    def on_tick(r: SimRunner) -> None:
+        if r.world.tick % 10 == 0:
+            tip = r.psm.measured_cp().position_m
+            psm.append(np.concatenate([[r.time_s], r.psm.measured_js().position, tip]))
+
+    with loopback_system(load_scenario("default"), cfg) as (server, settings, keys):
+        with zenoh.open(build_config(settings)) as session:
+            session.declare_subscriber(
+                keys.pvf.master_state,
+                lambda s: states.append(decode(MasterState, s.payload.to_bytes())),
+            )
+            # A query after the declaration on the same link: once answered, the router
+            # has the subscriber, so the state of tick 0 is not missed.
+            list(session.liveliness().get(keys.alive_all, timeout=2.0))
+            server.run(1500, require=cfg.services, on_tick=on_tick)
+            assert wait_until(lambda: len(states) >= 300, 5.0)
+    master = [(m.t_s, *m.x_m, *m.f_h_hat_n, m.work_j) for m in sorted(states, key=lambda m: m.t_s)]
+    return np.array(master), np.array(psm)
+
+
+def test_lockstep_run_of_the_whole_system_is_deterministic():
+    # The same run three times: in-process twice, then with a session per service over
+    # TCP, whose timing differs entirely; the lockstep must not let timing leak in.
+    runs = [_lockstep_run(tr) for tr in ("shared_session", "shared_session", "sessions")]
+    (a, pa) = runs[0]
+    assert a.shape == (300, 8) and pa.shape == (150, 10)
+    assert np.ptp(pa[:, 7:], axis=0).max() > 1e-3  # the PSM really moved
+    for b, pb in runs[1:]:
+        assert b.shape == a.shape and pb.shape == pa.shape
+        assert np.array_equal(a[:, 0], b[:, 0])  # the same ticks
+        # Runs may differ in the last bits (BLAS and SIMD reductions depend on memory
+        # alignment, which differs between runs); the stable closed loop keeps that at the
+        # round-off level: anything beyond 1e-9 (m, N, J, rad) is a real nondeterminism.
+        assert np.max(np.abs(a - b)) < 1e-9
+        assert np.max(np.abs(pa - pb)) < 1e-9
 
 
 def test_record_writes_mcap_with_ros2_and_json_schemas(tmp_path):

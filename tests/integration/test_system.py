@@ -1,5 +1,9 @@
 """Every service in one process over real Zenoh sessions on loopback, lockstep.
 
+These tests keep the wire path: a client session per service over loopback TCP
+(``transport="sessions"``); the in-process shared session is what the experiments use, and
+tests/integration/test_sim_wire.py checks that both give the same run.
+
 Scenario: the built-in default (seed 1): the surgeon moves the handle down 10.5 cm and
 along 10 cm between t = 1 s and 7 s, the tool pressing the phantom (≈ 0.9 N) from ≈ 3.3 s.
 """
@@ -20,6 +24,8 @@ from pvf.system import SystemConfig, loopback_system
 from pvf.zenoh_session import wait_until
 from services.vf_engine.io_types import Mode
 from services.vf_engine.node import EngineNodeConfig
+
+WIRE = SystemConfig(transport="sessions")
 
 
 class Probe:
@@ -48,7 +54,7 @@ def test_slave_follows_the_master_at_the_scale():
     # Tolerance 0.5 mm on a 2 cm tool motion: PID tracking and the one-tick setpoint lag.
     scenario = load_scenario("default")
     trace = []
-    with loopback_system(scenario, SystemConfig()) as (server, _, _):
+    with loopback_system(scenario, WIRE) as (server, _, _):
         runner = server.runner
         R_sm = runner.world.rotation_psm_base_from_mtm_base()
 
@@ -59,7 +65,7 @@ def test_slave_follows_the_master_at_the_scale():
                     (tr.t_s, tr.mtm_tool_pose[:3, 3].copy(), tr.psm_tool_pose[:3, 3].copy())
                 )
 
-        stats = server.run(3200, require=SystemConfig().services, on_tick=on_tick)
+        stats = server.run(3200, require=WIRE.services, on_tick=on_tick)
     assert stats.lockstep_timeouts == 0 and stats.rejected_commands == 0
     t0 = next(i for i, (t, _, _) in enumerate(trace) if t >= 0.5)
     _, h0, p0 = trace[t0]
@@ -71,7 +77,7 @@ def test_slave_follows_the_master_at_the_scale():
 
 def test_geometry_mode_records_fits_and_pulls_the_master():
     scenario = load_scenario("default")
-    cfg = SystemConfig(engine=EngineNodeConfig(initial_mode=Mode.GEOMETRY))
+    cfg = WIRE.model_copy(update={"engine": EngineNodeConfig(initial_mode=Mode.GEOMETRY)})
     with loopback_system(scenario, cfg) as (server, settings, keys):
         import zenoh
 
@@ -110,9 +116,11 @@ def test_geometry_mode_records_fits_and_pulls_the_master():
     assert len(dots) > 20 and np.median(dots) > 0.0
 
 
-def test_cli_mode_and_pedal_change_the_running_system():
+@pytest.mark.parametrize("transport", ["sessions", "shared_session"])
+def test_cli_mode_and_pedal_change_the_running_system(transport):
+    # Also in process: the CLI's commands reach services that share the router's session.
     scenario = load_scenario("default")
-    cfg = SystemConfig()
+    cfg = SystemConfig(transport=transport)
     cli = CliRunner()
     with loopback_system(scenario, cfg) as (server, settings, keys):
         import zenoh
@@ -141,6 +149,9 @@ def test_cli_mode_and_pedal_change_the_running_system():
                     and "vf_engine" in res.output
                     and "mode geometry" in res.output
                 )
+                # The master's torque stream is timed after the joint state it answers.
+                jf = next(ln for ln in res.output.splitlines() if keys.mtm.servo_jf in ln)
+                assert jf.rstrip().endswith("ms"), res.output
         finally:
             stop.set()
             th.join(30.0)
@@ -168,14 +179,14 @@ def test_the_slave_does_not_follow_without_the_operator():
         update={"surgeon": base.surgeon.model_copy(update={"operator_present_at_start": False})}
     )
     trace = []
-    with loopback_system(scenario, SystemConfig()) as (server, _, _):
+    with loopback_system(scenario, WIRE) as (server, _, _):
 
         def on_tick(r):
             if r.world.tick % 100 == 0:
                 tr = r.truth()
                 trace.append((tr.mtm_tool_pose[:3, 3].copy(), tr.psm_tool_pose[:3, 3].copy()))
 
-        stats = server.run(3200, require=SystemConfig().services, on_tick=on_tick)
+        stats = server.run(3200, require=WIRE.services, on_tick=on_tick)
     assert stats.lockstep_timeouts == 0
     (h0, p0), (h1, p1) = trace[5], trace[-1]
     assert np.linalg.norm(h1 - h0) > 0.05  # the hand moved the MTM
