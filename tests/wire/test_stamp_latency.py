@@ -1,6 +1,5 @@
 """Latency by stamp matching (pvf.stamp_latency): exact arithmetic, no clocks involved."""
 
-import numpy as np
 import pytest
 
 from hal.crtk.codec import encode_joint_state, encode_joy
@@ -41,4 +40,3 @@ def test_latency_is_the_arrival_gap_for_the_same_stamp():
     assert lat.percentiles_s("late") is None
     lat.clear()
     assert lat.percentiles_s("cmd") is None
-    assert np.isfinite(p50)
