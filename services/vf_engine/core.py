@@ -157,11 +157,11 @@ class VFEngineCore:
 
     def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
         line = fx.geometry
-        target = self.life.pose_target
+        target = self._target_floats()
         if target is None or not isinstance(line, LineFixture):
             return fx
         c = self.config
-        t_origin, t_r = self._target_floats() or ([], [])
+        t_origin, t_r = target
         origin, r = track_pose_xyz(
             line.origin_xyz,
             line.rotation_xyz,
