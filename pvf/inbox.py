@@ -36,6 +36,7 @@ class Inbox(Generic[T]):
     stamp_s: Callable[[T], float] | None = None  # sample time of a value, in [s]
     channel: LatestSample | FifoChannel = field(default_factory=LatestSample)
     value: T | None = None
+    pending: tuple[T, int] | None = None  # FIFO: decoded, due after the last poll_through
     received_mono_s: float = -float("inf")
     rejected: int = 0
     accepted: int = 0
@@ -84,18 +85,53 @@ class Inbox(Generic[T]):
             raise TypeError(f"inbox {self.key!r} has no stamp function")
         return self.wait(lambda v: stamp(v) > than_s, timeout_s)
 
+    def poll_through(self, t_s: float, same_clock_s: float) -> T | None:
+        """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the
+        newest value taken (or the previous one).
+
+        For event streams on a lockstep clock (pedals): the producer may run a few ticks
+        ahead, and an event stamped after this tick must wait for its own tick, or whether
+        it is seen would depend on scheduling. A sample stamped more than ``same_clock_s``
+        [s] after ``t_s`` cannot come from this clock (e.g. an operator stamping wall-clock
+        time against a simulated clock) and is taken at once. Needs a FIFO channel and
+        ``stamp_s``.
+        """
+        stamp = self.stamp_s
+        if stamp is None or not isinstance(self.channel, FifoChannel):
+            raise TypeError(f"inbox {self.key!r}: poll_through needs a FIFO channel and stamps")
+        while True:
+            if self.pending is None:
+                raw = self.channel.take()
+                if raw is None:
+                    return self.value
+                value = self._decode(raw.payload)
+                if value is None:
+                    continue
+                self.pending = (value, raw.received_ns)
+            value, received_ns = self.pending
+            if t_s < stamp(value) <= t_s + same_clock_s:
+                return self.value  # its tick has not come yet: it stays pending
+            self.value, self.pending = value, None
+            self.received_mono_s = received_ns * 1e-9
+
     def age_s(self, now_mono_s: float | None = None) -> float:
         """Seconds since the newest valid value arrived (inf before the first)."""
         now = time.monotonic() if now_mono_s is None else now_mono_s
         return now - self.received_mono_s
 
     def _accept(self, payload: bytes, received_ns: int) -> None:
+        value = self._decode(payload)
+        if value is not None:
+            self.value = value
+            self.received_mono_s = received_ns * 1e-9
+
+    def _decode(self, payload: bytes) -> T | None:
+        """The decoded sample, or ``None`` (counted) if it is invalid."""
         try:
             value = self.decoder(payload)
         except ValueError as exc:
             self.rejected += 1
             self.last_error = str(exc)
-            return
-        self.value = value
+            return None
         self.accepted += 1
-        self.received_mono_s = received_ns * 1e-9
+        return value

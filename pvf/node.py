@@ -8,9 +8,7 @@ non-finite sample never reaches a core.
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import TypeVar
 
 import zenoh
@@ -75,28 +73,10 @@ def msg_stamp_s(value: object) -> float:
     return float(value.t_s)  # type: ignore[attr-defined]
 
 
-_BOUND = threading.local()  # .session: what nodes made in this thread borrow by default
-
-
-@contextmanager
-def borrowing(session: zenoh.Session) -> Iterator[None]:
-    """Nodes created in this thread inside the block borrow ``session`` (see :class:`Node`).
-
-    For a service whose runner has no ``session`` argument (the VF engine's): the
-    in-process system runs it in its own thread inside this block.
-    """
-    before = getattr(_BOUND, "session", None)
-    _BOUND.session = session
-    try:
-        yield
-    finally:
-        _BOUND.session = before
-
-
 class Node(Lifecycle):
     """One service's Zenoh session with its liveliness token; use as a context manager.
 
-    With ``session`` (or inside :func:`borrowing`) the node borrows an open session
+    With ``session`` the node borrows an open session
     instead of opening its own, as every service of the in-process system does: it then
     undeclares only what it declared and never closes the session. A borrowing node's
     subscriber callbacks run on the delivering thread (for an in-process publisher, the
@@ -115,9 +95,7 @@ class Node(Lifecycle):
         self.service = service
         self.settings = settings
         self.keys = keys
-        self._borrowed: zenoh.Session | None = (
-            session if session is not None else getattr(_BOUND, "session", None)
-        )
+        self._borrowed: zenoh.Session | None = session
         self._session: zenoh.Session | None = None
         self._token: zenoh.LivelinessToken | None = None
         self._subscribers: list[zenoh.Subscriber[None]] = []

@@ -35,7 +35,6 @@ from hal.mujoco.scenario import Scenario
 from hal.mujoco.zenoh_server import ServerStats, SimServer
 from pvf.affinity import one_free_cpu, pinned
 from pvf.keys import Keys
-from pvf.node import borrowing
 from pvf.zenoh_session import (
     ZenohSettings,
     free_loopback_port,
@@ -97,22 +96,14 @@ class ServiceThreads:
         name: str,
         target: Callable[..., None],
         *args: object,
-        bind: zenoh.Session | None = None,
         **kwargs: object,
     ) -> None:
-        """Run ``target(*args, stop=, ready=, **kwargs)`` in a thread; wait until ready.
-
-        With ``bind``, the nodes the thread creates borrow that session (:func:`borrowing`).
-        """
+        """Run ``target(*args, stop=, ready=, **kwargs)`` in a thread; wait until ready."""
         ready = threading.Event()
 
         def body() -> None:
             try:
-                if bind is None:
-                    target(*args, stop=self.stop, ready=ready, **kwargs)
-                else:
-                    with borrowing(bind):
-                        target(*args, stop=self.stop, ready=ready, **kwargs)
+                target(*args, stop=self.stop, ready=ready, **kwargs)
             except BaseException as exc:  # surfaced by join(); a dead service must not hide
                 self.errors.append(exc)
                 ready.set()
@@ -149,15 +140,13 @@ def start_services(
         "trocar_sensor": (run_trocar, {"config": cfg.trocar}),
         "master": (run_master, {"config": cfg.master}),
         "slave": (run_slave, {"config": slave_config_for(runner, cfg.slave)}),
-        # No session argument yet (services/vf_engine is not ours to change): it borrows
-        # through the thread binding of ServiceThreads.start.
         "vf_engine": (run_vf_engine, {"config": cfg.engine}),
     }
     for name in which:
         fn, kwargs = table[name]
-        if session is not None and name != "vf_engine":
+        if session is not None:
             kwargs = {**kwargs, "session": session}
-        st.start(name, fn, settings, keys, lockstep=lk, bind=session, **kwargs)
+        st.start(name, fn, settings, keys, lockstep=lk, **kwargs)
     return st
 
 

@@ -12,6 +12,7 @@ import threading
 from typing import Annotated
 
 import numpy as np
+import zenoh
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import decode_joy, pedal_pressed
@@ -29,7 +30,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, msg_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
 from pvf.zenoh_session import ZenohSettings
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
@@ -40,6 +41,10 @@ from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
 
 SERVICE = "vf_engine"
+# A coag event stamped up to this far after a VF tick is the lockstep sim running ahead
+# (a few ticks at most): it waits for its own tick. Anything stamped further ahead is on
+# another clock (an operator's wall-clock stamp against the simulated one): applied now.
+PEDAL_SAME_CLOCK_S = 1.0
 
 
 def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:
@@ -81,16 +86,17 @@ def run_vf_engine(
     lockstep: bool = False,
     ready: threading.Event | None = None,
     input_wait_s: float = 2.0,
+    session: zenoh.Session | None = None,
 ) -> None:
-    """Serve until ``stop`` is set."""
+    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
     cfg = config or EngineNodeConfig()
     core = VFEngineCore(cfg.engine, _initial_line(cfg))
-    with Node(SERVICE, settings, keys) as node:
+    with Node(SERVICE, settings, keys, session=session) as node:
         master_in = node.inbox(keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s)
         slave_in = node.inbox(keys.pvf.slave_state, decode_slave_state, msg_stamp_s)
         trocar_in = node.inbox(keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s)
         mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
-        coag_in = node.inbox(keys.footpedals.coag, decode_joy)
+        coag_in = node.inbox(keys.footpedals.coag, decode_joy, crtk_stamp_s, fifo=True)
         cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
         state_pub = node.data_publisher(keys.pvf.vf_state)
         geom_pub = node.data_publisher(keys.pvf.vf_fixture)
@@ -113,7 +119,8 @@ def run_vf_engine(
             m = mode_in.poll()
             if m is not None:
                 mode = Mode(m.mode)
-            out = core.step(_inputs(ms, sl, tr, mode, pedal_pressed(coag_in.poll()), cfg))
+            coag = pedal_pressed(coag_in.poll_through(ms.t_s, PEDAL_SAME_CLOCK_S))
+            out = core.step(_inputs(ms, sl, tr, mode, coag, cfg))
             cmd_pub.put(encode(_command_msg(out, seq)))
             state_pub.put(encode(_state_msg(out, seq)))
             fx = core.fixture

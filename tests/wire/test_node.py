@@ -12,7 +12,7 @@ import pytest
 from hal.crtk import codec
 from pvf.channels import FifoChannel, ReceivedSample
 from pvf.keys import Keys
-from pvf.node import Inbox, Node, borrowing, crtk_stamp_s
+from pvf.node import Inbox, Node, crtk_stamp_s
 from pvf.zenoh_session import (
     free_loopback_port,
     loopback_router_settings,
@@ -44,6 +44,30 @@ def test_a_fifo_inbox_waits_in_order_and_leaves_later_samples_queued() -> None:
     assert box.wait_newer(0.003, 0.01) is None  # nothing newer: times out
 
 
+def test_poll_through_takes_events_up_to_the_tick_and_leaves_later_ones_pending() -> None:
+    box = _fifo_inbox([1, 3, 4])  # stamps [ms]
+    got = box.poll_through(0.002, same_clock_s=1.0)
+    assert got is not None and got.stamp_ns == 1_000_000  # the 3 ms event waits
+    assert box.poll_through(0.002, same_clock_s=1.0) is got  # nothing due: unchanged
+    got = box.poll_through(0.004, same_clock_s=1.0)
+    assert got is not None and got.stamp_ns == 4_000_000  # both now due, in order
+    assert box.pending is None and len(box.channel) == 0
+
+
+def test_poll_through_takes_an_event_from_another_clock_at_once() -> None:
+    box = _fifo_inbox([5000])  # stamped 5 s, seen at a tick of 2 ms: not this clock
+    got = box.poll_through(0.002, same_clock_s=1.0)
+    assert got is not None and got.stamp_ns == 5_000_000_000
+
+
+def test_poll_through_counts_a_bad_sample_and_needs_a_stamped_fifo() -> None:
+    box = _fifo_inbox([])
+    box.channel.put(ReceivedSample("k", b"\x00\x01\x00\x00bad", None, 0))
+    assert box.poll_through(0.002, same_clock_s=1.0) is None and box.rejected == 1
+    with pytest.raises(TypeError, match="FIFO"):
+        Inbox("k", codec.decode_joint_state, crtk_stamp_s).poll_through(0.0, 1.0)
+
+
 def test_a_fifo_inbox_counts_a_bad_sample_and_waits_past_it() -> None:
     box = _fifo_inbox([])
     box.channel.put(ReceivedSample("k", b"\x00\x01\x00\x00bad", None, 0))
@@ -61,21 +85,27 @@ def test_nodes_borrowing_a_session_share_it_and_never_close_it() -> None:
             box = a.inbox("test601/x", codec.decode_joint_state, crtk_stamp_s)
             a.announce()
 
-            def in_thread() -> None:  # a node made inside borrowing() borrows too
-                with borrowing(session), Node("b", None, keys) as b:
-                    assert b.borrowed
+            seen: list[str] = []
+
+            def in_thread() -> None:  # another thread's node on the same session
+                with Node("b", None, keys, session=session) as b:
+                    seen.append(f"borrowed={b.borrowed}")
                     b.control_publisher("test601/x").put(codec.encode_joint_state(5, [], [1.0]))
                     b.announce()
-                    seen = [
+                    seen.extend(
                         str(r.ok.key_expr)
                         for r in session.liveliness().get(keys.alive_all, timeout=2.0)
                         if r.ok is not None
-                    ]
-                    assert sorted(seen) == ["test601/pvf/alive/a", "test601/pvf/alive/b"]
+                    )
 
             th = threading.Thread(target=in_thread)
             th.start()
             th.join(TIMEOUT_S)
+            assert sorted(seen) == [
+                "borrowed=True",
+                "test601/pvf/alive/a",
+                "test601/pvf/alive/b",
+            ]
             value = box.wait_stamp(0.0, TIMEOUT_S)
             assert value is not None and value.stamp_ns == 5
         assert not session.is_closed()  # borrowed: still open for its owner
