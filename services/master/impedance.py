@@ -21,10 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.master.dynamics import DynamicsTerms
+from services.master.linalg3 import damped_gram_inverse
 
 Vec = NDArray[np.float64]
-_I3 = np.eye(3)
-_I3.flags.writeable = False
 
 
 @functools.cache
@@ -70,8 +69,7 @@ def impedance_torque(
     """
     J = terms.J  # (3, n)
     a_d = (f_h_hat_n + f_vf_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
-    JJt = J @ J.T + params.pinv_damping * _I3
-    J_pinv = J.T @ np.linalg.inv(JJt)  # (n, 3)
+    J_pinv = J.T @ damped_gram_inverse(J, params.pinv_damping)  # (n, 3)
     null = _identity(J.shape[1]) - J_pinv @ J
     v = J_pinv @ (a_d - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
     return terms.B @ v + terms.nle - J.T @ f_h_hat_n

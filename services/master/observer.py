@@ -15,10 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.master.dynamics import DynamicsTerms
+from services.master.linalg3 import damped_gram_inverse
 
 Vec = NDArray[np.float64]
-_I3 = np.eye(3)
-_I3.flags.writeable = False
 
 
 @dataclass
@@ -67,5 +66,4 @@ class MomentumObserver:
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
         J = terms.J
-        f = np.linalg.solve(J @ J.T + damping * _I3, J @ residual)
-        return np.asarray(f, dtype=np.float64)
+        return damped_gram_inverse(J, damping) @ (J @ residual)
