@@ -2,17 +2,19 @@
 
 CRTK topics are written as their CDR bytes unchanged with ``ros2msg`` schemas from the
 rosbags type store; the project's own topics as JSON with their JSON Schemas. The Zenoh
-callback only enqueues; a writer thread owns the file, so a slow disk never stalls Zenoh.
+callback only appends to a queue; a writer thread owns the file and empties the queue in
+batches (every ``flush_s``), so a slow disk never stalls Zenoh and the writer wakes tens
+of times a second, not once per message.
 """
 
 from __future__ import annotations
 
 import json
-import queue
 import threading
 import time
+from collections import deque
 from pathlib import Path
-from typing import BinaryIO, cast
+from typing import BinaryIO
 
 import zenoh
 from mcap.writer import Writer
@@ -21,8 +23,6 @@ from hal.crtk.types import TYPESTORE
 from hal.lifecycle import Lifecycle
 from pvf.keys import Keys
 from pvf.topics import TopicType, topic_types
-
-_STOP = object()
 
 
 class McapRecorder(Lifecycle):
@@ -35,7 +35,13 @@ class McapRecorder(Lifecycle):
         keys: Keys,
         path: Path,
         metadata: dict[str, str] | None = None,
+        *,
+        direct: bool = False,
+        flush_s: float = 0.05,
     ):
+        """``direct``: run the subscriber callback on the delivering thread (for a session
+        shared with in-process publishers: no thread hand-off per sample); ``flush_s``:
+        writer period, in [s]."""
         self.path = Path(path)
         self.keys = keys
         self.types = topic_types(keys)
@@ -43,7 +49,10 @@ class McapRecorder(Lifecycle):
         self.unknown = 0
         self._session = session
         self._metadata = metadata
-        self._queue: queue.SimpleQueue[tuple[str, bytes, int] | object] = queue.SimpleQueue()
+        self._direct = direct
+        self._flush_s = flush_s
+        self._queue: deque[tuple[str, bytes, int]] = deque()  # append/popleft: thread-safe
+        self._stop = threading.Event()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._file: BinaryIO | None = None
@@ -59,17 +68,25 @@ class McapRecorder(Lifecycle):
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
         self._thread = threading.Thread(target=self._drain, name="pvf-recorder", daemon=True)
         self._thread.start()
-        self._sub = self._session.declare_subscriber(selector, self._on_sample)
+        handler = (
+            zenoh.handlers.Callback(self._on_sample, indirect=False)
+            if self._direct
+            else self._on_sample
+        )
+        self._sub = self._session.declare_subscriber(selector, handler)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._queue.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _drain(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is _STOP:
-                return
-            key, payload, t_ns = cast(tuple[str, bytes, int], item)
+        while not self._stop.wait(self._flush_s):
+            self._write_queued()
+        self._write_queued()
+
+    def _write_queued(self) -> None:
+        queue = self._queue
+        while queue:
+            key, payload, t_ns = queue.popleft()
             channel = self._channel(key)
             if channel is None:
                 self.unknown += 1
@@ -109,7 +126,7 @@ class McapRecorder(Lifecycle):
         if self._file is None or self._file.closed:
             return
         self._sub.undeclare()
-        self._queue.put(_STOP)
+        self._stop.set()
         self._thread.join()
         self._writer.finish()
         self._file.close()
