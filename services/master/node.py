@@ -25,9 +25,10 @@ from pvf.node import (
     joint_state_decoder,
     msg_stamp_s,
     on_state_tick,
+    serve,
 )
 from pvf.zenoh_session import ZenohSettings
-from services.master.core import MasterConfig, MasterCore
+from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
 
 SERVICE = "master"
@@ -74,6 +75,96 @@ def required_command_tick(tick: int) -> int:
     return STATE_PERIOD_TICKS * ((tick - COMMAND_LATENCY_TICKS) // STATE_PERIOD_TICKS)
 
 
+class MasterService:
+    """The master's loop body on an open node: :meth:`step` serves one tick.
+
+    Args:
+        node: The service's node (inboxes and publishers are declared on it here).
+        config: Core parameters.
+        lockstep: Wait for each tick's scheduled fixture command (deterministic runs).
+        command_wait_s: Lockstep: how long to wait for that command, in [s].
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        config: MasterConfig | None = None,
+        lockstep: bool = False,
+        command_wait_s: float = 2.0,
+    ) -> None:
+        keys = node.keys
+        self.desc = desc = load_arm("mtm")
+        self.core = MasterCore(desc, config)
+        self._ftmax = desc.ftmax
+        self._neg_ftmax = -desc.ftmax
+        self.lockstep = lockstep
+        self.command_wait_s = command_wait_s
+        self.js_in = node.inbox(
+            keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s
+        )
+        # Lockstep: in order, so that each tick gets exactly its scheduled command even
+        # when the engine has already sent the next one.
+        self.cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
+        self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
+        self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
+        self.names = list(desc.joint_names)
+        self.last_t, self.seq = -1.0, 0
+        self.cmd: FixtureCommand | None = None
+        self.cmd_seq = -1
+
+    def step(self, wait_s: float) -> bool:
+        """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
+        whether a tick was served."""
+        js: JointStateData | None = self.js_in.wait_newer(self.last_t, timeout_s=wait_s)
+        if js is None:
+            return False
+        t = self.last_t = crtk_stamp_s(js)
+        tick = round(t / TICK_S)
+        if not self.lockstep:
+            msg = self.cmd_in.poll()
+        elif tick >= COMMAND_LATENCY_TICKS:
+            need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
+            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.command_wait_s)
+        else:
+            msg = None  # no command is scheduled yet
+        if msg is not None and msg.seq != self.cmd_seq:
+            self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
+        core = self.core
+        out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), self.cmd)
+        # np.clip, minus its overhead
+        tau = np.minimum(np.maximum(out.tau, self._neg_ftmax), self._ftmax)
+        core.commanded(tau)
+        self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], tau))
+        if on_state_tick(t):
+            self._publish_state(t, out)
+        return True
+
+    def _publish_state(self, t: float, out: MasterTick) -> None:
+        r = out.report
+        self.state_pub.put(
+            encode(
+                MasterState(
+                    t_s=t,
+                    seq=self.seq,
+                    x_m=vec3(out.x_m),
+                    xdot_m_per_s=vec3(out.xdot_m_per_s),
+                    f_h_hat_n=vec3(out.f_h_hat_n),
+                    f_vf_n=vec3(out.f_vf_n),
+                    spring_energy_j=r.spring_energy_j,
+                    damping_power_w=out.damping_power_w,
+                    ticks=r.ticks,
+                    work_j=r.work_j,
+                    dissipated_j=r.dissipated_j,
+                    stiffness_n_per_m=out.stiffness_n_per_m,
+                    dt_s=TICK_S,
+                    command_seq=self.cmd_seq,
+                    command_fresh=out.command_fresh,
+                )
+            )
+        )
+        self.seq += 1
+
+
 def run_master(
     settings: ZenohSettings,
     keys: Keys,
@@ -85,65 +176,5 @@ def run_master(
     session: zenoh.Session | None = None,
 ) -> None:
     """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    desc = load_arm("mtm")
-    core = MasterCore(desc, config)
-    ftmax = desc.ftmax
-    neg_ftmax = -ftmax
     with Node(SERVICE, settings, keys, session=session) as node:
-        js_in = node.inbox(keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s)
-        # Lockstep: in order, so that each tick gets exactly its scheduled command even
-        # when the engine has already sent the next one.
-        cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
-        jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
-        state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
-        names = list(desc.joint_names)
-        last_t, seq = -1.0, 0
-        cmd: FixtureCommand | None = None
-        cmd_seq = -1
-        node.announce()
-        if ready is not None:
-            ready.set()
-        while not stop.is_set():
-            js: JointStateData | None = js_in.wait_newer(last_t, timeout_s=0.1)
-            if js is None:
-                continue
-            t = last_t = crtk_stamp_s(js)
-            tick = round(t / TICK_S)
-            if not lockstep:
-                msg = cmd_in.poll()
-            elif tick >= COMMAND_LATENCY_TICKS:
-                need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
-                msg = cmd_in.wait_stamp(need_t, timeout_s=command_wait_s)
-            else:
-                msg = None  # no command is scheduled yet
-            if msg is not None and msg.seq != cmd_seq:
-                cmd, cmd_seq = command_from_msg(msg), msg.seq
-            out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), cmd)
-            tau = np.minimum(np.maximum(out.tau, neg_ftmax), ftmax)  # np.clip, minus overhead
-            core.commanded(tau)
-            jf_pub.put(encode_joint_state(js.stamp_ns, names, [], [], tau))
-            if not on_state_tick(t):
-                continue
-            r = out.report
-            state_pub.put(
-                encode(
-                    MasterState(
-                        t_s=t,
-                        seq=seq,
-                        x_m=vec3(out.x_m),
-                        xdot_m_per_s=vec3(out.xdot_m_per_s),
-                        f_h_hat_n=vec3(out.f_h_hat_n),
-                        f_vf_n=vec3(out.f_vf_n),
-                        spring_energy_j=r.spring_energy_j,
-                        damping_power_w=out.damping_power_w,
-                        ticks=r.ticks,
-                        work_j=r.work_j,
-                        dissipated_j=r.dissipated_j,
-                        stiffness_n_per_m=out.stiffness_n_per_m,
-                        dt_s=TICK_S,
-                        command_seq=cmd_seq,
-                        command_fresh=out.command_fresh,
-                    )
-                )
-            )
-            seq += 1
+        serve(node, MasterService(node, config, lockstep, command_wait_s), stop, ready)

@@ -22,7 +22,7 @@ from hal.crtk.codec import (
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick
+from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick, serve
 from pvf.zenoh_session import ZenohSettings
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
@@ -49,6 +49,117 @@ class SlaveConfig(BaseModel):
     )
 
 
+class SlaveService:
+    """The slave's loop body on an open node: :meth:`step` serves one PSM tick.
+
+    Args:
+        node: The service's node (inboxes and publishers are declared on it here).
+        config: Service parameters.
+        lockstep: Take every PSM and MTM sample in order (deterministic runs).
+        input_wait_s: Lockstep: how long to wait for this tick's MTM joints, in [s].
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        config: SlaveConfig | None = None,
+        lockstep: bool = False,
+        input_wait_s: float = 2.0,
+    ) -> None:
+        keys = node.keys
+        self.cfg = cfg = config or SlaveConfig()
+        desc = load_arm("psm")
+        self.ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
+        mtm_desc = load_arm("mtm")
+        self.mtm_fk = ToolFK(mtm_desc)
+        self.R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
+        self.teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=self.R_sm)
+        self.names = list(desc.joint_names)
+        self.lockstep = lockstep
+        self.input_wait_s = input_wait_s
+        # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
+        # tick later), so it must see every sample in order to stay deterministic.
+        self.psm_in = node.inbox(
+            keys.psm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s, fifo=lockstep
+        )
+        # The MTM pose from its joints (FK on the same description) rather than from
+        # measured_cp: one stream fewer at 1 kHz, and the same numbers.
+        self.mtm_in = node.inbox(
+            keys.mtm.measured_js,
+            joint_state_decoder(mtm_desc.n_joints),
+            crtk_stamp_s,
+            fifo=lockstep,
+        )
+        self.clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
+        self.present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
+        self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
+        self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
+        self.last_t, self.seq = -1.0, 0
+        self.q_hold: np.ndarray | None = None
+
+    def step(self, wait_s: float) -> bool:
+        """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
+        whether a tick was served."""
+        js = self.psm_in.wait_newer(self.last_t, timeout_s=wait_s)
+        if js is None:
+            return False
+        cfg, ik = self.cfg, self.ik
+        t = self.last_t = crtk_stamp_s(js)
+        q = np.asarray(js.position)
+        if self.q_hold is None:
+            self.q_hold = q.copy()
+        mtm: JointStateData | None = (
+            self.mtm_in.wait_stamp(t, self.input_wait_s) if self.lockstep else self.mtm_in.poll()
+        )
+        fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
+        p_psm, R_psm = ik.forward(q)
+        if mtm is None:
+            out = None
+        else:
+            p_mtm, R_mtm = self.mtm_fk.forward(np.asarray(mtm.position))
+            out = self.teleop.update(
+                p_mtm,
+                R_mtm,
+                p_psm,
+                R_psm,
+                clutch=pedal_pressed(self.clutch_in.poll()),
+                # Teleoperation only while the operator is known to be present: a
+                # presence never heard (e.g. after a restart) counts as absent.
+                operator_present=pedal_pressed(self.present_in.poll()),
+                master_fresh=fresh,
+            )
+        if (
+            out is not None
+            and out.target_position_m is not None
+            and out.target_rotation is not None
+        ):
+            self.q_hold = ik.solve(
+                self.q_hold, out.target_position_m, out.target_rotation, TICK_S
+            ).q
+        self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
+        if on_state_tick(t):
+            self._publish_state(t, out, p_psm)
+        return True
+
+    def _publish_state(self, t: float, out: TeleopOutput | None, p_psm: np.ndarray) -> None:
+        m = teleop_map_or_identity(out, p_psm, self.R_sm, self.cfg.teleop.scale)
+        self.state_pub.put(
+            encode(
+                SlaveState(
+                    t_s=t,
+                    seq=self.seq,
+                    teleop_state=(out.state if out is not None else TeleopState.DISABLED).value,
+                    tip_m=vec3(p_psm),
+                    scale=m.scale,
+                    rotation_slave_from_master=mat3(m.rotation_slave_from_master),
+                    master_anchor_m=vec3(m.master_anchor_m),
+                    slave_anchor_m=vec3(m.slave_anchor_m),
+                )
+            )
+        )
+        self.seq += 1
+
+
 def run_slave(
     settings: ZenohSettings,
     keys: Keys,
@@ -60,87 +171,8 @@ def run_slave(
     session: zenoh.Session | None = None,
 ) -> None:
     """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    cfg = config or SlaveConfig()
-    desc = load_arm("psm")
-    ik = PsmIK(desc, max_joint_speed=np.array(cfg.max_joint_speed))
-    mtm_desc = load_arm("mtm")
-    mtm_fk, mtm_n = ToolFK(mtm_desc), mtm_desc.n_joints
-    R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
-    teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=R_sm)
-    names = list(desc.joint_names)
     with Node(SERVICE, settings, keys, session=session) as node:
-        # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
-        # tick later), so it must see every sample in order to stay deterministic.
-        psm_in = node.inbox(
-            keys.psm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s, fifo=lockstep
-        )
-        # The MTM pose from its joints (FK on the same description) rather than from
-        # measured_cp: one stream fewer at 1 kHz, and the same numbers.
-        mtm_in = node.inbox(
-            keys.mtm.measured_js, joint_state_decoder(mtm_n), crtk_stamp_s, fifo=lockstep
-        )
-        clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
-        present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
-        jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
-        state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
-        last_t, seq = -1.0, 0
-        q_hold: np.ndarray | None = None
-        node.announce()
-        if ready is not None:
-            ready.set()
-        while not stop.is_set():
-            js = psm_in.wait_newer(last_t, timeout_s=0.1)
-            if js is None:
-                continue
-            t = last_t = crtk_stamp_s(js)
-            q = np.asarray(js.position)
-            if q_hold is None:
-                q_hold = q.copy()
-            mtm: JointStateData | None = (
-                mtm_in.wait_stamp(t, input_wait_s) if lockstep else mtm_in.poll()
-            )
-            fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
-            p_psm, R_psm = ik.forward(q)
-            if mtm is None:
-                out = None
-            else:
-                p_mtm, R_mtm = mtm_fk.forward(np.asarray(mtm.position))
-                out = teleop.update(
-                    p_mtm,
-                    R_mtm,
-                    p_psm,
-                    R_psm,
-                    clutch=pedal_pressed(clutch_in.poll()),
-                    # Teleoperation only while the operator is known to be present: a
-                    # presence never heard (e.g. after a restart) counts as absent.
-                    operator_present=pedal_pressed(present_in.poll()),
-                    master_fresh=fresh,
-                )
-            if (
-                out is not None
-                and out.target_position_m is not None
-                and out.target_rotation is not None
-            ):
-                q_hold = ik.solve(q_hold, out.target_position_m, out.target_rotation, TICK_S).q
-            jp_pub.put(encode_joint_state(js.stamp_ns, names, q_hold))
-            if not on_state_tick(t):
-                continue
-            m = teleop_map_or_identity(out, p_psm, R_sm, cfg.teleop.scale)
-            state_pub.put(
-                encode(
-                    SlaveState(
-                        t_s=t,
-                        seq=seq,
-                        teleop_state=(out.state if out is not None else TeleopState.DISABLED).value,
-                        tip_m=vec3(p_psm),
-                        scale=m.scale,
-                        rotation_slave_from_master=mat3(m.rotation_slave_from_master),
-                        master_anchor_m=vec3(m.master_anchor_m),
-                        slave_anchor_m=vec3(m.slave_anchor_m),
-                    )
-                )
-            )
-            seq += 1
+        serve(node, SlaveService(node, config, lockstep, input_wait_s), stop, ready)
 
 
 def teleop_map_or_identity(

@@ -30,7 +30,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick, serve
 from pvf.zenoh_session import ZenohSettings
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
@@ -78,6 +78,90 @@ def _initial_line(cfg: EngineNodeConfig) -> LineFixture | None:
     return LineFixture(np.array(cfg.initial_line_origin_m), R, cfg.engine.line_length_m)
 
 
+class EngineService:
+    """The VF engine's loop body on an open node: :meth:`step` serves one VF tick.
+
+    Args:
+        node: The service's node (inboxes and publishers are declared on it here).
+        config: Service parameters.
+        lockstep: Wait for this tick's slave and trocar states (deterministic runs).
+        input_wait_s: Lockstep: how long to wait for them, in [s].
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        config: EngineNodeConfig | None = None,
+        lockstep: bool = False,
+        input_wait_s: float = 2.0,
+    ) -> None:
+        keys = node.keys
+        self.cfg = cfg = config or EngineNodeConfig()
+        self.core = VFEngineCore(cfg.engine, _initial_line(cfg))
+        self.lockstep = lockstep
+        self.input_wait_s = input_wait_s
+        self.master_in = node.inbox(
+            keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s
+        )
+        self.slave_in = node.inbox(keys.pvf.slave_state, decode_slave_state, msg_stamp_s)
+        self.trocar_in = node.inbox(
+            keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s
+        )
+        self.mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
+        self.coag_in = node.inbox(keys.footpedals.coag, decode_joy, crtk_stamp_s, fifo=True)
+        self.cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
+        self.state_pub = node.data_publisher(keys.pvf.vf_state)
+        self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
+        self.mode = cfg.initial_mode
+        self.last_t, self.seq, self.version = -1.0, 0, 0
+
+    def step(self, wait_s: float) -> bool:
+        """Serve the next master state, waiting up to ``wait_s`` [s] for one; return
+        whether a VF tick was served (every STATE_PERIOD_TICKS master ticks)."""
+        ms = self.master_in.wait_newer(self.last_t, timeout_s=wait_s)
+        if ms is None:
+            return False
+        self.last_t = ms.t_s
+        if not on_state_tick(ms.t_s):
+            return False
+        if self.lockstep:
+            self.slave_in.wait_stamp(ms.t_s, self.input_wait_s)
+            self.trocar_in.wait_stamp(ms.t_s, self.input_wait_s)
+        sl, tr = self.slave_in.poll(), self.trocar_in.poll()
+        m = self.mode_in.poll()
+        if m is not None:
+            self.mode = Mode(m.mode)
+        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, PEDAL_SAME_CLOCK_S))
+        out = self.core.step(_inputs(ms, sl, tr, self.mode, coag, self.cfg))
+        self.cmd_pub.put(encode(_command_msg(out, self.seq)))
+        self.state_pub.put(encode(_state_msg(out, self.seq)))
+        self._publish_new_fixture(ms.t_s)
+        self.seq += 1
+        return True
+
+    def _publish_new_fixture(self, t_s: float) -> None:
+        core = self.core
+        fx = core.fixture
+        if fx is None or fx.version == self.version:
+            return
+        self.version = fx.version
+        s = np.linspace(0.0, 1.0, self.cfg.geometry_samples)
+        samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
+        pts = core.drawing_points() if fx.kind.value == "curve" else np.zeros((0, 3))
+        self.geom_pub.put(
+            encode(
+                FixtureGeometry(
+                    t_s=t_s,
+                    seq=fx.version,
+                    version=fx.version,
+                    kind=fx.kind.value,
+                    samples_m=tuple(vec3(p) for p in samples),
+                    points_m=tuple(vec3(p) for p in pts),
+                )
+            )
+        )
+
+
 def run_vf_engine(
     settings: ZenohSettings,
     keys: Keys,
@@ -89,59 +173,8 @@ def run_vf_engine(
     session: zenoh.Session | None = None,
 ) -> None:
     """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    cfg = config or EngineNodeConfig()
-    core = VFEngineCore(cfg.engine, _initial_line(cfg))
     with Node(SERVICE, settings, keys, session=session) as node:
-        master_in = node.inbox(keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s)
-        slave_in = node.inbox(keys.pvf.slave_state, decode_slave_state, msg_stamp_s)
-        trocar_in = node.inbox(keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s)
-        mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
-        coag_in = node.inbox(keys.footpedals.coag, decode_joy, crtk_stamp_s, fifo=True)
-        cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
-        state_pub = node.data_publisher(keys.pvf.vf_state)
-        geom_pub = node.data_publisher(keys.pvf.vf_fixture)
-        mode = cfg.initial_mode
-        last_t, seq, version = -1.0, 0, 0
-        node.announce()
-        if ready is not None:
-            ready.set()
-        while not stop.is_set():
-            ms = master_in.wait_newer(last_t, timeout_s=0.1)
-            if ms is None:
-                continue
-            last_t = ms.t_s
-            if not on_state_tick(ms.t_s):  # the VF ticks: every STATE_PERIOD_TICKS
-                continue
-            if lockstep:
-                slave_in.wait_stamp(ms.t_s, input_wait_s)
-                trocar_in.wait_stamp(ms.t_s, input_wait_s)
-            sl, tr = slave_in.poll(), trocar_in.poll()
-            m = mode_in.poll()
-            if m is not None:
-                mode = Mode(m.mode)
-            coag = pedal_pressed(coag_in.poll_through(ms.t_s, PEDAL_SAME_CLOCK_S))
-            out = core.step(_inputs(ms, sl, tr, mode, coag, cfg))
-            cmd_pub.put(encode(_command_msg(out, seq)))
-            state_pub.put(encode(_state_msg(out, seq)))
-            fx = core.fixture
-            if fx is not None and fx.version != version:
-                version = fx.version
-                s = np.linspace(0.0, 1.0, cfg.geometry_samples)
-                samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
-                pts = core.drawing_points() if fx.kind.value == "curve" else np.zeros((0, 3))
-                geom_pub.put(
-                    encode(
-                        FixtureGeometry(
-                            t_s=ms.t_s,
-                            seq=version,
-                            version=version,
-                            kind=fx.kind.value,
-                            samples_m=tuple(vec3(p) for p in samples),
-                            points_m=tuple(vec3(p) for p in pts),
-                        )
-                    )
-                )
-            seq += 1
+        serve(node, EngineService(node, config, lockstep, input_wait_s), stop, ready)
 
 
 def decode_slave_state(payload: bytes) -> SlaveState:
