@@ -1,8 +1,7 @@
 """The whole system in one process: a loopback router, the four services and the simulator.
 
-Every service runs in its own thread; it is what the integration tests and the in-process
-experiments use. ``deploy/`` runs the same nodes as processes. Two transports
-(:attr:`SystemConfig.transport`):
+It is what the integration tests and the in-process experiments use; ``deploy/`` runs the
+same nodes as processes. Two transports (:attr:`SystemConfig.transport`):
 
 - ``"shared_session"`` (default): the simulator and every service share one router
   session, and Zenoh delivers their samples in process (no TCP, no per-subscriber Python
@@ -14,7 +13,10 @@ experiments use. ``deploy/`` runs the same nodes as processes. Two transports
   over loopback TCP and parses every payload, exactly as in separate processes: the real
   wire path.
 
-Both give the same lockstep run: the lockstep is deterministic whatever the timing.
+Two schedulers (:attr:`SystemConfig.scheduler`): a thread per service, or, for the
+shared-session lockstep (the default there), every service stepped on the simulator's
+thread in causal order (:mod:`pvf.cooperative`). All combinations give the same lockstep
+run: the lockstep is deterministic whatever the timing.
 """
 
 from __future__ import annotations
@@ -27,13 +29,14 @@ from typing import Literal
 
 import numpy as np
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hal.crtk import recent
 from hal.mujoco.runner import SimRunner
 from hal.mujoco.scenario import Scenario
 from hal.mujoco.zenoh_server import ServerStats, SimServer
 from pvf.affinity import one_free_cpu, pinned
+from pvf.cooperative import CooperativeServices
 from pvf.keys import Keys
 from pvf.zenoh_session import (
     ZenohSettings,
@@ -51,6 +54,7 @@ from services.vf_engine.node import EngineNodeConfig, run_vf_engine
 
 SERVICES = ("master", "slave", "trocar_sensor", "vf_engine")
 Transport = Literal["shared_session", "sessions"]
+Scheduler = Literal["auto", "threads", "cooperative"]
 
 
 class SystemConfig(BaseModel):
@@ -70,11 +74,36 @@ class SystemConfig(BaseModel):
         description="shared_session: one in-process session for the sim and every service "
         "(fast lockstep); sessions: a client session per service over loopback TCP",
     )
+    scheduler: Scheduler = Field(
+        "auto",
+        description="cooperative: the services step on the simulator's thread in causal "
+        "order (lockstep with shared_session only; pvf.cooperative); threads: a thread "
+        "per service; auto: cooperative where it applies, else threads",
+    )
     cpu: int | Literal["auto"] | None = Field(
         "auto",
         description="shared_session: the one CPU of the system's Python threads "
         "(pvf.affinity); auto: the caller's, or one no other system here holds; None: any",
     )
+
+    @model_validator(mode="after")
+    def _scheduler_applies(self) -> SystemConfig:
+        if self.scheduler == "cooperative" and not (
+            self.lockstep and self.transport == "shared_session"
+        ):
+            raise ValueError(
+                "scheduler 'cooperative' needs lockstep = True and transport "
+                f"'shared_session' (got lockstep = {self.lockstep}, transport = "
+                f"{self.transport!r}); valid otherwise: 'auto', 'threads'"
+            )
+        return self
+
+    @property
+    def cooperative(self) -> bool:
+        """Whether the services step on the simulator's thread (see ``scheduler``)."""
+        if self.scheduler == "auto":
+            return self.lockstep and self.transport == "shared_session"
+        return self.scheduler == "cooperative"
 
 
 def slave_config_for(runner: SimRunner, base: SlaveConfig) -> SlaveConfig:
@@ -181,6 +210,22 @@ def loopback_system(
         one_free_cpu() if cfg.cpu == "auto" else pinned(cfg.cpu),
         SimServer(runner, router, keys, lockstep=cfg.lockstep, session=session) as server,
     ):
+        if cfg.cooperative:
+            with CooperativeServices(
+                session,
+                keys,
+                cfg.services,
+                master=cfg.master,
+                slave=slave_config_for(runner, cfg.slave),
+                trocar=cfg.trocar,
+                engine=cfg.engine,
+            ) as services:
+                server.after_publish = services.step
+                try:
+                    yield server, settings, keys
+                finally:
+                    server.after_publish = None
+            return
         threads = start_services(settings, keys, cfg, runner, cfg.services, session)
         try:
             yield server, settings, keys

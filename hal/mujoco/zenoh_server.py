@@ -90,6 +90,9 @@ class SimServer(Lifecycle):
         # Benchmarks only (off when None): called with tick k's stamp [ns] right before its
         # measurements are published, e.g. to time command latency (bench/loop_latency.py).
         self.probe = probe
+        # The in-process cooperative lockstep: runs every service's step for this tick
+        # after its measurements are out, on this thread (pvf.system).
+        self.after_publish: Callable[[], None] | None = None
         self.stats = ServerStats()
         self._device_rejected = 0  # commands the simulated devices refused (size, range)
         # session: borrow an open one (the in-process system) instead of opening one.
@@ -166,6 +169,8 @@ class SimServer(Lifecycle):
         if self.probe is not None:
             self.probe(stamp)
         self.measurements.publish(runner, self.stats.ticks, stamp)
+        if self.after_publish is not None:
+            self.after_publish()
         dt = runner.world.dt_s
         self._apply(self._jf, runner.mtm, t, t, "MTM servo_jf", effort=True)
         # The PSM setpoint may lag one tick (its PID tracks it anyway): the slave then

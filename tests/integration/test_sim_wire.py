@@ -99,12 +99,12 @@ def test_bad_commands_are_rejected_counted_and_never_applied():
     assert np.allclose(q_after, q_before, atol=1e-3)  # still holding where it was
 
 
-def _lockstep_run(transport: str) -> tuple[np.ndarray, np.ndarray]:
+def _lockstep_run(transport: str, scheduler: str) -> tuple[np.ndarray, np.ndarray]:
     """1500 lockstep ticks of the default scenario: the master states (t, x, f̂_h, work)
     and, every 10 ticks, the PSM joints and tool tip (the slave's side of the loop)."""
     states: list[MasterState] = []
     psm: list[np.ndarray] = []
-    cfg = SystemConfig(transport=transport)
+    cfg = SystemConfig(transport=transport, scheduler=scheduler)
 
     def on_tick(r: SimRunner) -> None:
         if r.world.tick % 10 == 0:
@@ -127,9 +127,18 @@ def _lockstep_run(transport: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_lockstep_run_of_the_whole_system_is_deterministic():
-    # The same run three times: in-process twice, then with a session per service over
-    # TCP, whose timing differs entirely; the lockstep must not let timing leak in.
-    runs = [_lockstep_run(tr) for tr in ("shared_session", "shared_session", "sessions")]
+    # The same run four times: on one thread (cooperative), in a thread per service twice,
+    # then with a session per service over TCP, whose timing differs entirely; the
+    # lockstep must not let timing leak in.
+    runs = [
+        _lockstep_run(tr, sched)
+        for tr, sched in (
+            ("shared_session", "cooperative"),
+            ("shared_session", "threads"),
+            ("shared_session", "threads"),
+            ("sessions", "threads"),
+        )
+    ]
     (a, pa) = runs[0]
     assert a.shape == (300, 8) and pa.shape == (150, 10)
     assert np.ptp(pa[:, 7:], axis=0).max() > 1e-3  # the PSM really moved

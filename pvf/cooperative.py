@@ -1,0 +1,95 @@
+"""The in-process lockstep on one thread: every service steps in causal order, each tick.
+
+With the shared session, Zenoh delivers an in-process sample synchronously on the
+publisher's thread (:class:`pvf.node.Node`). So once the simulator has published tick k's
+measurements, each service's inputs for tick k are already in its inboxes, and calling
+the services' ``step`` in the order of the data flow (trocar sensor, master, slave, VF
+engine) serves tick k completely before the simulator applies the commands. Nothing
+waits on another thread: the run is deterministic by construction, and the thread
+hand-offs and GIL transfers of the threaded system (about half of its time per tick)
+are gone. The messages are the same, over the same Zenoh session, and every subscriber
+outside the process (recorder, ``pvf status``, tests) sees the same traffic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import zenoh
+
+from hal.lifecycle import Lifecycle
+from pvf.keys import Keys
+from pvf.node import Node, Stepper
+from services.master.core import MasterConfig
+from services.master.node import MasterService
+from services.slave.node import SlaveConfig, SlaveService
+from services.trocar_sensor.core import TrocarConfig
+from services.trocar_sensor.node import TrocarService
+from services.vf_engine.node import EngineNodeConfig, EngineService
+
+# The data flow of one tick: the sensor and the master read the simulator; the slave
+# reads the simulator; the engine reads the master, slave and sensor states.
+ORDER = ("trocar_sensor", "master", "slave", "vf_engine")
+
+
+class CooperativeServices(Lifecycle):
+    """The services of ``which`` on ``session``, stepped by :meth:`step` (lockstep only).
+
+    Args:
+        session: The shared session (borrowed: never closed here).
+        keys: Key expressions.
+        which: Services to run (names of :data:`ORDER`).
+        master, slave, trocar, engine: Their configurations.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        which: Sequence[str],
+        *,
+        master: MasterConfig,
+        slave: SlaveConfig,
+        trocar: TrocarConfig,
+        engine: EngineNodeConfig,
+    ) -> None:
+        unknown = sorted(set(which) - set(ORDER))
+        if unknown:
+            raise ValueError(f"unknown services {unknown}; valid: {', '.join(ORDER)}")
+        self.session, self.keys = session, keys
+        self.which = [name for name in ORDER if name in which]
+        # Every input of a tick is in its inbox before the service steps: no waiting (a
+        # missing one is handled as the threaded services handle a timeout).
+        self._factories: dict[str, Callable[[Node], Stepper]] = {
+            "trocar_sensor": lambda node: TrocarService(node, trocar, lockstep=True),
+            "master": lambda node: MasterService(node, master, True, command_wait_s=0.0),
+            "slave": lambda node: SlaveService(node, slave, True, input_wait_s=0.0),
+            "vf_engine": lambda node: EngineService(node, engine, True, input_wait_s=0.0),
+        }
+        self.nodes: list[Node] = []
+        self.services: list[Stepper] = []
+
+    def connect(self) -> None:
+        """Open a node per service on the shared session, declare, announce."""
+        try:
+            for name in self.which:
+                node = Node(name, None, self.keys, session=self.session)
+                node.connect()
+                self.nodes.append(node)
+                self.services.append(self._factories[name](node))
+                node.announce()
+        except BaseException:
+            self.close()
+            raise
+
+    def step(self) -> None:
+        """Serve the tick whose measurements were just published."""
+        for service in self.services:
+            service.step(0.0)
+
+    def close(self) -> None:
+        """Undeclare every node (the session stays open for its owner; idempotent)."""
+        for node in self.nodes:
+            node.close()
+        self.nodes.clear()
+        self.services.clear()

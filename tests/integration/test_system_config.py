@@ -1,0 +1,21 @@
+"""SystemConfig: which scheduler runs the in-process services."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import ValidationError
+
+from pvf.system import SystemConfig
+
+
+def test_auto_is_cooperative_only_for_the_shared_session_lockstep() -> None:
+    assert SystemConfig().cooperative
+    assert not SystemConfig(transport="sessions").cooperative
+    assert not SystemConfig(lockstep=False).cooperative
+    assert not SystemConfig(scheduler="threads").cooperative
+
+
+@pytest.mark.parametrize("update", [{"lockstep": False}, {"transport": "sessions"}])
+def test_cooperative_outside_the_shared_session_lockstep_is_refused(update: dict) -> None:
+    with pytest.raises(ValidationError, match=r"cooperative.*valid otherwise: 'auto', 'threads'"):
+        SystemConfig(scheduler="cooperative", **update)
