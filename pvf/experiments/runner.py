@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import zenoh
 from hal.mujoco.zenoh_server import ServerStats
 from pvf.experiments.spec import ExperimentSpec, Variant
 from pvf.recorder import McapRecorder
-from pvf.system import loopback_system
+from pvf.system import Scheduler, loopback_system
 from pvf.zenoh_session import build_config
 
 Progress = Callable[[int, int], None]  # (ticks done, ticks total)
@@ -43,21 +44,32 @@ def run_variant(
     out_dir: Path,
     duration_s: float | None = None,
     progress: Progress | None = None,
+    *,
+    record: bool = True,
+    scheduler: Scheduler = "auto",
 ) -> RunResult:
-    """Run ``variant`` of ``spec`` for ``duration_s`` (default: the scenario's) into ``out_dir``."""
+    """Run ``variant`` of ``spec`` for ``duration_s`` (default: the scenario's) into ``out_dir``.
+
+    ``record``: log every message to ``<variant>.mcap`` (off only for benchmarks);
+    ``scheduler``: see :attr:`pvf.system.SystemConfig.scheduler`.
+    """
     scenario = spec.load()
     if duration_s is not None:
         scenario = scenario.model_copy(update={"duration_s": duration_s})
     n_ticks = round(scenario.duration_s / scenario.dt_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{variant.value}.mcap"
-    cfg = spec.system_config(scenario, variant)
+    cfg = spec.system_config(scenario, variant).model_copy(update={"scheduler": scheduler})
     t0 = time.perf_counter()
-    with (
-        loopback_system(scenario, cfg) as (server, settings, keys),
-        zenoh.open(build_config(settings)) as session,
-        McapRecorder(session, keys, path, {"experiment": spec.name, "variant": variant.value}),
-    ):
+    meta = {"experiment": spec.name, "variant": variant.value}
+    with loopback_system(scenario, cfg) as (server, settings, keys), ExitStack() as stack:
+        # On the services' shared session the recorder is one more local subscriber: no
+        # loopback TCP, no thread hand-off per sample (that cost as much as the system).
+        shared = server.node.session if server.node.borrowed else None
+        session = shared or stack.enter_context(zenoh.open(build_config(settings)))
+        if record:
+            recorder = McapRecorder(session, keys, path, meta, direct=shared is not None)
+            stack.enter_context(recorder)
         every = max(1, n_ticks // 200)
 
         def on_tick(runner: object) -> None:
