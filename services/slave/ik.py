@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv
 
 from hal.models.description import ArmDescription
 from hal.models.pinocchio_model import build_model, frame_ids
@@ -116,7 +117,7 @@ class PsmIK:
                 converged = p, log
                 break
             J = W @ pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA)
-            dq = J.T @ np.linalg.solve(J @ J.T + damped, W @ e)
+            dq = J.T @ _solve_spd(J @ J.T + damped, W @ e)
             q = q + dq
         step = self.max_speed * dt_s
         # np.clip twice, as minimum/maximum (the same values, without np.clip's overhead)
@@ -129,6 +130,19 @@ class PsmIK:
             p, R = self.forward(q_lim)
             log = pin.log3(R.T @ R_target)
         return IKResult(q_lim, _norm(p - p_target_m), _norm(log), limited)
+
+
+def _solve_spd(A: NDArray[np.float64], b: Vec) -> Vec:
+    """x with A x = b for a symmetric positive-definite ``A`` (n, n), by Cholesky.
+
+    LAPACK's ``dposv`` called directly: ``np.linalg.solve`` spends ~7 µs of its ~8 µs on
+    argument handling at 6×6. ``A`` is J Jᵀ + λ I with λ > 0, so it is positive definite;
+    if round-off ever made it fail the test, LU decides.
+    """
+    _, x, info = dposv(A, b)
+    if info != 0:
+        return np.asarray(np.linalg.solve(A, b), dtype=np.float64)
+    return np.asarray(x, dtype=np.float64)
 
 
 def _norm(v: Vec) -> float:
