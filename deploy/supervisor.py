@@ -4,6 +4,8 @@ restart per policy, stop cleanly, and return the run's exit code.
 Everything happens on the caller's (main) thread in one event loop; other threads only
 copy log lines (:class:`~deploy.logmux.LogMux`) or forward liveliness changes and
 signals into a :class:`queue.SimpleQueue` (whose ``put`` is safe in a signal handler).
+Each service's state, process and readiness check are in :mod:`deploy.service_run`; the
+signal handlers and the ordered stop in :mod:`deploy.stopping`.
 
 Exit code: the ``until`` service's own code when it ends the run; 1 if a required
 service failed or was not ready in time; ``128 + N`` when stopped by signal N; else 0.
@@ -12,41 +14,23 @@ service failed or was not ready in time; ``128 + N`` when stopped by signal N; e
 from __future__ import annotations
 
 import math
-import os
 import queue
-import shlex
 import signal
-import socket
-import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from types import FrameType
-from typing import Any, TextIO
+from typing import TextIO
 
-from deploy.config import ComposeConfig, ServiceSpec
+from deploy.config import ComposeConfig
 from deploy.liveliness import LivelinessWatch
 from deploy.logmux import LogMux
-from deploy.process import describe_exit, has_exited, reap, shell_code, signal_group, spawn
-from pvf.zenoh_session import parse_endpoint
+from deploy.process import describe_exit, has_exited, reap, shell_code
+from deploy.service_run import ServiceRun
+from deploy.stopping import Events, install_signals, restore_signals, stop_all
+
+__all__ = ["PROBE_EVERY_S", "TICK_S", "Supervisor"]
 
 TICK_S = 0.05  # event-loop period: exits are polled, everything else is an event
 PROBE_EVERY_S = 0.1  # zenoh session attempts and TCP readiness probes
-_Handler = Callable[[int, FrameType | None], Any] | int | None
-
-
-@dataclass
-class _Service:
-    name: str
-    spec: ServiceSpec
-    state: str = "pending"  # pending | starting | ready | backoff | exited
-    popen: subprocess.Popen[bytes] | None = None
-    pumps: list[threading.Thread] = field(default_factory=list)
-    restarts: int = 0
-    deadline: float = math.inf  # readiness deadline, time.monotonic() [s]
-    restart_at: float = math.inf
 
 
 class Supervisor:
@@ -69,9 +53,9 @@ class Supervisor:
         self.until = until
         self.python = python
         order = config.start_order()
-        self.services = {n: _Service(n, config.services[n]) for n in order}
+        self.services = {n: ServiceRun(n, config.services[n]) for n in order}
         self.log = LogMux(out or sys.stdout, order, colour)
-        self._events: queue.SimpleQueue[tuple[str, str, bool]] = queue.SimpleQueue()
+        self._events: Events = queue.SimpleQueue()
         self._live: set[str] = set()
         self._watch = LivelinessWatch(
             config.zenoh.connect, config.keys, lambda n, a: self._events.put(("live", n, a))
@@ -82,14 +66,13 @@ class Supervisor:
     # ------------------------------------------------------------------ public
     def run(self) -> int:
         """Start everything, supervise until done, stop everything; the exit code."""
-        old = self._install_signals()
+        old = install_signals(self._events)
         try:
             code = self._loop()
         finally:
             self._watch.close()
-            self._stop_all()
-            for signum, handler in old.items():
-                signal.signal(signum, handler)
+            stop_all(self.services, self.config.stop_levels(), self._events, self.log)
+            restore_signals(old)
         self.log.say(f"all stopped; exit code {code}")
         return code
 
@@ -151,10 +134,10 @@ class Supervisor:
         probe = now - self._last_probe >= PROBE_EVERY_S
         if probe:
             self._last_probe = now
-        if probe and not self._watch.is_open and any(_token(s.spec) for s in starting):
+        if probe and not self._watch.is_open and any(s.token for s in starting):
             self._watch.try_open()
         for svc in starting:
-            if self._is_ready(svc, probe):
+            if svc.is_ready(self._live, probe, PROBE_EVERY_S):
                 svc.state = "ready"
                 if svc.spec.ready is None:
                     self.log.say(f"{svc.name} is up (started; no readiness check)")
@@ -170,25 +153,10 @@ class Supervisor:
             self.log.say(f"all {len(self.services)} services are live")
         return None
 
-    def _is_ready(self, svc: _Service, probe: bool) -> bool:
-        ready = svc.spec.ready
-        if ready is None:
-            return True
-        if ready.liveliness is not None:
-            return ready.liveliness in self._live
-        if not probe or ready.tcp is None:
-            return False
-        ep = parse_endpoint(ready.tcp)
-        try:
-            with socket.create_connection((ep.host, ep.port), timeout=PROBE_EVERY_S):
-                return True
-        except OSError:
-            return False
-
-    def _not_ready_message(self, late: list[_Service]) -> str:
+    def _not_ready_message(self, late: list[ServiceRun]) -> str:
         keys = self.config.keys
 
-        def who(group: list[_Service]) -> str:
+        def who(group: list[ServiceRun]) -> str:
             return ", ".join(
                 f"{s.name} ({s.spec.ready.describe(keys) if s.spec.ready else 'started'})"
                 for s in group
@@ -201,7 +169,7 @@ class Supervisor:
             msg += f"; still starting: {who(others)}"
         live = [s.name for s in self.services.values() if s.state == "ready"]
         msg += f"; live: {', '.join(live) or 'none'}"
-        if not self._watch.is_open and any(_token(s.spec) for s in late):
+        if not self._watch.is_open and any(s.token for s in late):
             msg += (
                 f"; the supervisor cannot reach Zenoh at {', '.join(self.config.zenoh.connect)}"
                 f" ({self._watch.last_error or 'not tried'})"
@@ -209,30 +177,17 @@ class Supervisor:
         return msg
 
     # ------------------------------------------------------------------ processes
-    def _start(self, svc: _Service) -> int | None:
-        spec = svc.spec
-        argv = (
-            [self.python, "-m", "pvf.cli.main", *spec.command]
-            if spec.command is not None
-            else list(spec.program or ())
-        )
-        shown = "pvf " + shlex.join(spec.command) if spec.command else shlex.join(argv)
-        token = _token(spec)
+    def _start(self, svc: ServiceRun) -> int | None:
+        argv, shown = svc.command_line(self.python)
+        token = svc.token
         if token is not None and token in self._live and svc.restarts == 0:
             self.log.say(
                 f"warning: a {self.config.keys.alive(token)} token is live before {svc.name} "
                 "started: another instance on this Zenoh network?",
                 error=True,
             )
-        env = {
-            **os.environ,
-            "PYTHONUNBUFFERED": "1",  # line by line through the pipes, unless overridden
-            **self.config.env,
-            **spec.env,
-            "PVF_NAMESPACE": self.config.namespace,
-        }
         try:
-            popen = spawn(argv, env)
+            svc.launch(argv, shown, self.config, self.log)
         except OSError as exc:  # not found, not executable: a restart would not help
             svc.state = "exited"
             message = f"cannot start {svc.name} ({argv[0]}): {exc}"
@@ -240,11 +195,6 @@ class Supervisor:
                 return self._fail(message)
             self.log.say(f"{message}; not required, carrying on", error=True)
             return None
-        self.log.say(f"started {svc.name} (pid {popen.pid}): {shown}")  # before its output
-        svc.popen = popen
-        svc.pumps = [self.log.pump(svc.name, p) for p in (popen.stdout, popen.stderr) if p]
-        svc.state = "starting"
-        svc.deadline = time.monotonic() + (spec.ready.timeout_s if spec.ready else 0.0)
         return None
 
     def _reap(self) -> int | None:
@@ -252,14 +202,14 @@ class Supervisor:
             if svc.popen is None or not has_exited(svc.popen):
                 continue
             code = reap(svc.popen)  # and whatever it left behind in its group
-            self._drain(svc)
+            svc.drain()
             svc.popen = None
             verdict = self._after_exit(svc, code)
             if verdict is not None:
                 return verdict
         return None
 
-    def _after_exit(self, svc: _Service, code: int) -> int | None:
+    def _after_exit(self, svc: ServiceRun, code: int) -> int | None:
         how = describe_exit(code)
         if svc.name == self.until:
             svc.state = "exited"
@@ -289,65 +239,3 @@ class Supervisor:
     def _fail(self, message: str) -> int:
         self.log.say(f"error: {message}; stopping every service", error=True)
         return 1
-
-    def _drain(self, svc: _Service) -> None:
-        for pump in svc.pumps:  # the child's last lines come before our verdict on it
-            pump.join(timeout=2.0)
-        svc.pumps = []
-
-    # ------------------------------------------------------------------ stopping
-    def _stop_all(self) -> None:
-        kill_now = False
-        for level in self.config.stop_levels():
-            running = [
-                (svc, svc.popen)
-                for svc in (self.services[n] for n in level)
-                if svc.popen is not None
-            ]
-            if not running:
-                continue
-            first = signal.SIGKILL if kill_now else signal.SIGTERM
-            for svc, popen in running:
-                self.log.say(f"stopping {svc.name} ({first.name} to process group {popen.pid})")
-                signal_group(popen.pid, first)
-            deadline = time.monotonic() + max(svc.spec.stop_grace_s for svc, _ in running)
-            while not kill_now and not all(has_exited(p) for _, p in running):
-                if time.monotonic() >= deadline:
-                    break
-                kill_now = self._second_signal()
-            for svc, popen in running:
-                if not has_exited(popen) and first != signal.SIGKILL:
-                    why = (
-                        "second signal"
-                        if kill_now
-                        else f"still running after {svc.spec.stop_grace_s:g} s"
-                    )
-                    self.log.say(f"{svc.name}: {why}: SIGKILL", error=True)
-                    signal_group(popen.pid, signal.SIGKILL)
-                code = reap(popen)
-                self._drain(svc)
-                self.log.say(f"{svc.name} stopped ({describe_exit(code)})")
-                svc.popen, svc.state = None, "exited"
-
-    def _second_signal(self) -> bool:
-        try:
-            kind, name, _ = self._events.get(timeout=0.02)
-        except queue.Empty:
-            return False
-        if kind == "signal":
-            self.log.say(f"received {name} again: killing every service", error=True)
-            return True
-        return False
-
-    def _install_signals(self) -> dict[signal.Signals, _Handler]:
-        if threading.current_thread() is not threading.main_thread():
-            return {}  # only the main thread may (tests run us in threads)
-
-        def on_signal(signum: int, frame: FrameType | None) -> None:
-            self._events.put(("signal", signal.Signals(signum).name, False))
-
-        return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-
-
-def _token(spec: ServiceSpec) -> str | None:
-    return spec.ready.liveliness if spec.ready is not None else None
