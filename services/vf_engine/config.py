@@ -37,6 +37,15 @@ class EngineConfig(BaseModel):
     pose_lock_span_m: float = Field(
         0.02, ge=0.0, le=0.2, description="extent of the fitted points to engage [m], slave"
     )
+    # 2 mm: a turn, not jitter along the line (pose-adaptation run, seed 1: guided error
+    # 0.188 → 0.153 mm; 0.5 mm gave 0.152 mm, 5 mm along the path 0.153 mm).
+    pose_lock_retrace_m: float = Field(
+        0.002,
+        ge=0.0,
+        le=0.5,
+        description="travel of the fitted points along the line beyond their extent (a "
+        "stroke turned back on itself) needed to engage [m], slave; 0: no back-and-forth",
+    )
     pose_point_spacing_m: float = Field(
         1e-3, ge=0.0, le=0.01, description="spacing of the pose-fit points [m], slave"
     )

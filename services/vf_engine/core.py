@@ -144,7 +144,7 @@ class VFEngineCore:
             return life.pose_lock.locked
         q = point_on_line_near(inp.slave_tip_m.tolist(), line.origin_xyz, line.rotation_xyz)
         gap = lateral_gap_m(q, target[0], target[1], cand.fixture.free_normal)
-        return life.pose_lock.update(gap, life.pose_span_m)
+        return life.pose_lock.update(gap, life.pose_span_m, life.pose_retrace_m)
 
     def _target_floats(self) -> tuple[list[float], list[float]] | None:
         """The pose target (origin (3,), R row-major (9,)) as floats, once per fit."""

@@ -54,9 +54,13 @@ class FixtureLifecycle:
         self._pose_fit_count = -1  # recorder count at the last pose fit
         self._contact_prev = False
         self.pose_lock = PoseLock(
-            config.pose_lock_on_m, config.pose_lock_off_m, config.pose_lock_span_m
+            config.pose_lock_on_m,
+            config.pose_lock_off_m,
+            config.pose_lock_span_m,
+            config.pose_lock_retrace_m,
         )
         self.pose_span_m = 0.0  # extent of the points of the newest pose fit, along it [m]
+        self.pose_retrace_m = 0.0  # their path length beyond that extent [m]
 
     @property
     def mode(self) -> Mode:
@@ -186,6 +190,9 @@ class FixtureLifecycle:
         self.pose_target = (origin, R)
         along = (pts - origin) @ R[:, 1]  # (N,) [m]
         self.pose_span_m = float(along.max() - along.min())
+        # Travel along the line beyond its extent: only a stroke turning back counts
+        # (lateral wiggles and the descent onto the tissue do not).
+        self.pose_retrace_m = float(np.abs(np.diff(along)).sum()) - self.pose_span_m
         if self._fixture is None and self._phase is Phase.NO_FIXTURE:
             self._versions += 1
             line = LineFixture(origin, R, c.line_length_m)

@@ -6,6 +6,14 @@ line they are meant to correct. The tank would also have to pay for dragging a s
 spring along. So pose mode keeps the stiffness at zero until the tracked line has
 converged on a fit whose points span enough of the line, and drops it again if the fit
 jumps away (hysteresis between the two gaps). Lowering the stiffness is always passive.
+
+The lock also waits for a back-and-forth: the fitted points' travel along the line must
+exceed their extent by a retrace length (``pose_lock_retrace_m``, 0 to skip), i.e. the
+stroke has turned back on itself. A fit of a first, partial stroke cannot tell the line
+the surgeon follows from a slow lateral drift of the hand over that stroke: the drift
+shows up as a tilt, extrapolated ahead of the tool. Once the stroke has been completed and
+retraced, the points at one place along the line come from two times, and a drift no
+longer fits as a tilt.
 """
 
 from __future__ import annotations
@@ -53,17 +61,25 @@ class PoseLock:
         on_m: Gap below which the line engages, in [m] (slave frame).
         off_m: Gap above which it releases, in [m]; above ``on_m``.
         span_m: Extent along the line the fitted points must cover to engage, in [m].
+        retrace_m: Travel of the fitted points along the line beyond that extent needed to
+            engage, in [m]: the stroke must have turned back and retraced this much of it.
         locked: Whether the line may be rendered now.
     """
 
     on_m: float
     off_m: float
     span_m: float
+    retrace_m: float = 0.0
     locked: bool = False
 
-    def update(self, gap_m: float, points_span_m: float) -> bool:
-        """Follow the gap (and the fit's extent) of this tick; return :attr:`locked`."""
-        if gap_m < self.on_m and points_span_m >= self.span_m:
+    def update(self, gap_m: float, points_span_m: float, points_retrace_m: float = 0.0) -> bool:
+        """Follow the gap (and the fit's extent and retrace) of this tick; return
+        :attr:`locked`."""
+        if (
+            gap_m < self.on_m
+            and points_span_m >= self.span_m
+            and points_retrace_m >= self.retrace_m
+        ):
             self.locked = True
         elif gap_m > self.off_m:
             self.locked = False

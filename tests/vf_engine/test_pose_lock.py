@@ -81,7 +81,7 @@ class Operator:
 def test_the_line_waits_for_a_converged_fit_then_reaches_k_max():
     # Predefined line 1 mm off the drawn path; the first 20 mm of drawing take 3.3 s.
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
-    core = VFEngineCore(EngineConfig(), initial_line=line)
+    core = VFEngineCore(EngineConfig(pose_lock_retrace_m=0.0), initial_line=line)  # one stroke
     states = Operator(core).sweep(1600)
     k = np.array([s.k_n_per_m for s in states])
     t = np.array([s.t_s for s in states])
@@ -108,3 +108,19 @@ def test_a_contact_that_starts_outside_the_fixture_restarts_the_fit():
     op.sweep(2, tip_x_m=0.010, contact=False)
     states = op.sweep(1, tip_x_m=0.010, contact=True)
     assert states[-1].n_points == 1  # only the point of the new region
+
+
+def test_with_a_retrace_the_line_waits_for_the_stroke_to_turn_back():
+    # 30 mm forward in 5 s, then back: the span is reached after 3.3 s, but the line
+    # may engage only once the stroke has retraced 5 mm of itself (after ≥ 0.8 s back).
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    core = VFEngineCore(EngineConfig(pose_lock_retrace_m=0.005), initial_line=line)
+    op = Operator(core)
+    forward = op.sweep(1000)
+    assert max(s.k_n_per_m for s in forward) == 0.0
+    t0 = op.k * VF_DT
+    back = op.sweep(1000, y0_m=-0.015 + 0.030 + 0.006 * t0, speed_m_per_s=-0.006)
+    k = np.array([s.k_n_per_m for s in back])
+    t = np.array([s.t_s for s in back]) - t0
+    assert k[t < 0.8].max() == 0.0
+    assert k.max() >= 0.99 * core.config.k_max_n_per_m
