@@ -47,6 +47,7 @@ from hal.crtk.data import TwistData as TwistData
 from hal.crtk.data import WrenchData as WrenchData
 from hal.crtk.data import pedal_pressed as pedal_pressed
 from hal.crtk.errors import InvalidFieldError, MalformedMessageError, NonFiniteError
+from hal.crtk.joint_state_cdr import pack_joint_state
 from hal.crtk.rotations import QUATERNION_NORM_TOLERANCE as QUATERNION_NORM_TOLERANCE
 from hal.crtk.rotations import ROTATION_TOLERANCE as ROTATION_TOLERANCE
 from hal.crtk.rotations import quaternion_to_rotation as quaternion_to_rotation
@@ -96,8 +97,9 @@ def encode_joint_state(
             vector(effort, "effort"),
         ]
     check_joint_lengths(len(names_t), arrays)
-    header = _header(stamp_ns, frame_id)
-    payload = _serialize(t.JointState(header, list(names_t), *arrays), t.JOINT_STATE)
+    sec, nanosec = _stamp(stamp_ns)
+    frame = strings((frame_id,), "frame_id")[0]
+    payload = pack_joint_state(sec, nanosec, frame, names_t, arrays)
     if recent.active():
         p, v, e = arrays
         value = JointStateData(
@@ -260,6 +262,12 @@ def _deserialize(data: Bytes, typename: str) -> Any:
 
 
 def _header(stamp_ns: int, frame_id: str) -> Any:
+    sec, nanosec = _stamp(stamp_ns)
+    return t.Header(t.Time(sec, nanosec), strings((frame_id,), "frame_id")[0])
+
+
+def _stamp(stamp_ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of a stamp in [ns], checked to fit the message's int32 seconds."""
     try:
         ns = operator.index(stamp_ns)
     except TypeError as exc:
@@ -267,7 +275,7 @@ def _header(stamp_ns: int, frame_id: str) -> Any:
     sec, nanosec = divmod(ns, _NS_PER_S)
     if not _INT32_MIN <= sec <= _INT32_MAX:
         raise InvalidFieldError(f"stamp_ns = {ns}: seconds {sec} outside int32")
-    return t.Header(t.Time(sec, nanosec), strings((frame_id,), "frame_id")[0])
+    return sec, nanosec
 
 
 def _stamp_frame(header: Any) -> tuple[int, str]:

@@ -1,0 +1,43 @@
+"""The hand-packed JointState CDR is byte for byte what rosbags serializes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hal.crtk import codec
+from hal.crtk import types as t
+from hal.crtk.joint_state_cdr import pack_joint_state
+
+SEED = 11
+
+
+def _rosbags(sec: int, nanosec: int, frame: str, names: list[str], arrays: list) -> bytes:
+    msg = t.JointState(t.Header(t.Time(sec, nanosec), frame), names, *arrays)
+    return bytes(t.TYPESTORE.serialize_cdr(msg, t.JOINT_STATE, little_endian=True))
+
+
+def test_random_joint_states_pack_as_rosbags_serializes_them() -> None:
+    rng = np.random.default_rng(SEED)
+    alphabet = list("abcdefghij_/0123456789") + ["é", "→"]  # multi-byte UTF-8 too
+    for _ in range(500):
+        n = int(rng.integers(0, 9))
+        names = ["".join(rng.choice(alphabet, int(rng.integers(0, 7)))) for _ in range(n)]
+        frame = "".join(rng.choice(alphabet, int(rng.integers(0, 9))))
+        lengths = [int(rng.choice([0, n])) for _ in range(3)] if n else [0, 3, 0]
+        arrays = [rng.normal(scale=10.0 ** rng.uniform(-6, 6), size=k) for k in lengths]
+        sec = int(rng.integers(-(2**31), 2**31))
+        nanosec = int(rng.integers(0, 10**9))
+        got = pack_joint_state(sec, nanosec, frame, tuple(names), arrays)
+        assert got == _rosbags(sec, nanosec, frame, names, arrays)
+
+
+@pytest.mark.parametrize("names", [[], ["j"], ["outer_yaw", "outer_pitch", "insertion"]])
+def test_the_encoder_round_trips_through_rosbags_decoding(names: list[str]) -> None:
+    q = np.arange(len(names) or 2, dtype=float) * 0.1
+    payload = codec.encode_joint_state(1_234_567_891, names, q, frame_id="PSM1")
+    msg = t.TYPESTORE.deserialize_cdr(payload, t.JOINT_STATE)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 234_567_891)
+    assert msg.header.frame_id == "PSM1" and list(msg.name) == names
+    np.testing.assert_array_equal(msg.position, q)
+    assert msg.velocity.size == 0 and msg.effort.size == 0
