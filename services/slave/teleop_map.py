@@ -9,6 +9,7 @@ with A = scale · R_sm. R_sm rotates master-base directions into slave-base dire
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +19,9 @@ from services.vf_engine.errors import InvalidInputError
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
+_I3 = np.eye(3)
+_ORTHO_TOL = 1e-6 + 1e-5 * _I3  # np.allclose's atol + rtol·|I|
+_I3.flags.writeable = _ORTHO_TOL.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -37,10 +41,12 @@ class TeleopMap:
     slave_anchor_m: Vec3 = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.scale) and self.scale > 0.0):
+        if not (math.isfinite(self.scale) and self.scale > 0.0):
             raise InvalidInputError(f"scale = {self.scale!r} is out of range; valid: (0, inf)")
         R = np.asarray(self.rotation_slave_from_master, dtype=np.float64)
-        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        # np.allclose(RᵀR, I, atol=1e-6) (rtol 1e-5) exactly, minus its overhead: this map
+        # is rebuilt from every slave state the engine receives (200 Hz).
+        if R.shape != (3, 3) or not bool((np.abs(R.T @ R - _I3) <= _ORTHO_TOL).all()):
             raise InvalidInputError("rotation_slave_from_master must be a (3, 3) rotation matrix")
 
     def to_slave(self, x_master_m: Vec3) -> Vec3:
