@@ -58,7 +58,6 @@ class ArmDynamics:
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
         n = int(self.model.nv)
         self._lower = np.tril_indices(n, -1)  # where B is mirrored from its upper triangle
-        self._zero_acceleration = np.zeros(n)
 
     @property
     def n(self) -> int:
@@ -76,7 +75,9 @@ class ArmDynamics:
         B[self._lower] = B.T[self._lower]
         B += 0.0
         J6 = pin.getFrameJacobian(m, d, self.tool_id, LWA)
-        pin.forwardKinematics(m, d, q, qd, self._zero_acceleration)
+        # computeAllTerms already left the joint velocities and the accelerations at
+        # q̈ = 0 in data (a second forwardKinematics(q, q̇, 0) gave identical numbers):
+        # only the frame placements are missing.
         pin.updateFramePlacements(m, d)
         a_bias = pin.getFrameClassicalAcceleration(m, d, self.tool_id, LWA).linear  # J̇ q̇
         v = pin.getFrameVelocity(m, d, self.tool_id, LWA).linear
