@@ -57,19 +57,35 @@ class Inbox(Generic[T]):
         consumer gets exactly the sample it asks for, however far ahead the producer is).
         A latest-only inbox first takes the newest sample.
         """
+        channel = self.channel
         value = self.value
-        if value is not None and isinstance(self.channel, FifoChannel) and predicate(value):
+        if value is not None and type(channel) is FifoChannel and predicate(value):
             return value
-        deadline = time.monotonic() + timeout_s
-        self.poll()
-        while self.value is None or not predicate(self.value):
-            left = deadline - time.monotonic()
-            if left <= 0.0:
+        deadline = -1.0
+        while True:
+            # Whatever is queued first, without looking at the clock: with a zero timeout
+            # (the one-thread lockstep) a FIFO still reaches a sample queued behind others.
+            raw = channel.take()
+            while raw is not None:
+                self._accept(raw.payload, raw.received_ns)
+                value = self.value
+                if value is not None and predicate(value):
+                    return value
+                raw = channel.take()
+            value = self.value
+            if value is not None and predicate(value):
+                return value
+            now = time.monotonic()
+            if deadline < 0.0:
+                deadline = now + timeout_s
+            if now >= deadline:
                 return None
-            raw = self.channel.wait_take(left)
+            raw = channel.wait_take(deadline - now)
             if raw is not None:
                 self._accept(raw.payload, raw.received_ns)
-        return self.value
+                value = self.value
+                if value is not None and predicate(value):
+                    return value
 
     def wait_stamp(self, at_least_s: float, timeout_s: float) -> T | None:
         """Wait for a value stamped at or after ``at_least_s`` [s] (needs ``stamp_s``)."""

@@ -44,6 +44,14 @@ def test_a_fifo_inbox_waits_in_order_and_leaves_later_samples_queued() -> None:
     assert box.wait_newer(0.003, 0.01) is None  # nothing newer: times out
 
 
+def test_a_fifo_inbox_with_no_time_to_wait_still_reaches_a_queued_sample() -> None:
+    # The one-thread lockstep waits with a zero timeout: what is queued must still count.
+    box = _fifo_inbox([1, 2, 3])
+    got = box.wait_stamp(0.003, timeout_s=0.0)
+    assert got is not None and got.stamp_ns == 3_000_000
+    assert box.wait_newer(0.003, timeout_s=0.0) is None  # nothing newer queued
+
+
 def test_poll_through_takes_events_up_to_the_tick_and_leaves_later_ones_pending() -> None:
     box = _fifo_inbox([1, 3, 4])  # stamps [ms]
     got = box.poll_through(0.002, same_clock_s=1.0)
