@@ -68,7 +68,8 @@ class TeleopOutput:
 
 def rotation_angle(R: Mat3) -> float:
     """Angle in [rad] of the rotation ``R`` (3, 3)."""
-    return math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0))))
+    trace = float(R[0, 0]) + float(R[1, 1]) + float(R[2, 2])  # np.trace, minus its overhead
+    return math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0))))
 
 
 @dataclass
