@@ -7,6 +7,6 @@ PY=${PYTHON:-python3}
 . .venv/bin/activate
 python -m pip install --quiet --upgrade pip
 python -m pip install --quiet -e '.[test]'
-echo "== ruff"; ruff check . && ruff format --check .
+echo "== ruff"; ruff check .; ruff format --check .
 echo "== mypy"; mypy
 echo "== pytest"; OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1} python -m pytest -q "$@"

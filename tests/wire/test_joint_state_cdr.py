@@ -19,7 +19,7 @@ def _rosbags(sec: int, nanosec: int, frame: str, names: list[str], arrays: list)
 
 def test_random_joint_states_pack_as_rosbags_serializes_them() -> None:
     rng = np.random.default_rng(SEED)
-    alphabet = list("abcdefghij_/0123456789") + ["é", "→"]  # multi-byte UTF-8 too
+    alphabet = [*"abcdefghij_/0123456789", "é", "→"]  # multi-byte UTF-8 too
     for _ in range(500):
         n = int(rng.integers(0, 9))
         names = ["".join(rng.choice(alphabet, int(rng.integers(0, 7)))) for _ in range(n)]
