@@ -28,6 +28,12 @@ class EngineConfig(BaseModel):
         description="pose mode: render the line only once it sits on a fit of the "
         "surgeon's own points (False: at once, on the predefined line)",
     )
+    pose_engage_fade_s: float = Field(
+        0.5,
+        ge=0.0,
+        le=10.0,
+        description="fade-in (19) of the pose line once it engages [s]; 0: a stiffness step",
+    )
     pose_lock_on_m: float = Field(
         2.5e-4, ge=0.0, le=0.01, description="gap to the fit that engages the line [m], slave"
     )

@@ -124,3 +124,30 @@ def test_with_a_retrace_the_line_waits_for_the_stroke_to_turn_back():
     t = np.array([s.t_s for s in back]) - t0
     assert k[t < 0.8].max() == 0.0
     assert k.max() >= 0.99 * core.config.k_max_n_per_m
+
+
+@pytest.mark.parametrize("fade_s", [0.0, 0.5])
+def test_an_engaging_line_fades_in_over_pose_engage_fade_s(fade_s):
+    # Same drawing as above: once the line engages, its stiffness follows the fade-in
+    # (19) from that tick (0: at once), so the hand is never pulled by a stiffness step.
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    cfg = EngineConfig(pose_lock_retrace_m=0.0, pose_engage_fade_s=fade_s)
+    core = VFEngineCore(cfg, initial_line=line)
+    states = Operator(core).sweep(1600)
+    k = np.array([s.k_n_per_m for s in states])
+    t = np.array([s.t_s for s in states])
+    k_max = cfg.k_max_n_per_m
+    first = int(np.argmax(k > 0.0))
+    if fade_s == 0.0:
+        assert k[first] >= 0.99 * k_max  # a step
+        return
+    t0 = t[first] - VF_DT  # the engaging tick: the fade is 0 there
+    during = (t >= t0) & (t < t0 + fade_s - VF_DT)
+    expected = k_max * 0.5 * (1.0 - np.cos(np.pi * (t[during] - t0) / fade_s))
+    k_d = np.array([s.k_desired_n_per_m for s in states])
+    np.testing.assert_allclose(k_d[during], expected, rtol=1e-9, atol=1e-9)  # the fade
+    # The rendered stiffness tracks it by (27) (a slight lead from its feed-forward): it
+    # rises without a step, within 10 % of the fade.
+    assert np.all(np.diff(k[during]) >= 0.0)  # (clipped at K_max near the end)
+    np.testing.assert_allclose(k[during][1:], expected[1:], rtol=0.1)
+    assert k[t >= t0 + fade_s].min() >= 0.99 * k_max
