@@ -10,8 +10,9 @@ the same with a thread per service, and without the recorder; each the best of
 ``--repeats`` runs of ``--seconds`` simulated seconds (tick loop only, start-up left out).
 The reference, measured in the same run: the bare ``SimRunner.tick`` (world, surgeon,
 sensor, no services, no Zenoh), the floor any system of this simulator can reach.
-CPU per tick is this process's user + system time. On 2 cores the figures depend on
-whatever else runs: the load average is printed; run it on a quiet machine.
+CPU per tick is this process's user + system time over the whole run (start-up
+included). On 2 cores the figures depend on whatever else runs: the load average is
+printed; run it on a quiet machine.
 """
 
 from __future__ import annotations
@@ -78,16 +79,15 @@ def main() -> None:
         ("a thread per service, recorder", "threads", True),
         ("cooperative, no recorder", "cooperative", False),
     )
-    first = None
+    results = []
     for label, scheduler, record in rows:
         best = max(
             (_run(spec, args.seconds, scheduler, record) for _ in range(args.repeats)),
             key=lambda r: r[0],
         )
-        first = first or best
+        results.append(best)
         print(f"{label:44s} {best[0]:11.2f} {best[1]:12.0f} {best[0] / bare:7.3f}")
-    if first is None:
-        raise SystemExit("no rows ran")
+    first = results[0]
     verdict = "meets" if first[0] >= TARGET else "misses"
     print(f"experiment as run: {first[0]:.2f}× real time — {verdict} the ≥ {TARGET:g}× target")
 

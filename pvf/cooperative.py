@@ -5,10 +5,12 @@ publisher's thread (:class:`pvf.node.Node`). So once the simulator has published
 measurements, each service's inputs for tick k are already in its inboxes, and calling
 the services' ``step`` in the order of the data flow (trocar sensor, master, slave, VF
 engine) serves tick k completely before the simulator applies the commands. Nothing
-waits on another thread: the run is deterministic by construction, and the thread
-hand-offs and GIL transfers of the threaded system (about half of its time per tick)
-are gone. The messages are the same, over the same Zenoh session, and every subscriber
-outside the process (recorder, ``pvf status``, tests) sees the same traffic.
+waits on another thread: the run is deterministic by construction (inputs from outside
+the process, such as ``pvf mode`` or ``pvf pedal``, land at whichever tick they arrive),
+and the thread hand-offs and GIL transfers of the threaded system (a quarter of its wall
+time per tick) are gone. The messages are the same, over the same Zenoh session, and
+every subscriber outside the process (recorder, ``pvf status``, tests) sees the same
+traffic.
 """
 
 from __future__ import annotations
@@ -83,9 +85,15 @@ class CooperativeServices(Lifecycle):
             raise
 
     def step(self) -> None:
-        """Serve the tick whose measurements were just published."""
+        """Serve the tick whose measurements were just published.
+
+        Each service steps until it has nothing due, so an inbox that ever held two due
+        samples (it cannot by construction) would not stay a tick behind for the rest of
+        the run.
+        """
         for service in self.services:
-            service.step(0.0)
+            while service.step(0.0):
+                pass
 
     def close(self) -> None:
         """Undeclare every node (the session stays open for its owner; idempotent)."""

@@ -109,7 +109,9 @@ class Inbox(Generic[T]):
         ahead, and an event stamped after this tick must wait for its own tick, or whether
         it is seen would depend on scheduling. A sample stamped more than ``same_clock_s``
         [s] after ``t_s`` cannot come from this clock (e.g. an operator stamping wall-clock
-        time against a simulated clock) and is taken at once. Needs a FIFO channel and
+        time against a simulated clock) and is taken at once (``same_clock_s`` = 0: every
+        queued sample is taken now). Events within one tick collapse to the newest (a
+        press and release in one tick read as released). Needs a FIFO channel and
         ``stamp_s``.
         """
         stamp = self.stamp_s

@@ -51,7 +51,10 @@ class McapRecorder(Lifecycle):
         self._metadata = metadata
         self._direct = direct
         self._flush_s = flush_s
-        self._queue: deque[tuple[str, bytes, int]] = deque()  # append/popleft: thread-safe
+        # append/popleft: thread-safe. Unbounded, so that nothing is dropped: a writer
+        # that could not keep up would grow memory (it writes ~4 µs per message, several
+        # times the rate of the lockstep system).
+        self._queue: deque[tuple[str, bytes, int]] = deque()
         self._stop = threading.Event()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

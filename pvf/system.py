@@ -220,11 +220,15 @@ def loopback_system(
                 trocar=cfg.trocar,
                 engine=cfg.engine,
             ) as services:
+                # The commands are produced on this very thread before the sim applies
+                # them: waiting for a missing one could only stall (it is counted).
+                timeout_s, server.command_timeout_s = server.command_timeout_s, 0.0
                 server.after_publish = services.step
                 try:
                     yield server, settings, keys
                 finally:
                     server.after_publish = None
+                    server.command_timeout_s = timeout_s
             return
         threads = start_services(settings, keys, cfg, runner, cfg.services, session)
         try:

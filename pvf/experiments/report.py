@@ -75,6 +75,8 @@ def summarise(
     limits = (cfg.tank_lower_j, cfg.tank_upper_j)
     metrics: dict[str, RunMetrics] = {}
     for v, r in results.items():
+        if r.mcap is None:
+            raise ValueError(f"{spec.name}/{v.value}: run without a log; nothing to summarise")
         log = read_run(r.mcap)
         metrics[v.value] = run_metrics(log, scenario, paths, spec.switch_window_s)
         if v is Variant.OURS:

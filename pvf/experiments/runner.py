@@ -13,10 +13,14 @@ import zenoh
 from hal.mujoco.zenoh_server import ServerStats
 from pvf.experiments.spec import ExperimentSpec, Variant
 from pvf.recorder import McapRecorder
-from pvf.system import Scheduler, loopback_system
+from pvf.system import Scheduler, SystemConfig, loopback_system
 from pvf.zenoh_session import build_config
 
 Progress = Callable[[int, int], None]  # (ticks done, ticks total)
+
+
+class ExperimentRunError(RuntimeError):
+    """A run that is not the experiment: the lockstep missed commands (see its counters)."""
 
 
 @dataclass(frozen=True)
@@ -25,14 +29,14 @@ class RunResult:
 
     Attributes:
         variant: Which variant.
-        mcap: The log of every message.
+        mcap: The log of every message (None: not recorded).
         stats: The simulator's counters.
         wall_s: Wall-clock time of the run (tick loop and start-up), [s].
         sim_s: Simulated time, [s].
     """
 
     variant: Variant
-    mcap: Path
+    mcap: Path | None
     stats: ServerStats
     wall_s: float
     sim_s: float
@@ -59,7 +63,9 @@ def run_variant(
     n_ticks = round(scenario.duration_s / scenario.dt_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{variant.value}.mcap"
-    cfg = spec.system_config(scenario, variant).model_copy(update={"scheduler": scheduler})
+    base = spec.system_config(scenario, variant)
+    # Validated (model_copy would skip the check that the scheduler fits the system).
+    cfg = SystemConfig.model_validate({**dict(base), "scheduler": scheduler})
     t0 = time.perf_counter()
     meta = {"experiment": spec.name, "variant": variant.value}
     with loopback_system(scenario, cfg) as (server, settings, keys), ExitStack() as stack:
@@ -80,4 +86,10 @@ def run_variant(
         stats = server.run(n_ticks, require=cfg.services, on_tick=on_tick)
         if progress is not None:
             progress(n_ticks, n_ticks)
-    return RunResult(variant, path, stats, time.perf_counter() - t0, scenario.duration_s)
+    if stats.lockstep_timeouts:
+        raise ExperimentRunError(
+            f"{spec.name}/{variant.value}: {stats.lockstep_timeouts} ticks without their "
+            f"command (last: {stats.last_error}); the run is not the scripted experiment"
+        )
+    wall_s = time.perf_counter() - t0
+    return RunResult(variant, path if record else None, stats, wall_s, scenario.duration_s)

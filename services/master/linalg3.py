@@ -3,8 +3,10 @@
 Both the impedance law (J^#) and the observer's Cartesian force need the inverse of this
 symmetric positive-definite 3×3 matrix at every 1 kHz tick; ``np.linalg.inv`` and
 ``np.linalg.solve`` spend most of their ~15 µs each on argument handling at this size.
-The adjugate over the determinant, in plain floats, is the same inverse to round-off
-(relative 1e-15 for the well-conditioned, λ-damped matrices met here).
+The adjugate over the determinant, in plain floats, is the same inverse to round-off for
+a well-conditioned J (relative ~1e-15); its error grows with the condition number, like
+any inverse, and near a singularity (rank-2 J, λ = 1e-6) it reaches ~1e-5 relative, i.e.
+µN on the forces computed with it.
 """
 
 from __future__ import annotations
@@ -16,11 +18,8 @@ Mat = NDArray[np.float64]
 
 
 def damped_gram_inverse(J: Mat, damping: float) -> Mat:
-    """(J Jᵀ + ``damping`` I)⁻¹ (3, 3) for ``J`` (3, n); ``damping`` > 0 in [m²].
-
-    Raises:
-        ZeroDivisionError: Never for ``damping`` > 0 (the matrix is then positive definite).
-    """
+    """(J Jᵀ + ``damping`` I)⁻¹ (3, 3) for ``J`` (3, n); ``damping`` > 0 in [m²] keeps the
+    matrix positive definite, so its determinant never vanishes."""
     A = J @ J.T  # (3, 3), symmetric
     (a, b, c), (_, d, e), (_, _, f) = A.tolist()
     a += damping

@@ -28,11 +28,12 @@ class EngineConfig(BaseModel):
         description="pose mode: render the line only once it sits on a fit of the "
         "surgeon's own points (False: at once, on the predefined line)",
     )
-    pose_engage_fade_s: float = Field(
+    engage_fade_s: float = Field(
         0.5,
         ge=0.0,
         le=10.0,
-        description="fade-in (19) of the pose line once it engages [s]; 0: a stiffness step",
+        description="fade-in (19) of a fixture that starts rendering again (a pose line "
+        "engaging; any fixture after a clutch or stale inputs) [s]; 0: a stiffness step",
     )
     pose_lock_on_m: float = Field(
         2.5e-4, ge=0.0, le=0.01, description="gap to the fit that engages the line [m], slave"
@@ -43,14 +44,14 @@ class EngineConfig(BaseModel):
     pose_lock_span_m: float = Field(
         0.02, ge=0.0, le=0.2, description="extent of the fitted points to engage [m], slave"
     )
-    # 2 mm: a turn, not jitter along the line (pose-adaptation run, seed 1: guided error
-    # 0.188 → 0.153 mm; 0.5 mm gave 0.152 mm, 5 mm along the path 0.153 mm).
+    # 2 mm: a turn, well above jitter along the line (pose-adaptation run, seed 1: guided
+    # error 0.188 → 0.153 mm; 0.5 mm gave 0.152 mm).
     pose_lock_retrace_m: float = Field(
         0.002,
         ge=0.0,
         le=0.5,
-        description="travel of the fitted points along the line beyond their extent (a "
-        "stroke turned back on itself) needed to engage [m], slave; 0: no back-and-forth",
+        description="how far the fitted points must have come back on themselves along the "
+        "line (a stroke turned back) to engage [m], slave; 0: no back-and-forth",
     )
     pose_point_spacing_m: float = Field(
         1e-3, ge=0.0, le=0.01, description="spacing of the pose-fit points [m], slave"

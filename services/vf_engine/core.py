@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
+from services.vf_engine.engagement import Engagement
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import (
     EngineInputs,
@@ -26,7 +27,7 @@ from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_lock import lateral_gap_m, point_on_line_near
 from services.vf_engine.render import damping_gain
-from services.vf_engine.shaping import fade_in, spatial_beta
+from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.so3 import track_pose_xyz
 from services.vf_engine.tank import EnergyTank, TankLaw
 
@@ -54,7 +55,7 @@ class VFEngineCore:
         self.life = FixtureLifecycle(c, initial_line)
         self._k = 0.0
         self._k_d_prev = 0.0
-        self._t_engaged_s = math.inf  # when the pose line last engaged, [s]
+        self._engagement = Engagement(c.engage_fade_s)
         self._near_prev: NearestPoint | None = None  # warm start, with its certificate
         self._t_prev: float | None = None
         self._command: FixtureCommand | None = None
@@ -102,8 +103,9 @@ class VFEngineCore:
         )
         self._beta_s_prev = beta_s
         beta_t = life.beta_time(inp.t_s)
-        if cand is not None and life.mode is Mode.POSE and c.pose_engage_on_fit:
-            beta_t *= self._pose_engagement(cand, inp)
+        if cand is not None:
+            waits = life.mode is Mode.POSE and c.pose_engage_on_fit
+            beta_t *= self._engagement.beta(inp.t_s, not waits or self._pose_engaged(cand, inp))
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
@@ -127,20 +129,6 @@ class VFEngineCore:
         if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self.life.pose_target is not None:
             fx = self._stepped_line(fx, motion_scale)
         return render_candidate(fx, x_m, inp.teleop, self._near_prev)
-
-    def _pose_engagement(self, cand: Candidate, inp: EngineInputs) -> float:
-        """β of the pose line: 0 until it engages, then a fade-in over
-        ``pose_engage_fade_s`` (19), so that the surgeon's hand is never pulled by a
-        stiffness step towards a line the tool is not on yet."""
-        if not self._pose_engaged(cand, inp):
-            self._t_engaged_s = math.inf
-            return 0.0
-        t, fade = inp.t_s, self.config.pose_engage_fade_s
-        if self._t_engaged_s == math.inf:
-            self._t_engaged_s = t
-        if fade == 0.0 or t - self._t_engaged_s >= fade:
-            return 1.0
-        return fade_in(t, self._t_engaged_s, fade)
 
     def _pose_engaged(self, cand: Candidate, inp: EngineInputs) -> bool:
         """Whether pose mode may render the line now (see :mod:`pose_lock`): the gap is
@@ -273,6 +261,7 @@ class VFEngineCore:
         # Dropping the stiffness releases spring energy: always passive, never stale.
         self._k = 0.0
         self._k_d_prev = 0.0
+        self._engagement.interrupt()
         x = np.zeros(3) if self.tank.last_report is None else self.tank.last_report.x_m
         self._command = FixtureCommand(inp.t_s, x, np.zeros((3, 3)), 0.0, 0.0)
         self._withheld = reason

@@ -20,7 +20,7 @@ from services.vf_engine.errors import VFError
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import EngineInputs, Mode, Phase
 from services.vf_engine.line import LineFixture, fit_line_pose
-from services.vf_engine.pose_lock import PoseLock
+from services.vf_engine.pose_lock import PoseLock, retrace_m
 from services.vf_engine.recorder import InteractionRecorder
 from services.vf_engine.shaping import fade_in, fade_out
 
@@ -60,7 +60,7 @@ class FixtureLifecycle:
             config.pose_lock_retrace_m,
         )
         self.pose_span_m = 0.0  # extent of the points of the newest pose fit, along it [m]
-        self.pose_retrace_m = 0.0  # their path length beyond that extent [m]
+        self.pose_retrace_m = 0.0  # how far they came back on themselves along it [m]
 
     @property
     def mode(self) -> Mode:
@@ -190,9 +190,7 @@ class FixtureLifecycle:
         self.pose_target = (origin, R)
         along = (pts - origin) @ R[:, 1]  # (N,) [m]
         self.pose_span_m = float(along.max() - along.min())
-        # Travel along the line beyond its extent: only a stroke turning back counts
-        # (lateral wiggles and the descent onto the tissue do not).
-        self.pose_retrace_m = float(np.abs(np.diff(along)).sum()) - self.pose_span_m
+        self.pose_retrace_m = retrace_m(along)
         if self._fixture is None and self._phase is Phase.NO_FIXTURE:
             self._versions += 1
             line = LineFixture(origin, R, c.line_length_m)

@@ -131,7 +131,10 @@ class EngineService:
         m = self.mode_in.poll()
         if m is not None:
             self.mode = Mode(m.mode)
-        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, PEDAL_SAME_CLOCK_S))
+        # Lockstep: each event at the tick its stamp falls in. Real time: every event as it
+        # arrives (with a 0 s window, none waits; clocks of other hosts may be skewed).
+        window_s = PEDAL_SAME_CLOCK_S if self.lockstep else 0.0
+        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, window_s))
         out = self.core.step(_inputs(ms, sl, tr, self.mode, coag, self.cfg))
         self.cmd_pub.put(encode(_command_msg(out, self.seq)))
         self.state_pub.put(encode(_state_msg(out, self.seq)))

@@ -7,13 +7,13 @@ spring along. So pose mode keeps the stiffness at zero until the tracked line ha
 converged on a fit whose points span enough of the line, and drops it again if the fit
 jumps away (hysteresis between the two gaps). Lowering the stiffness is always passive.
 
-The lock also waits for a back-and-forth: the fitted points' travel along the line must
-exceed their extent by a retrace length (``pose_lock_retrace_m``, 0 to skip), i.e. the
-stroke has turned back on itself. A fit of a first, partial stroke cannot tell the line
-the surgeon follows from a slow lateral drift of the hand over that stroke: the drift
-shows up as a tilt, extrapolated ahead of the tool. Once the stroke has been completed and
-retraced, the points at one place along the line come from two times, and a drift no
-longer fits as a tilt.
+The lock also waits for a back-and-forth: the fitted points must have come back on
+themselves along the line by a retrace length (``pose_lock_retrace_m``, 0 to skip, see
+:func:`retrace_m`), i.e. the stroke has turned back. A fit of a first, partial stroke
+cannot tell the line the surgeon follows from a slow lateral drift of the hand over that
+stroke: the drift shows up as a tilt, extrapolated ahead of the tool. Once the stroke has
+been completed and retraced, the points at one place along the line come from two times,
+and a drift no longer fits as a tilt. An engaging line then fades in (engagement.py).
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 
 def lateral_gap_m(
@@ -53,6 +55,21 @@ def point_on_line_near(
     return o0 + u * d0, o1 + u * d1, o2 + u * d2
 
 
+def retrace_m(along_m: np.ndarray) -> float:
+    """How far (N,) positions along a line [m], in order, came back on themselves.
+
+    The smaller of the largest fall below the running maximum and the largest rise above
+    the running minimum: a stroke forward then back by r gives r; a one-way stroke gives
+    0 however it jitters along the line (only a jitter's own amplitude), and lateral
+    wiggles or the descent onto the tissue do not move ``along`` at all.
+    """
+    if along_m.size < 2:
+        return 0.0
+    fall = float((np.maximum.accumulate(along_m) - along_m).max())
+    rise = float((along_m - np.minimum.accumulate(along_m)).max())
+    return min(fall, rise)
+
+
 @dataclass
 class PoseLock:
     """Hysteresis on the gap between the tracked line and its pose fit.
@@ -61,8 +78,8 @@ class PoseLock:
         on_m: Gap below which the line engages, in [m] (slave frame).
         off_m: Gap above which it releases, in [m]; above ``on_m``.
         span_m: Extent along the line the fitted points must cover to engage, in [m].
-        retrace_m: Travel of the fitted points along the line beyond that extent needed to
-            engage, in [m]: the stroke must have turned back and retraced this much of it.
+        retrace_m: How far the fitted points must have come back on themselves along the
+            line to engage, in [m] (:func:`retrace_m`): the stroke has turned back.
         locked: Whether the line may be rendered now.
     """
 

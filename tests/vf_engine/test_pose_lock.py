@@ -12,7 +12,7 @@ from services.vf_engine.core import VFEngineCore
 from services.vf_engine.io_types import EngineInputs, Mode
 from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortMeter, PortSample
-from services.vf_engine.pose_lock import PoseLock, lateral_gap_m, point_on_line_near
+from services.vf_engine.pose_lock import PoseLock, lateral_gap_m, point_on_line_near, retrace_m
 
 VF_DT = 0.005
 
@@ -64,7 +64,9 @@ class Operator:
     def __init__(self, core):
         self.core, self.tm, self.meter, self.k = core, TeleopMap(scale=0.2), PortMeter(), 0
 
-    def sweep(self, n_ticks, tip_x_m=0.0, contact=True, y0_m=-0.015, speed_m_per_s=0.006):
+    def sweep(
+        self, n_ticks, tip_x_m=0.0, contact=True, y0_m=-0.015, speed_m_per_s=0.006, fresh=True
+    ):
         states = []
         for _ in range(n_ticks):
             t = self.k * VF_DT
@@ -73,7 +75,9 @@ class Operator:
             x_m = self.tm.to_master(tip)
             report = self.meter.add(PortSample(x_m, np.zeros(3), 0.0, 0.0, VF_DT))
             f = np.array([0.0, 0.0, 1.0 if contact else 0.0])
-            inp = EngineInputs(t, Mode.POSE, False, report, np.zeros(3), tip, contact, f, self.tm)
+            inp = EngineInputs(
+                t, Mode.POSE, False, report, np.zeros(3), tip, contact, f, self.tm, fresh
+            )
             states.append(self.core.step(inp).state)
         return states
 
@@ -127,11 +131,11 @@ def test_with_a_retrace_the_line_waits_for_the_stroke_to_turn_back():
 
 
 @pytest.mark.parametrize("fade_s", [0.0, 0.5])
-def test_an_engaging_line_fades_in_over_pose_engage_fade_s(fade_s):
+def test_an_engaging_line_fades_in_over_engage_fade_s(fade_s):
     # Same drawing as above: once the line engages, its stiffness follows the fade-in
     # (19) from that tick (0: at once), so the hand is never pulled by a stiffness step.
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
-    cfg = EngineConfig(pose_lock_retrace_m=0.0, pose_engage_fade_s=fade_s)
+    cfg = EngineConfig(pose_lock_retrace_m=0.0, engage_fade_s=fade_s)
     core = VFEngineCore(cfg, initial_line=line)
     states = Operator(core).sweep(1600)
     k = np.array([s.k_n_per_m for s in states])
@@ -151,3 +155,31 @@ def test_an_engaging_line_fades_in_over_pose_engage_fade_s(fade_s):
     assert np.all(np.diff(k[during]) >= 0.0)  # (clipped at K_max near the end)
     np.testing.assert_allclose(k[during][1:], expected[1:], rtol=0.1)
     assert k[t >= t0 + fade_s].min() >= 0.99 * k_max
+
+
+def test_a_line_resuming_after_stale_inputs_fades_in_again():
+    # E.g. a clutch or a lost operator: the engine withholds the fixture (zero command);
+    # when the inputs are fresh again the line must not come back as a stiffness step.
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    cfg = EngineConfig(pose_lock_retrace_m=0.0, engage_fade_s=0.5)
+    core = VFEngineCore(cfg, initial_line=line)
+    op = Operator(core)
+    states = op.sweep(1200)
+    assert states[-1].k_n_per_m >= 0.99 * cfg.k_max_n_per_m  # engaged and faded in
+    stale = op.sweep(10, fresh=False)
+    assert max(s.k_n_per_m for s in stale) == 0.0
+    resumed = op.sweep(150)
+    k = np.array([s.k_n_per_m for s in resumed])
+    assert k[0] == 0.0 and k[1] < 0.01 * cfg.k_max_n_per_m  # no step
+    assert np.all(np.diff(k[:90]) >= 0.0) and k[-1] >= 0.99 * cfg.k_max_n_per_m
+
+
+def test_retrace_counts_a_turn_back_not_jitter_along_the_line():
+    rng = np.random.default_rng(3)  # seed of the jitter
+    one_way = np.linspace(0.0, 0.024, 25)  # 1 mm apart, like the pose points
+    jittery = one_way + rng.uniform(-4e-4, 4e-4, one_way.size)  # ±0.4 mm along the line
+    assert retrace_m(one_way) == 0.0 and retrace_m(one_way[::-1]) == 0.0
+    assert retrace_m(jittery) < 1e-3  # never near the 2 mm default
+    there_and_back = np.concatenate([one_way, 0.024 - np.linspace(0.001, 0.005, 5)])
+    assert retrace_m(there_and_back) == pytest.approx(0.005, abs=1e-12)
+    assert retrace_m(there_and_back[::-1]) == pytest.approx(0.005, abs=1e-12)
