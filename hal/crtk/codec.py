@@ -25,6 +25,7 @@ from rosbags.serde import SerdeError
 
 from hal.crtk import recent
 from hal.crtk import types as t
+from hal.crtk.cdr_pack import pack_joint_state, pack_wrench_stamped
 from hal.crtk.checks import (
     check_joint_lengths,
     int32_vector,
@@ -47,7 +48,6 @@ from hal.crtk.data import TwistData as TwistData
 from hal.crtk.data import WrenchData as WrenchData
 from hal.crtk.data import pedal_pressed as pedal_pressed
 from hal.crtk.errors import InvalidFieldError, MalformedMessageError, NonFiniteError
-from hal.crtk.joint_state_cdr import pack_joint_state
 from hal.crtk.rotations import QUATERNION_NORM_TOLERANCE as QUATERNION_NORM_TOLERANCE
 from hal.crtk.rotations import ROTATION_TOLERANCE as ROTATION_TOLERANCE
 from hal.crtk.rotations import quaternion_to_rotation as quaternion_to_rotation
@@ -146,9 +146,9 @@ def encode_wrench(
 ) -> bytes:
     """Encode a ``geometry_msgs/WrenchStamped``: force (3,) [N], torque (3,) [N·m]."""
     f, tau = xyz(force, "force"), xyz(torque, "torque")
-    header = _header(stamp_ns, frame_id)
-    wrench = t.Wrench(t.Vector3(*f), t.Vector3(*tau))
-    payload = _serialize(t.WrenchStamped(header, wrench), t.WRENCH_STAMPED)
+    sec, nanosec = _stamp(stamp_ns)
+    frame = strings((frame_id,), "frame_id")[0]
+    payload = pack_wrench_stamped(sec, nanosec, frame, f, tau)
     if recent.active():
         value = WrenchData(operator.index(stamp_ns), _frozen(f), _frozen(tau), frame_id)
         _WRENCHES.remember(payload, value)

@@ -1,18 +1,20 @@
-"""``sensor_msgs/JointState`` packed straight into ROS 2 CDR bytes (the 1 kHz encoder).
+"""The 1 kHz CRTK types packed straight into ROS 2 CDR bytes (JointState, WrenchStamped).
 
 rosbags stays the reference for every message (and the only decoder): this module packs
-the one type that several services send every 1 kHz tick, where building rosbags'
-message objects and walking its generic serializer cost ~15 % of the whole in-process
-system's tick. The layout is plain XCDR1, little-endian, alignment counted from the end
-of the 4-byte encapsulation header:
+the two types that the simulator and the services send every 1 kHz tick, where building
+rosbags' message objects and walking its generic serializer cost ~18 % of the whole
+in-process system's tick. The layout is plain XCDR1, little-endian, alignment counted
+from the end of the 4-byte encapsulation header:
 
-    int32 sec, uint32 nanosec | string frame_id | sequence<string> name |
-    sequence<float64> position, velocity, effort
+    JointState:    int32 sec, uint32 nanosec | string frame_id | sequence<string> name |
+                   sequence<float64> position, velocity, effort
+    WrenchStamped: int32 sec, uint32 nanosec | string frame_id | float64 force x y z,
+                   torque x y z
 
 (a string: uint32 length with the NUL, the UTF-8 bytes, NUL; a sequence: uint32 count,
 then the elements, each aligned to its size). The tests check the bytes against rosbags
-for random names, frames, stamps and lengths. Inputs are the checked ones of
-:func:`hal.crtk.codec.encode_joint_state`: strings without NUL, finite 1-D float64 arrays.
+for random names, frames, stamps and values. Inputs are the checked ones of
+:mod:`hal.crtk.codec`'s encoders: strings without NUL, finite float64 values.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from numpy.typing import NDArray
 _ENCAPSULATION: Final = b"\x00\x01\x00\x00"  # CDR_LE, no options
 _STAMP: Final = struct.Struct("<iI")
 _U32: Final = struct.Struct("<I")
+_SIX_F64: Final = struct.Struct("<6d")
 _PAD: Final = tuple(b"\x00" * n for n in range(8))  # alignment padding of n bytes
 _BLOCKS: dict[tuple[str, tuple[str, ...]], bytes] = {}  # (frame_id, names) → bytes
 _BLOCKS_MAX: Final = 256
@@ -81,3 +84,25 @@ def pack_joint_state(
             parts.append(_PAD[pad] + a.astype("<f8", copy=False).tobytes())
             pos += pad + 8 * n
     return b"".join(parts)
+
+
+def pack_wrench_stamped(
+    sec: int,
+    nanosec: int,
+    frame_id: str,
+    force: tuple[float, float, float],
+    torque: tuple[float, float, float],
+) -> bytes:
+    """CDR bytes of a WrenchStamped: stamp (``sec`` int32, ``nanosec`` uint32),
+    ``frame_id``, ``force`` (3,) and ``torque`` (3,)."""
+    frame, pos = _string(frame_id, 8)
+    pad = -pos % 8
+    return b"".join(
+        (
+            _ENCAPSULATION,
+            _STAMP.pack(sec, nanosec),
+            frame,
+            _PAD[pad],
+            _SIX_F64.pack(*force, *torque),
+        )
+    )

@@ -1,4 +1,4 @@
-"""The hand-packed JointState CDR is byte for byte what rosbags serializes."""
+"""The hand-packed CDR (JointState, WrenchStamped) is byte for byte what rosbags writes."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from hal.crtk import codec
 from hal.crtk import types as t
-from hal.crtk.joint_state_cdr import pack_joint_state
+from hal.crtk.cdr_pack import pack_joint_state, pack_wrench_stamped
 
 SEED = 11
 
@@ -41,3 +41,18 @@ def test_the_encoder_round_trips_through_rosbags_decoding(names: list[str]) -> N
     assert msg.header.frame_id == "PSM1" and list(msg.name) == names
     np.testing.assert_array_equal(msg.position, q)
     assert msg.velocity.size == 0 and msg.effort.size == 0
+
+
+def test_random_wrenches_pack_as_rosbags_serializes_them() -> None:
+    rng = np.random.default_rng(SEED)
+    alphabet = [*"abcdefghij_/0123456789", "é"]
+    for _ in range(300):
+        frame = "".join(rng.choice(alphabet, int(rng.integers(0, 12))))
+        fx, fy, fz, tx, ty, tz = rng.normal(scale=[10.0] * 3 + [0.1] * 3).tolist()
+        f, tau = (fx, fy, fz), (tx, ty, tz)
+        sec, nanosec = int(rng.integers(-(2**31), 2**31)), int(rng.integers(0, 10**9))
+        msg = t.WrenchStamped(
+            t.Header(t.Time(sec, nanosec), frame), t.Wrench(t.Vector3(*f), t.Vector3(*tau))
+        )
+        want = bytes(t.TYPESTORE.serialize_cdr(msg, t.WRENCH_STAMPED, little_endian=True))
+        assert pack_wrench_stamped(sec, nanosec, frame, f, tau) == want
