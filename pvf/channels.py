@@ -83,6 +83,8 @@ class LatestSample:
     callback thread never waits on the control thread's work.
     """
 
+    in_order = False
+
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._signal = _Signal()
@@ -126,6 +128,8 @@ class LatestSample:
 class FifoChannel:
     """Every sample in order (bounded): for streams a filter must see whole, unlike the
     control streams where only the newest matters (:class:`LatestSample`)."""
+
+    in_order = True
 
     def __init__(self, capacity: int = 4096) -> None:
         self._lock = threading.Lock()

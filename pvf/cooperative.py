@@ -75,7 +75,7 @@ class CooperativeServices(Lifecycle):
         """Open a node per service on the shared session, declare, announce."""
         try:
             for name in self.which:
-                node = Node(name, None, self.keys, session=self.session)
+                node = Node(name, None, self.keys, session=self.session, polled=True)
                 node.connect()
                 self.nodes.append(node)
                 self.services.append(self._factories[name](node))

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
 from pvf.channels import FifoChannel, LatestSample
+from pvf.polled_channel import PolledChannel
 
 T = TypeVar("T")
 Decoder = Callable[[bytes], T]
@@ -34,7 +35,7 @@ class Inbox(Generic[T]):
     key: str
     decoder: Decoder[T]
     stamp_s: Callable[[T], float] | None = None  # sample time of a value, in [s]
-    channel: LatestSample | FifoChannel = field(default_factory=LatestSample)
+    channel: LatestSample | FifoChannel | PolledChannel = field(default_factory=LatestSample)
     value: T | None = None
     pending: tuple[T, int] | None = None  # FIFO: decoded, due after the last poll_through
     received_mono_s: float = -float("inf")
@@ -59,7 +60,7 @@ class Inbox(Generic[T]):
         """
         channel = self.channel
         value = self.value
-        if value is not None and type(channel) is FifoChannel and predicate(value):
+        if value is not None and channel.in_order and predicate(value):
             return value
         deadline = -1.0
         while True:
@@ -115,7 +116,7 @@ class Inbox(Generic[T]):
         ``stamp_s``.
         """
         stamp = self.stamp_s
-        if stamp is None or not isinstance(self.channel, FifoChannel):
+        if stamp is None or not self.channel.in_order:
             raise TypeError(f"inbox {self.key!r}: poll_through needs a FIFO channel and stamps")
         while True:
             if self.pending is None:

@@ -16,12 +16,13 @@ import zenoh
 
 from hal.crtk.codec import JointStateData, decode_joint_state
 from hal.lifecycle import Lifecycle
-from pvf.channels import FifoChannel
+from pvf.channels import FifoChannel, LatestSample
 
 # Re-exported: the inbox lives in pvf.inbox; services import it from here with the Node.
 from pvf.inbox import Decoder as Decoder
 from pvf.inbox import Inbox as Inbox
 from pvf.keys import Keys
+from pvf.polled_channel import PolledChannel
 from pvf.zenoh_session import (
     ZenohSettings,
     build_config,
@@ -83,6 +84,9 @@ class Node(Lifecycle):
     subscriber callbacks run on the delivering thread (for an in-process publisher, the
     publisher's own thread) rather than on a Python thread per subscriber: they only copy
     bytes into a channel, and the extra thread would cost two GIL hand-offs per sample.
+    With ``polled`` its inboxes read Zenoh's own queues instead, with no Python callback
+    at all, and their waits never block (:mod:`pvf.polled_channel`: the one-thread
+    lockstep only).
     """
 
     def __init__(
@@ -92,8 +96,10 @@ class Node(Lifecycle):
         keys: Keys,
         *,
         session: zenoh.Session | None = None,
+        polled: bool = False,
     ):
         self.service = service
+        self.polled = polled
         self.settings = settings
         self.keys = keys
         self._borrowed: zenoh.Session | None = session
@@ -163,9 +169,17 @@ class Node(Lifecycle):
         ``fifo`` keeps every sample in order instead of only the newest.
         """
         box: Inbox[T] = Inbox(key, decoder, stamp_s)
-        if fifo:
-            box.channel = FifoChannel()
-        on_sample = box.channel.on_sample
+        if self.polled:
+            polled = PolledChannel(in_order=fifo)
+            subscriber = self.session.declare_subscriber(key, polled.handler)
+            polled.attach(subscriber, key)
+            box.channel = polled
+            self._subscribers.append(subscriber)  # type: ignore[arg-type]
+            self.inboxes.append(box)  # type: ignore[arg-type]
+            return box
+        channel = FifoChannel() if fifo else LatestSample()
+        box.channel = channel
+        on_sample = channel.on_sample
         handler = zenoh.handlers.Callback(on_sample, indirect=False) if self.borrowed else on_sample
         self._subscribers.append(self.session.declare_subscriber(key, handler))
         self.inboxes.append(box)  # type: ignore[arg-type]

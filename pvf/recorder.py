@@ -14,7 +14,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import zenoh
 from mcap.writer import Writer
@@ -23,6 +23,10 @@ from hal.crtk.types import TYPESTORE
 from hal.lifecycle import Lifecycle
 from pvf.keys import Keys
 from pvf.topics import TopicType, topic_types
+
+# Direct recording: samples the ring holds between two drains (~25 MB at most): at the
+# lockstep's pace, over 2 s of every stream; the writer drains it every flush_s.
+RING_CAPACITY = 1 << 16
 
 
 class McapRecorder(Lifecycle):
@@ -39,9 +43,11 @@ class McapRecorder(Lifecycle):
         direct: bool = False,
         flush_s: float = 0.05,
     ):
-        """``direct``: run the subscriber callback on the delivering thread (for a session
-        shared with in-process publishers: no thread hand-off per sample); ``flush_s``:
-        writer period, in [s]."""
+        """``direct``: for a session shared with in-process publishers: the samples go to
+        Zenoh's own ring buffer (no Python callback per sample) and the writer drains it
+        every ``flush_s`` [s]; their log time is then when the writer took them (their
+        own stamps carry the system's clock). Otherwise a callback queues each sample
+        with its arrival time."""
         self.path = Path(path)
         self.keys = keys
         self.types = topic_types(keys)
@@ -56,6 +62,7 @@ class McapRecorder(Lifecycle):
         # times the rate of the lockstep system).
         self._queue: deque[tuple[str, bytes, int]] = deque()
         self._stop = threading.Event()
+        self.overflows = 0  # direct: drains that found the ring full (samples may be lost)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._file: BinaryIO | None = None
@@ -69,14 +76,16 @@ class McapRecorder(Lifecycle):
             self._writer.add_metadata("passive-vf", self._metadata)
         keys = self.keys
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
+        if self._direct:
+            ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(
+                RING_CAPACITY
+            )
+            self._ring = self._session.declare_subscriber(selector, ring)
+            self._sub: zenoh.Subscriber[Any] = self._ring
+        else:
+            self._sub = self._session.declare_subscriber(selector, self._on_sample)
         self._thread = threading.Thread(target=self._drain, name="pvf-recorder", daemon=True)
         self._thread.start()
-        handler = (
-            zenoh.handlers.Callback(self._on_sample, indirect=False)
-            if self._direct
-            else self._on_sample
-        )
-        self._sub = self._session.declare_subscriber(selector, handler)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
@@ -87,6 +96,8 @@ class McapRecorder(Lifecycle):
         self._write_queued()
 
     def _write_queued(self) -> None:
+        if self._direct:
+            self._take_ring()
         queue = self._queue
         while queue:
             key, payload, t_ns = queue.popleft()
@@ -96,6 +107,15 @@ class McapRecorder(Lifecycle):
                 continue
             self._writer.add_message(channel, log_time=t_ns, data=payload, publish_time=t_ns)
             self.count += 1
+
+    def _take_ring(self) -> None:
+        """Move what the ring holds to the queue, stamped now (direct recording)."""
+        t_ns, taken, ring, queue = time.time_ns(), 0, self._ring, self._queue
+        while (sample := ring.try_recv()) is not None:
+            queue.append((str(sample.key_expr), sample.payload.to_bytes(), t_ns))
+            taken += 1
+        if taken >= RING_CAPACITY:
+            self.overflows += 1
 
     def _channel(self, key: str) -> int | None:
         if key in self._channels:
@@ -128,8 +148,13 @@ class McapRecorder(Lifecycle):
         """Stop subscribing, write what is queued, finish the file (idempotent)."""
         if self._file is None or self._file.closed:
             return
-        self._sub.undeclare()
-        self._stop.set()
-        self._thread.join()
+        if self._direct:  # the last drain reads the ring: still subscribed
+            self._stop.set()
+            self._thread.join()
+            self._sub.undeclare()
+        else:
+            self._sub.undeclare()
+            self._stop.set()
+            self._thread.join()
         self._writer.finish()
         self._file.close()

@@ -208,7 +208,9 @@ def loopback_system(
         open_session(router) as session,  # (its Zenoh threads are not pinned)
         # The GIL serialises the threads anyway: spare them cross-CPU hand-offs.
         one_free_cpu() if cfg.cpu == "auto" else pinned(cfg.cpu),
-        SimServer(runner, router, keys, lockstep=cfg.lockstep, session=session) as server,
+        SimServer(
+            runner, router, keys, lockstep=cfg.lockstep, session=session, polled=cfg.cooperative
+        ) as server,
     ):
         if cfg.cooperative:
             with CooperativeServices(

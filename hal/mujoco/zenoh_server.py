@@ -77,6 +77,7 @@ class SimServer(Lifecycle):
         psm_command_delay_ticks: int = 1,
         probe: Callable[[int], None] | None = None,
         session: zenoh.Session | None = None,
+        polled: bool = False,
     ):
         self.runner = runner
         self.keys = keys
@@ -95,8 +96,9 @@ class SimServer(Lifecycle):
         self.after_publish: Callable[[], None] | None = None
         self.stats = ServerStats()
         self._device_rejected = 0  # commands the simulated devices refused (size, range)
-        # session: borrow an open one (the in-process system) instead of opening one.
-        self.node = Node(SERVICE, settings, keys, session=session)
+        # session: borrow an open one (the in-process system) instead of opening one;
+        # polled: its command inboxes are read without callbacks (the one-thread lockstep).
+        self.node = Node(SERVICE, settings, keys, session=session, polled=polled)
 
     def connect(self) -> None:
         """Open the session, declare publishers and command inboxes, announce ``sim``."""

@@ -102,14 +102,18 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Switch the VF engine's mode and wait until it reports the new mode."""
+        from pvf.channels import LatestSample
         from pvf.messages import ModeCommand, VFState, decode, encode
         from pvf.node import Inbox
 
         def body() -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
-                box: Inbox[VFState] = Inbox(keys.pvf.vf_state, lambda b: decode(VFState, b))
-                sub = session.declare_subscriber(keys.pvf.vf_state, box.channel.on_sample)
+                latest = LatestSample()
+                box: Inbox[VFState] = Inbox(
+                    keys.pvf.vf_state, lambda b: decode(VFState, b), channel=latest
+                )
+                sub = session.declare_subscriber(keys.pvf.vf_state, latest.on_sample)
                 deadline = time.monotonic() + timeout
                 state = None
                 while time.monotonic() < deadline:

@@ -23,6 +23,7 @@ from pvf.zenoh_session import (
     has_matching_subscribers,
     loopback_client_settings,
     loopback_router_settings,
+    open_session,
     wait_until,
 )
 
@@ -195,3 +196,24 @@ def test_a_future_stamped_command_is_rejected_and_does_not_mask_the_watchdog():
             stop.set()
             th.join(10.0)
     assert server.stats.rejected_commands >= 1
+
+
+def test_a_direct_recorder_on_a_shared_session_writes_every_sample(tmp_path):
+    from mcap.reader import make_reader
+
+    from hal.crtk.codec import encode_joint_state
+    from pvf.recorder import McapRecorder
+
+    keys = Keys(namespace="test603")
+    path = tmp_path / "direct.mcap"
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with McapRecorder(session, keys, path, direct=True, flush_s=0.01) as rec:
+            for k in range(3000):  # more than one drain's worth, from this very thread
+                session.put(keys.mtm.measured_js, encode_joint_state(k, [], [float(k)]))
+        assert rec.overflows == 0
+    with path.open("rb") as f:
+        stamps = [
+            TYPESTORE.deserialize_cdr(m.data, ros.JOINT_STATE).header.stamp.nanosec
+            for _, _, m in make_reader(f).iter_messages()
+        ]
+    assert stamps == list(range(3000))  # all of them, in order

@@ -128,3 +128,22 @@ def test_nodes_borrowing_a_session_share_it_and_never_close_it() -> None:
 def test_a_node_needs_settings_or_a_session() -> None:
     with pytest.raises(TypeError, match="settings"), Node("c", None, Keys()):
         pass
+
+
+@pytest.mark.integration
+def test_a_polled_node_reads_zenoh_queues_in_order_or_the_newest() -> None:
+    keys = Keys(namespace="test602")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("p", None, keys, session=session, polled=True) as node:
+            fifo = node.inbox("test602/a", codec.decode_joint_state, crtk_stamp_s, fifo=True)
+            latest = node.inbox("test602/b", codec.decode_joint_state, crtk_stamp_s)
+            for ms in (1, 2, 3):
+                for key in ("test602/a", "test602/b"):
+                    session.put(key, codec.encode_joint_state(ms * 1_000_000, [], [1.0]))
+            # In process the samples are delivered within put: no waiting needed.
+            got = [fifo.wait_newer(t, timeout_s=0.0) for t in (0.0, 0.001, 0.002)]
+            assert [g.stamp_ns for g in got if g is not None] == [1_000_000, 2_000_000, 3_000_000]
+            newest = latest.wait_newer(0.0, timeout_s=0.0)
+            assert newest is not None and newest.stamp_ns == 3_000_000  # the ring of one
+            session.put("test602/a", b"\x00\x01\x00\x00garbage")
+            assert fifo.poll() is got[-1] and fifo.rejected == 1
