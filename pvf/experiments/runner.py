@@ -73,8 +73,8 @@ def run_variant(
         # loopback TCP, no thread hand-off per sample (that cost as much as the system).
         shared = server.node.session if server.node.borrowed else None
         session = shared or stack.enter_context(zenoh.open(build_config(settings)))
+        recorder = McapRecorder(session, keys, path, meta, direct=shared is not None)
         if record:
-            recorder = McapRecorder(session, keys, path, meta, direct=shared is not None)
             stack.enter_context(recorder)
         every = max(1, n_ticks // 200)
 
@@ -86,6 +86,11 @@ def run_variant(
         stats = server.run(n_ticks, require=cfg.services, on_tick=on_tick)
         if progress is not None:
             progress(n_ticks, n_ticks)
+    if recorder.overflows:
+        raise ExperimentRunError(
+            f"{spec.name}/{variant.value}: the recorder's queue filled {recorder.overflows} "
+            "times; the log may miss messages"
+        )
     if stats.lockstep_timeouts:
         raise ExperimentRunError(
             f"{spec.name}/{variant.value}: {stats.lockstep_timeouts} ticks without their "
