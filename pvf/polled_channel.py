@@ -56,7 +56,3 @@ class PolledChannel:
     def wait_take(self, timeout_s: float) -> ReceivedSample | None:
         """Like :meth:`take`: polled, it never waits (``timeout_s`` [s] is not used)."""
         return self.take()
-
-    def __len__(self) -> int:
-        """Unknown without taking: 0 (only tests of the callback channels use it)."""
-        return 0

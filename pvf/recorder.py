@@ -13,6 +13,7 @@ import json
 import threading
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -96,11 +97,7 @@ class McapRecorder(Lifecycle):
         self._write_queued()
 
     def _write_queued(self) -> None:
-        if self._direct:
-            self._take_ring()
-        queue = self._queue
-        while queue:
-            key, payload, t_ns = queue.popleft()
+        for key, payload, t_ns in self._ring_samples() if self._direct else self._queued():
             channel = self._channel(key)
             if channel is None:
                 self.unknown += 1
@@ -108,12 +105,18 @@ class McapRecorder(Lifecycle):
             self._writer.add_message(channel, log_time=t_ns, data=payload, publish_time=t_ns)
             self.count += 1
 
-    def _take_ring(self) -> None:
-        """Move what the ring holds to the queue, stamped now (direct recording)."""
-        t_ns, taken, ring, queue = time.time_ns(), 0, self._ring, self._queue
+    def _queued(self) -> Iterator[tuple[str, bytes, int]]:
+        """What the callback queued, oldest first."""
+        queue = self._queue
+        while queue:
+            yield queue.popleft()
+
+    def _ring_samples(self) -> Iterator[tuple[str, bytes, int]]:
+        """What the ring holds, stamped now (direct recording); a full ring is counted."""
+        t_ns, taken, ring = time.time_ns(), 0, self._ring
         while (sample := ring.try_recv()) is not None:
-            queue.append((str(sample.key_expr), sample.payload.to_bytes(), t_ns))
             taken += 1
+            yield str(sample.key_expr), sample.payload.to_bytes(), t_ns
         if taken >= RING_CAPACITY:
             self.overflows += 1
 
