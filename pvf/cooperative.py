@@ -15,19 +15,14 @@ traffic.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Mapping
 
 import zenoh
 
 from hal.lifecycle import Lifecycle
 from pvf.keys import Keys
-from pvf.node import Node, Stepper
-from services.master.core import MasterConfig
-from services.master.node import MasterService
-from services.slave.node import SlaveConfig, SlaveService
-from services.trocar_sensor.core import TrocarConfig
-from services.trocar_sensor.node import TrocarService
-from services.vf_engine.node import EngineNodeConfig, EngineService
+from pvf.node import Node
+from pvf.service import ServiceClass, Stepper
 
 # The data flow of one tick: the sensor and the master read the simulator; the slave
 # reads the simulator; the engine reads the master, slave and sensor states.
@@ -35,50 +30,36 @@ ORDER = ("trocar_sensor", "master", "slave", "vf_engine")
 
 
 class CooperativeServices(Lifecycle):
-    """The services of ``which`` on ``session``, stepped by :meth:`step` (lockstep only).
+    """The services of ``table`` on ``session``, stepped by :meth:`step` (lockstep only).
 
     Args:
         session: The shared session (borrowed: never closed here).
         keys: Key expressions.
-        which: Services to run (names of :data:`ORDER`).
-        master, slave, trocar, engine: Their configurations.
+        table: Service name (one of :data:`ORDER`) → its class and configuration.
     """
 
     def __init__(
         self,
         session: zenoh.Session,
         keys: Keys,
-        which: Sequence[str],
-        *,
-        master: MasterConfig,
-        slave: SlaveConfig,
-        trocar: TrocarConfig,
-        engine: EngineNodeConfig,
+        table: Mapping[str, tuple[ServiceClass, object]],
     ) -> None:
-        unknown = sorted(set(which) - set(ORDER))
-        if unknown:
-            raise ValueError(f"unknown services {unknown}; valid: {', '.join(ORDER)}")
         self.session, self.keys = session, keys
-        self.which = [name for name in ORDER if name in which]
-        # Every input of a tick is in its inbox before the service steps: no waiting (a
-        # missing one is handled as the threaded services handle a timeout).
-        self._factories: dict[str, Callable[[Node], Stepper]] = {
-            "trocar_sensor": lambda node: TrocarService(node, trocar, lockstep=True),
-            "master": lambda node: MasterService(node, master, True, command_wait_s=0.0),
-            "slave": lambda node: SlaveService(node, slave, True, input_wait_s=0.0),
-            "vf_engine": lambda node: EngineService(node, engine, True, input_wait_s=0.0),
-        }
+        self.table = [table[name] for name in ORDER if name in table]
         self.nodes: list[Node] = []
         self.services: list[Stepper] = []
 
     def connect(self) -> None:
         """Open a node per service on the shared session, declare, announce."""
         try:
-            for name in self.which:
-                node = Node(name, None, self.keys, session=self.session, polled=True)
+            for service, config in self.table:
+                node = Node(service.NAME, None, self.keys, session=self.session, polled=True)
                 node.connect()
                 self.nodes.append(node)
-                self.services.append(self._factories[name](node))
+                # Every input of a tick is in its inbox before the service steps: no
+                # waiting (a missing one is handled as the threaded services handle a
+                # timeout).
+                self.services.append(service(node, config, True, 0.0))
                 node.announce()
         except BaseException:
             self.close()

@@ -8,9 +8,8 @@ non-finite sample never reaches a core.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from typing import Protocol, TypeVar
+from typing import TypeVar
 
 import zenoh
 
@@ -214,29 +213,3 @@ class Node(Lifecycle):
     def rejected_total(self) -> int:
         """Samples rejected by every inbox of this node."""
         return sum(box.rejected for box in self.inboxes)
-
-
-class Stepper(Protocol):
-    """A service's loop body: :meth:`step` serves what is due, waiting up to ``wait_s``
-    [s] for its trigger, and says whether it served anything."""
-
-    def step(self, wait_s: float) -> bool: ...
-
-
-def serve(
-    node: Node,
-    service: Stepper,
-    stop: threading.Event,
-    ready: threading.Event | None = None,
-    wait_s: float = 0.1,
-) -> None:
-    """Announce ``node``, signal ``ready``, and step ``service`` until ``stop`` is set.
-
-    The threaded form of a service; the in-process lockstep system instead calls each
-    service's ``step`` itself, in causal order, on one thread (``pvf.system``).
-    """
-    node.announce()
-    if ready is not None:
-        ready.set()
-    while not stop.is_set():
-        service.step(wait_s)

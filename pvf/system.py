@@ -29,7 +29,7 @@ from typing import Literal
 
 import numpy as np
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hal.crtk import recent
 from hal.mujoco.runner import SimRunner
@@ -38,6 +38,7 @@ from hal.mujoco.zenoh_server import ServerStats, SimServer
 from pvf.affinity import one_free_cpu, pinned
 from pvf.cooperative import CooperativeServices
 from pvf.keys import Keys
+from pvf.service import ServiceClass, run_service
 from pvf.zenoh_session import (
     ZenohSettings,
     free_loopback_port,
@@ -46,11 +47,11 @@ from pvf.zenoh_session import (
     open_session,
 )
 from services.master.core import MasterConfig
-from services.master.node import run_master
-from services.slave.node import SlaveConfig, run_slave
+from services.master.node import MasterService
+from services.slave.node import SlaveConfig, SlaveService
 from services.trocar_sensor.core import TrocarConfig
-from services.trocar_sensor.node import run_trocar
-from services.vf_engine.node import EngineNodeConfig, run_vf_engine
+from services.trocar_sensor.node import TrocarService
+from services.vf_engine.node import EngineNodeConfig, EngineService
 
 SERVICES = ("master", "slave", "trocar_sensor", "vf_engine")
 Transport = Literal["shared_session", "sessions"]
@@ -85,6 +86,14 @@ class SystemConfig(BaseModel):
         description="shared_session: the one CPU of the system's Python threads "
         "(pvf.affinity); auto: the caller's, or one no other system here holds; None: any",
     )
+
+    @field_validator("services")
+    @classmethod
+    def _known_services(cls, names: tuple[str, ...]) -> tuple[str, ...]:
+        unknown = sorted(set(names) - set(SERVICES))
+        if unknown:
+            raise ValueError(f"unknown services {unknown}; valid: {', '.join(SERVICES)}")
+        return names
 
     @model_validator(mode="after")
     def _scheduler_applies(self) -> SystemConfig:
@@ -164,19 +173,31 @@ def start_services(
     With ``session`` every service borrows it; else each opens its own from ``settings``.
     """
     st = ServiceThreads()
-    lk = cfg.lockstep
-    table: dict[str, tuple[Callable[..., None], dict[str, object]]] = {
-        "trocar_sensor": (run_trocar, {"config": cfg.trocar}),
-        "master": (run_master, {"config": cfg.master}),
-        "slave": (run_slave, {"config": slave_config_for(runner, cfg.slave)}),
-        "vf_engine": (run_vf_engine, {"config": cfg.engine}),
-    }
+    table = service_table(cfg, runner)
     for name in which:
-        fn, kwargs = table[name]
-        if session is not None:
-            kwargs = {**kwargs, "session": session}
-        st.start(name, fn, settings, keys, lockstep=lk, **kwargs)
+        service, config = table[name]
+        st.start(
+            name,
+            run_service,
+            service,
+            settings,
+            keys,
+            config=config,
+            lockstep=cfg.lockstep,
+            session=session,
+        )
     return st
+
+
+def service_table(cfg: SystemConfig, runner: SimRunner) -> dict[str, tuple[ServiceClass, object]]:
+    """Each service's class and configuration (the slave's with the simulated arms'
+    registration), by name."""
+    return {
+        "trocar_sensor": (TrocarService, cfg.trocar),
+        "master": (MasterService, cfg.master),
+        "slave": (SlaveService, slave_config_for(runner, cfg.slave)),
+        "vf_engine": (EngineService, cfg.engine),
+    }
 
 
 @contextmanager
@@ -213,15 +234,9 @@ def loopback_system(
         ) as server,
     ):
         if cfg.cooperative:
-            with CooperativeServices(
-                session,
-                keys,
-                cfg.services,
-                master=cfg.master,
-                slave=slave_config_for(runner, cfg.slave),
-                trocar=cfg.trocar,
-                engine=cfg.engine,
-            ) as services:
+            table = service_table(cfg, runner)
+            chosen = {name: table[name] for name in cfg.services}
+            with CooperativeServices(session, keys, chosen) as services:
                 # The commands are produced on this very thread before the sim applies
                 # them: waiting for a missing one could only stall (it is counted).
                 timeout_s, server.command_timeout_s = server.command_timeout_s, 0.0

@@ -37,9 +37,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """MTM impedance rendering and fixture force (1 kHz)."""
         from services.master.core import MasterConfig
-        from services.master.node import run_master
+        from services.master.node import MasterService
 
-        run_guarded(lambda: _serve(run_master, MasterConfig, connect, namespace, config, lockstep))
+        run_guarded(
+            lambda: _serve(MasterService, MasterConfig, connect, namespace, config, lockstep)
+        )
 
     @app.command()
     def slave(
@@ -52,7 +54,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """PSM teleoperation: scale, clutch, alignment, IK (1 kHz)."""
-        from services.slave.node import SlaveConfig, run_slave
+        from services.slave.node import SlaveConfig, SlaveService
 
         def load() -> SlaveConfig:
             cfg = load_config(SlaveConfig, config)
@@ -64,7 +66,7 @@ def register(app: typer.Typer) -> None:
 
             return slave_config_for(SimRunner(load_scenario(scenario)), cfg)
 
-        run_guarded(lambda: _serve_with(run_slave, load(), connect, namespace, lockstep))
+        run_guarded(lambda: _serve_with(SlaveService, load(), connect, namespace, lockstep))
 
     @app.command()
     def trocar(
@@ -75,9 +77,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Trocar force: tare, filter, contact detection."""
         from services.trocar_sensor.core import TrocarConfig
-        from services.trocar_sensor.node import run_trocar
+        from services.trocar_sensor.node import TrocarService
 
-        run_guarded(lambda: _serve(run_trocar, TrocarConfig, connect, namespace, config, lockstep))
+        run_guarded(
+            lambda: _serve(TrocarService, TrocarConfig, connect, namespace, config, lockstep)
+        )
 
     @app.command()
     def vf(
@@ -87,10 +91,10 @@ def register(app: typer.Typer) -> None:
         lockstep: bool = LOCKSTEP,
     ) -> None:
         """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
-        from services.vf_engine.node import EngineNodeConfig, run_vf_engine
+        from services.vf_engine.node import EngineNodeConfig, EngineService
 
         run_guarded(
-            lambda: _serve(run_vf_engine, EngineNodeConfig, connect, namespace, config, lockstep)
+            lambda: _serve(EngineService, EngineNodeConfig, connect, namespace, config, lockstep)
         )
 
     @app.command()
@@ -110,15 +114,17 @@ def register(app: typer.Typer) -> None:
         run_guarded(body)
 
 
-def _serve(fn, model, connect, namespace, config, lockstep) -> None:  # type: ignore[no-untyped-def]
-    _serve_with(fn, load_config(model, config), connect, namespace, lockstep)
+def _serve(service, model, connect, namespace, config, lockstep) -> None:  # type: ignore[no-untyped-def]
+    _serve_with(service, load_config(model, config), connect, namespace, lockstep)
 
 
-def _serve_with(fn, cfg, connect, namespace, lockstep) -> None:  # type: ignore[no-untyped-def]
+def _serve_with(service, cfg, connect, namespace, lockstep) -> None:  # type: ignore[no-untyped-def]
+    from pvf.service import run_service
+
     settings = client_settings(connect or endpoint_default())
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:
-        serve_until_interrupted(fn, settings, keys, config=cfg, lockstep=lockstep)
+        serve_until_interrupted(run_service, service, settings, keys, config=cfg, lockstep=lockstep)
     except Exception as exc:  # zenoh raises its own error type on a failed open
         if type(exc).__name__ == "ZError":
             raise CLIError(

@@ -8,14 +8,10 @@ command, and the core's watchdog fades a stale one out.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
-import zenoh
 
 from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
-from pvf.keys import Keys
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
     STATE_PERIOD_TICKS,
@@ -25,9 +21,7 @@ from pvf.node import (
     joint_state_decoder,
     msg_stamp_s,
     on_state_tick,
-    serve,
 )
-from pvf.zenoh_session import ZenohSettings
 from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
 
@@ -82,15 +76,17 @@ class MasterService:
         node: The service's node (inboxes and publishers are declared on it here).
         config: Core parameters.
         lockstep: Wait for each tick's scheduled fixture command (deterministic runs).
-        command_wait_s: Lockstep: how long to wait for that command, in [s].
+        wait_s: Lockstep: how long to wait for that command, in [s].
     """
+
+    NAME = SERVICE
 
     def __init__(
         self,
         node: Node,
         config: MasterConfig | None = None,
         lockstep: bool = False,
-        command_wait_s: float = 2.0,
+        wait_s: float = 2.0,
     ) -> None:
         keys = node.keys
         self.desc = desc = load_arm("mtm")
@@ -98,7 +94,7 @@ class MasterService:
         self._ftmax = desc.ftmax
         self._neg_ftmax = -desc.ftmax
         self.lockstep = lockstep
-        self.command_wait_s = command_wait_s
+        self.wait_s = wait_s
         self.js_in = node.inbox(
             keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s
         )
@@ -124,7 +120,7 @@ class MasterService:
             msg = self.cmd_in.poll()
         elif tick >= COMMAND_LATENCY_TICKS:
             need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
-            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.command_wait_s)
+            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.wait_s)
         else:
             msg = None  # no command is scheduled yet
         if msg is not None and msg.seq != self.cmd_seq:
@@ -163,18 +159,3 @@ class MasterService:
             )
         )
         self.seq += 1
-
-
-def run_master(
-    settings: ZenohSettings,
-    keys: Keys,
-    stop: threading.Event,
-    config: MasterConfig | None = None,
-    lockstep: bool = False,
-    ready: threading.Event | None = None,
-    command_wait_s: float = 2.0,
-    session: zenoh.Session | None = None,
-) -> None:
-    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    with Node(SERVICE, settings, keys, session=session) as node:
-        serve(node, MasterService(node, config, lockstep, command_wait_s), stop, ready)

@@ -7,10 +7,7 @@ leaves, or the clutch is pressed, the PSM holds its last commanded joints.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
-import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
@@ -20,10 +17,8 @@ from hal.crtk.codec import (
     pedal_pressed,
 )
 from hal.models.description import load_arm
-from pvf.keys import Keys
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick, serve
-from pvf.zenoh_session import ZenohSettings
+from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
@@ -56,15 +51,17 @@ class SlaveService:
         node: The service's node (inboxes and publishers are declared on it here).
         config: Service parameters.
         lockstep: Take every PSM and MTM sample in order (deterministic runs).
-        input_wait_s: Lockstep: how long to wait for this tick's MTM joints, in [s].
+        wait_s: Lockstep: how long to wait for this tick's MTM joints, in [s].
     """
+
+    NAME = SERVICE
 
     def __init__(
         self,
         node: Node,
         config: SlaveConfig | None = None,
         lockstep: bool = False,
-        input_wait_s: float = 2.0,
+        wait_s: float = 2.0,
     ) -> None:
         keys = node.keys
         self.cfg = cfg = config or SlaveConfig()
@@ -76,7 +73,7 @@ class SlaveService:
         self.teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=self.R_sm)
         self.names = list(desc.joint_names)
         self.lockstep = lockstep
-        self.input_wait_s = input_wait_s
+        self.wait_s = wait_s
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
         self.psm_in = node.inbox(
@@ -109,7 +106,7 @@ class SlaveService:
         if self.q_hold is None:
             self.q_hold = q.copy()
         mtm: JointStateData | None = (
-            self.mtm_in.wait_stamp(t, self.input_wait_s) if self.lockstep else self.mtm_in.poll()
+            self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
         )
         fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
         p_psm, R_psm = ik.forward(q)
@@ -158,21 +155,6 @@ class SlaveService:
             )
         )
         self.seq += 1
-
-
-def run_slave(
-    settings: ZenohSettings,
-    keys: Keys,
-    stop: threading.Event,
-    config: SlaveConfig | None = None,
-    lockstep: bool = False,
-    ready: threading.Event | None = None,
-    input_wait_s: float = 2.0,
-    session: zenoh.Session | None = None,
-) -> None:
-    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    with Node(SERVICE, settings, keys, session=session) as node:
-        serve(node, SlaveService(node, config, lockstep, input_wait_s), stop, ready)
 
 
 def teleop_map_or_identity(

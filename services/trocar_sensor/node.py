@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
-import zenoh
 
 from hal.crtk.codec import WrenchData, decode_wrench
-from pvf.keys import Keys
 from pvf.messages import TrocarState, encode, vec3
-from pvf.node import Node, crtk_stamp_s, on_state_tick, serve
-from pvf.zenoh_session import ZenohSettings
+from pvf.node import Node, crtk_stamp_s, on_state_tick
 from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
@@ -19,9 +14,18 @@ SERVICE = "trocar_sensor"
 
 class TrocarService:
     """The trocar sensor's loop body on an open node: :meth:`step` serves one sample.
-    Tares at start (the first ``tare_samples`` samples)."""
+    Tares at start (the first ``tare_samples`` samples). Its input is the simulator's
+    raw wrench only, so it never waits for another stream (``wait_s`` is not used)."""
 
-    def __init__(self, node: Node, config: TrocarConfig | None = None, lockstep: bool = False):
+    NAME = SERVICE
+
+    def __init__(
+        self,
+        node: Node,
+        config: TrocarConfig | None = None,
+        lockstep: bool = False,
+        wait_s: float = 2.0,
+    ) -> None:
         keys = node.keys
         self.node = node
         self.core = TrocarCore(config or TrocarConfig())
@@ -63,17 +67,3 @@ class TrocarService:
         self.pub.put(encode(msg))
         self.seq += 1
         return True
-
-
-def run_trocar(
-    settings: ZenohSettings,
-    keys: Keys,
-    stop: threading.Event,
-    config: TrocarConfig | None = None,
-    lockstep: bool = False,
-    ready: threading.Event | None = None,
-    session: zenoh.Session | None = None,
-) -> None:
-    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    with Node(SERVICE, settings, keys, session=session) as node:
-        serve(node, TrocarService(node, config, lockstep), stop, ready)

@@ -8,15 +8,12 @@ command (no force from a stale teleoperation map); a stale trocar state means no
 from __future__ import annotations
 
 import math
-import threading
 from typing import Annotated
 
 import numpy as np
-import zenoh
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import decode_joy, pedal_pressed
-from pvf.keys import Keys
 from pvf.messages import (
     FixtureCommandMsg,
     FixtureGeometry,
@@ -30,8 +27,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick, serve
-from pvf.zenoh_session import ZenohSettings
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -85,21 +81,23 @@ class EngineService:
         node: The service's node (inboxes and publishers are declared on it here).
         config: Service parameters.
         lockstep: Wait for this tick's slave and trocar states (deterministic runs).
-        input_wait_s: Lockstep: how long to wait for them, in [s].
+        wait_s: Lockstep: how long to wait for them, in [s].
     """
+
+    NAME = SERVICE
 
     def __init__(
         self,
         node: Node,
         config: EngineNodeConfig | None = None,
         lockstep: bool = False,
-        input_wait_s: float = 2.0,
+        wait_s: float = 2.0,
     ) -> None:
         keys = node.keys
         self.cfg = cfg = config or EngineNodeConfig()
         self.core = VFEngineCore(cfg.engine, _initial_line(cfg))
         self.lockstep = lockstep
-        self.input_wait_s = input_wait_s
+        self.wait_s = wait_s
         self.master_in = node.inbox(
             keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s
         )
@@ -125,8 +123,8 @@ class EngineService:
         if not on_state_tick(ms.t_s):
             return False
         if self.lockstep:
-            self.slave_in.wait_stamp(ms.t_s, self.input_wait_s)
-            self.trocar_in.wait_stamp(ms.t_s, self.input_wait_s)
+            self.slave_in.wait_stamp(ms.t_s, self.wait_s)
+            self.trocar_in.wait_stamp(ms.t_s, self.wait_s)
         sl, tr = self.slave_in.poll(), self.trocar_in.poll()
         m = self.mode_in.poll()
         if m is not None:
@@ -163,21 +161,6 @@ class EngineService:
                 )
             )
         )
-
-
-def run_vf_engine(
-    settings: ZenohSettings,
-    keys: Keys,
-    stop: threading.Event,
-    config: EngineNodeConfig | None = None,
-    lockstep: bool = False,
-    ready: threading.Event | None = None,
-    input_wait_s: float = 2.0,
-    session: zenoh.Session | None = None,
-) -> None:
-    """Serve until ``stop`` is set (on ``session`` if given, else on its own session)."""
-    with Node(SERVICE, settings, keys, session=session) as node:
-        serve(node, EngineService(node, config, lockstep, input_wait_s), stop, ready)
 
 
 def decode_slave_state(payload: bytes) -> SlaveState:
