@@ -19,3 +19,8 @@ def test_auto_is_cooperative_only_for_the_shared_session_lockstep() -> None:
 def test_cooperative_outside_the_shared_session_lockstep_is_refused(update: dict) -> None:
     with pytest.raises(ValidationError, match=r"cooperative.*valid otherwise: 'auto', 'threads'"):
         SystemConfig(scheduler="cooperative", **update)
+
+
+def test_an_unknown_service_is_refused_with_the_valid_names() -> None:
+    with pytest.raises(ValidationError, match=r"unknown services \['sim'\]; valid: master, slave"):
+        SystemConfig(services=("master", "sim"))
