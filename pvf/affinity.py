@@ -86,6 +86,15 @@ def one_free_cpu() -> Iterator[int | None]:
         yield cpu
 
 
+def spare_cpus() -> set[int]:
+    """CPUs for work that should not take the calling thread's: the machine's CPUs outside
+    the calling thread's affinity if it is pinned to some of them, else every CPU."""
+    every = set(range(os.cpu_count() or 1))
+    if not hasattr(os, "sched_getaffinity"):
+        return every
+    return (every - os.sched_getaffinity(0)) or every
+
+
 def _try_lock(cpu: int) -> IO[str] | None:
     path = Path(tempfile.gettempdir()) / f"pvf-cpu-{cpu}.lock"
     try:

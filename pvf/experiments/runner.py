@@ -10,8 +10,10 @@ from pathlib import Path
 
 import zenoh
 
+from hal.mujoco.scenario import Scenario
 from hal.mujoco.zenoh_server import ServerStats
 from pvf.experiments.spec import ExperimentSpec, Variant
+from pvf.mcap_log_process import McapLogError
 from pvf.recorder import McapRecorder
 from pvf.system import Scheduler, SystemConfig, loopback_system
 from pvf.zenoh_session import build_config
@@ -20,7 +22,8 @@ Progress = Callable[[int, int], None]  # (ticks done, ticks total)
 
 
 class ExperimentRunError(RuntimeError):
-    """A run that is not the experiment: the lockstep missed commands (see its counters)."""
+    """A run that is not the experiment: the lockstep missed commands (see its counters),
+    or its log is incomplete."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,24 @@ def run_variant(
     # Validated (model_copy would skip the check that the scheduler fits the system).
     cfg = SystemConfig.model_validate({**dict(base), "scheduler": scheduler})
     t0 = time.perf_counter()
+    try:
+        stats = _run(spec, variant, scenario, cfg, path, n_ticks, progress, record)
+    except McapLogError as e:
+        raise ExperimentRunError(f"{spec.name}/{variant.value}: {e}") from e
+    wall_s = time.perf_counter() - t0
+    return RunResult(variant, path if record else None, stats, wall_s, scenario.duration_s)
+
+
+def _run(
+    spec: ExperimentSpec,
+    variant: Variant,
+    scenario: Scenario,
+    cfg: SystemConfig,
+    path: Path,
+    n_ticks: int,
+    progress: Progress | None,
+    record: bool,
+) -> ServerStats:
     meta = {"experiment": spec.name, "variant": variant.value}
     with loopback_system(scenario, cfg) as (server, settings, keys), ExitStack() as stack:
         # On the services' shared session the recorder is one more local subscriber: no
@@ -96,5 +117,4 @@ def run_variant(
             f"{spec.name}/{variant.value}: {stats.lockstep_timeouts} ticks without their "
             f"command (last: {stats.last_error}); the run is not the scripted experiment"
         )
-    wall_s = time.perf_counter() - t0
-    return RunResult(variant, path if record else None, stats, wall_s, scenario.duration_s)
+    return stats

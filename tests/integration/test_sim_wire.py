@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 import zenoh
 
 from hal.crtk import types as ros
@@ -217,3 +218,24 @@ def test_a_direct_recorder_on_a_shared_session_writes_every_sample(tmp_path):
             for _, _, m in make_reader(f).iter_messages()
         ]
     assert stamps == list(range(3000))  # all of them, in order
+
+
+def test_a_direct_recorder_whose_writer_dies_fails_at_close_and_says_so(tmp_path):
+    from hal.crtk.codec import encode_joint_state
+    from pvf.mcap_log_process import McapLogError, McapLogProcess
+    from pvf.recorder import McapRecorder
+
+    keys = Keys(namespace="test604")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        rec = McapRecorder(session, keys, tmp_path / "direct.mcap", direct=True, flush_s=0.01)
+        rec.connect()
+        log = rec._log
+        assert isinstance(log, McapLogProcess)
+        log._proc.kill()
+        log._proc.wait()
+        for k in range(20_000):  # enough batches to find the pipe broken
+            session.put(keys.mtm.measured_js, encode_joint_state(k, [], [float(k)]))
+        assert wait_until(lambda: rec.error != "", 10.0)
+        with pytest.raises(McapLogError, match="has gone"):
+            rec.close()
+    rec.close()  # idempotent, and quiet once closed
