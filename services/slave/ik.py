@@ -109,14 +109,18 @@ class PsmIK:
         W = self._W
         damped = damping * self._I6
         converged = None  # (p, log3) at q once the errors are within tolerance
+        model, data, tool = self.model, self.data, self.tool_id
         for _ in range(iterations):
-            p, R = self.forward(q)
+            # One kinematics pass gives both: the Jacobian call also places the tool frame.
+            J = pin.computeFrameJacobian(model, data, q, tool, LWA)
+            T = data.oMf[tool]
+            p, R = T.translation, T.rotation
             log = pin.log3(R.T @ R_target)
             e = np.concatenate([p_target_m - p, R @ log])  # (6,) world
             if _norm(e[:3]) < tolerance_m and _norm(e[3:]) < tolerance_rad:
                 converged = p, log
                 break
-            J = W @ pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA)
+            J = W @ J
             dq = J.T @ _solve_spd(J @ J.T + damped, W @ e)
             q = q + dq
         step = self.max_speed * dt_s
