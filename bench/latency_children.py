@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pvf.realtime import set_realtime_priority
+
 PAYLOAD_B = 200
 WARMUP_TICKS = 500
 # --fifo: SCHED_FIFO priorities, above every normal process (the kernel's RT throttling
@@ -55,8 +57,8 @@ def spawn(args: list[str], log: Path, fifo: int = 0) -> subprocess.Popen[bytes]:
     all its threads)."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
 
-    def realtime() -> None:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
+    def realtime() -> None:  # as ``pvf ... --rt-priority`` does, for any child
+        set_realtime_priority(fifo)
 
     with log.open("wb") as out:
         p = subprocess.Popen(

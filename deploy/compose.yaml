@@ -18,6 +18,11 @@ vars:                       # defaults; the command line overrides them (--set N
   DURATION: ""              # [s]; empty: the scenario's own duration
   NAMESPACE: ""             # key namespace; empty: the dVRK's own topic names
   READY_TIMEOUT_S: "60"
+  # SCHED_FIFO priorities (1-99; root or `ulimit -r`), as the dVRK runs its 1 kHz loops;
+  # empty: the normal scheduler. The simulator, standing in for the arms' controllers,
+  # one above the services (pvf/realtime.py has the measured effect).
+  RT_PRIORITY: ""
+  SIM_RT_PRIORITY: ""
 
 namespace: ${NAMESPACE}
 
@@ -33,31 +38,36 @@ services:
   sim:
     command: [ sim, --scenario, "${SCENARIO}", "--${MODE}", --listen, "${ROUTER}",
                --require, "master,slave,trocar_sensor,vf_engine",
-               "${DURATION:+--duration}", "${DURATION}" ]
+               "${DURATION:+--duration}", "${DURATION}",
+               "${SIM_RT_PRIORITY:+--rt-priority}", "${SIM_RT_PRIORITY}" ]
     ready: { liveliness: sim, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: "no" }
 
   master:
-    command: [ master, "--${MODE}", --connect, "${ROUTER}" ]
+    command: [ master, "--${MODE}", --connect, "${ROUTER}",
+               "${RT_PRIORITY:+--rt-priority}", "${RT_PRIORITY}" ]
     depends_on: [ sim ]
     ready: { liveliness: master, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
 
   slave:
     # The arms' registration R_sm comes from the simulated scenario.
-    command: [ slave, "--${MODE}", --scenario, "${SCENARIO}", --connect, "${ROUTER}" ]
+    command: [ slave, "--${MODE}", --scenario, "${SCENARIO}", --connect, "${ROUTER}",
+               "${RT_PRIORITY:+--rt-priority}", "${RT_PRIORITY}" ]
     depends_on: [ sim ]
     ready: { liveliness: slave, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
 
   trocar:
-    command: [ trocar, "--${MODE}", --connect, "${ROUTER}" ]
+    command: [ trocar, "--${MODE}", --connect, "${ROUTER}",
+               "${RT_PRIORITY:+--rt-priority}", "${RT_PRIORITY}" ]
     depends_on: [ sim ]
     ready: { liveliness: trocar_sensor, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
 
   vf:
-    command: [ vf, "--${MODE}", --connect, "${ROUTER}" ]
+    command: [ vf, "--${MODE}", --connect, "${ROUTER}",
+               "${RT_PRIORITY:+--rt-priority}", "${RT_PRIORITY}" ]
     depends_on: [ sim ]
     ready: { liveliness: vf_engine, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }

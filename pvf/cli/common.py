@@ -7,6 +7,7 @@ import threading
 from pathlib import Path
 from typing import TypeVar
 
+import typer
 import yaml
 from pydantic import BaseModel
 
@@ -101,3 +102,25 @@ def serve_until_interrupted(target: object, *args: object, **kwargs: object) -> 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     target(*args, stop=stop, **kwargs)  # type: ignore[operator]
+
+
+RT_PRIORITY = typer.Option(
+    None,
+    "--rt-priority",
+    min=1,
+    max=99,
+    help="run under SCHED_FIFO at this priority (1-99; needs CAP_SYS_NICE or ulimit -r)",
+)
+
+
+def apply_rt_priority(priority: int | None) -> None:
+    """SCHED_FIFO at ``priority`` for this process's threads to come (None: leave as is);
+    call it before any Zenoh session opens."""
+    if priority is None:
+        return
+    from pvf.realtime import RealtimeError, set_realtime_priority
+
+    try:
+        set_realtime_priority(priority)
+    except RealtimeError as exc:
+        raise CLIError(str(exc)) from None

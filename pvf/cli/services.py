@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from pvf.cli.common import (
+    RT_PRIORITY,
+    apply_rt_priority,
     client_settings,
     endpoint_default,
     keys_for,
@@ -34,13 +36,16 @@ def register(app: typer.Typer) -> None:
         namespace: str = NAMESPACE,
         config: Path = CONFIG,
         lockstep: bool = LOCKSTEP,
+        rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """MTM impedance rendering and fixture force (1 kHz)."""
         from services.master.core import MasterConfig
         from services.master.node import MasterService
 
         run_guarded(
-            lambda: _serve(MasterService, MasterConfig, connect, namespace, config, lockstep)
+            lambda: _serve(
+                MasterService, MasterConfig, connect, namespace, config, lockstep, rt_priority
+            )
         )
 
     @app.command()
@@ -52,6 +57,7 @@ def register(app: typer.Typer) -> None:
         scenario: str = typer.Option(
             None, help="take the arms' registration R_sm from this simulated scenario"
         ),
+        rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """PSM teleoperation: scale, clutch, alignment, IK (1 kHz)."""
         from services.slave.node import SlaveConfig, SlaveService
@@ -66,7 +72,9 @@ def register(app: typer.Typer) -> None:
 
             return slave_config_for(SimRunner(load_scenario(scenario)), cfg)
 
-        run_guarded(lambda: _serve_with(SlaveService, load(), connect, namespace, lockstep))
+        run_guarded(
+            lambda: _serve_with(SlaveService, load(), connect, namespace, lockstep, rt_priority)
+        )
 
     @app.command()
     def trocar(
@@ -74,13 +82,16 @@ def register(app: typer.Typer) -> None:
         namespace: str = NAMESPACE,
         config: Path = CONFIG,
         lockstep: bool = LOCKSTEP,
+        rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """Trocar force: tare, filter, contact detection."""
         from services.trocar_sensor.core import TrocarConfig
         from services.trocar_sensor.node import TrocarService
 
         run_guarded(
-            lambda: _serve(TrocarService, TrocarConfig, connect, namespace, config, lockstep)
+            lambda: _serve(
+                TrocarService, TrocarConfig, connect, namespace, config, lockstep, rt_priority
+            )
         )
 
     @app.command()
@@ -89,12 +100,15 @@ def register(app: typer.Typer) -> None:
         namespace: str = NAMESPACE,
         config: Path = CONFIG,
         lockstep: bool = LOCKSTEP,
+        rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
         from services.vf_engine.node import EngineNodeConfig, EngineService
 
         run_guarded(
-            lambda: _serve(EngineService, EngineNodeConfig, connect, namespace, config, lockstep)
+            lambda: _serve(
+                EngineService, EngineNodeConfig, connect, namespace, config, lockstep, rt_priority
+            )
         )
 
     @app.command()
@@ -114,12 +128,14 @@ def register(app: typer.Typer) -> None:
         run_guarded(body)
 
 
-def _serve(service, model, connect, namespace, config, lockstep) -> None:  # type: ignore[no-untyped-def]
-    _serve_with(service, load_config(model, config), connect, namespace, lockstep)
+def _serve(service, model, connect, namespace, config, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]
+    _serve_with(service, load_config(model, config), connect, namespace, lockstep, rt_priority)
 
 
-def _serve_with(service, cfg, connect, namespace, lockstep) -> None:  # type: ignore[no-untyped-def]
+def _serve_with(service, cfg, connect, namespace, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]
     from pvf.service import run_service
+
+    apply_rt_priority(rt_priority)  # before the session: its threads inherit it
 
     settings = client_settings(connect or endpoint_default())
     keys = keys_for(namespace if namespace is not None else namespace_default())

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import typer
 
-from pvf.cli.common import keys_for, namespace_default, router_settings, stop_on_signals
+from pvf.cli.common import (
+    RT_PRIORITY,
+    apply_rt_priority,
+    keys_for,
+    namespace_default,
+    router_settings,
+    stop_on_signals,
+)
 from pvf.cli.errors import CLIError, run_guarded
 
 
@@ -39,13 +46,15 @@ def register(app: typer.Typer) -> None:
         require_timeout: float = typer.Option(
             30.0, min=0.1, max=3600.0, help="how long to wait for --require [s]"
         ),
+        rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """Run the simulated dVRK (MTM, PSM, phantom, trocar sensor, scripted surgeon)."""
-        run_guarded(
-            lambda: _run(
-                scenario, lockstep, duration, listen, require, namespace, viewer, require_timeout
-            )
-        )
+
+        def body() -> None:
+            apply_rt_priority(rt_priority)  # before the session: its threads inherit it
+            _run(scenario, lockstep, duration, listen, require, namespace, viewer, require_timeout)
+
+        run_guarded(body)
 
 
 def _run(

@@ -61,6 +61,21 @@ def test_an_empty_variable_drops_the_optional_argument() -> None:
     assert "--duration" not in cfg.services["sim"].command
 
 
+def test_rt_priority_variables_reach_every_command_and_are_off_by_default() -> None:
+    def priorities(cfg) -> dict[str, str]:  # type: ignore[no-untyped-def]
+        out = {}
+        for name, svc in cfg.services.items():
+            cmd = list(svc.command)
+            if "--rt-priority" in cmd:
+                out[name] = cmd[cmd.index("--rt-priority") + 1]
+        return out
+
+    assert priorities(load_compose()) == {}
+    cfg = load_compose(values={"RT_PRIORITY": "80", "SIM_RT_PRIORITY": "81"})
+    assert priorities(cfg) == {"sim": "81", "master": "80", "slave": "80", "trocar": "80",
+                               "vf": "80"}  # fmt: skip
+
+
 @pytest.mark.parametrize(
     ("change", "field"),
     [
