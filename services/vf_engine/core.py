@@ -25,10 +25,9 @@ from services.vf_engine.io_types import (
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
-from services.vf_engine.pose_lock import lateral_gap_m, point_on_line_near
+from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain
 from services.vf_engine.shaping import spatial_beta
-from services.vf_engine.so3 import track_pose_xyz
 from services.vf_engine.tank import EnergyTank, TankLaw
 
 Vec3 = NDArray[np.float64]
@@ -62,10 +61,8 @@ class VFEngineCore:
         self._dt = NOMINAL_DT_S
         self._withheld = ""  # why the last command was withheld (zero), if it was
         self._origin_cache: tuple[Fixture, Vec3] | None = None
-        # The pose target (origin, R) as floats, keyed on the target tuple (a new one per fit).
-        self._target_xyz: tuple[object, list[float], list[float]] = (None, [], [])
+        self.pose = PoseTracking(c)
         self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
-        self._lock_checked: object = None  # the pose target the lock last looked at
 
     # ------------------------------------------------------------------ public
     @property
@@ -126,57 +123,21 @@ class VFEngineCore:
     def _candidate(self, fx: Fixture, x_m: F3, inp: EngineInputs, motion_scale: float) -> Candidate:
         """Nearest point on the rendered fixture ``fx``, pose-stepped by ``motion_scale``
         of a tracking step if it is a line with a pose target, in master space."""
-        if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and self.life.pose_target is not None:
-            fx = self._stepped_line(fx, motion_scale)
+        target = self.life.pose_target
+        if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and target is not None:
+            fx = self.pose.stepped(fx, target, self._dt * motion_scale)
         return render_candidate(fx, x_m, inp.teleop, self._near_prev)
 
     def _pose_engaged(self, cand: Candidate, inp: EngineInputs) -> bool:
-        """Whether pose mode may render the line now (see :mod:`pose_lock`): the gap is
-        taken at the tool, between the tracked line and the newest fit.
-
-        An engaged line only closes in on its fit between two fits, so once engaged the
-        gap is checked when a new fit arrives rather than at every tick.
-        """
         life = self.life
-        if life.pose_lock.locked and self._lock_checked is life.pose_target:
-            return True
-        self._lock_checked = life.pose_target
-        target = self._target_floats()
-        line = cand.fixture.geometry
-        if target is None or not isinstance(line, LineFixture):
-            return life.pose_lock.locked
-        q = point_on_line_near(inp.slave_tip_m.tolist(), line.origin_xyz, line.rotation_xyz)
-        gap = lateral_gap_m(q, target[0], target[1], cand.fixture.free_normal)
-        return life.pose_lock.update(gap, life.pose_span_m, life.pose_retrace_m)
-
-    def _target_floats(self) -> tuple[list[float], list[float]] | None:
-        """The pose target (origin (3,), R row-major (9,)) as floats, once per fit."""
-        target = self.life.pose_target
-        if target is None:
-            return None
-        if self._target_xyz[0] is not target:
-            self._target_xyz = (target, target[0].tolist(), target[1].ravel().tolist())
-        return self._target_xyz[1], self._target_xyz[2]
-
-    def _stepped_line(self, fx: Fixture, motion_scale: float) -> Fixture:
-        line = fx.geometry
-        target = self._target_floats()
-        if target is None or not isinstance(line, LineFixture):
-            return fx
-        c = self.config
-        t_origin, t_r = target
-        origin, r = track_pose_xyz(
-            line.origin_xyz,
-            line.rotation_xyz,
-            t_origin,
-            t_r,
-            c.pose_gain_position_per_s,
-            c.pose_gain_orientation_per_s,
-            self._dt * motion_scale,
+        return self.pose.engaged(
+            life.pose_lock,
+            life.pose_target,
+            cand.fixture,
+            inp.slave_tip_m,
+            life.pose_span_m,
+            life.pose_retrace_m,
         )
-        moved = LineFixture.from_xyz(origin, r, line.length_m)
-        normal = np.array((r[2], r[5], r[8]))  # R[:, 2], without building R
-        return Fixture(fx.kind, moved, normal, fx.free_normal, fx.version)
 
     def _track_stiffness(self, k_d: float, dt: float) -> float:
         """Discrete (27) with α = 1: k + Λ_k dt (k_d − k) + Δk_d, clipped to [0, K_max]."""

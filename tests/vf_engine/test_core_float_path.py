@@ -197,7 +197,7 @@ def test_the_pose_step_follows_a_new_target_at_once():
     for _ in range(3):
         target = (rng.normal(size=3) * 0.01, _rotation(rng))
         core.life.pose_target = target
-        moved = core._stepped_line(fx, 1.0).geometry
+        moved = core.pose.stepped(fx, core.life.pose_target, core._dt).geometry
         gains = (c.pose_gain_position_per_s, c.pose_gain_orientation_per_s)
         o, R = track_pose(line.origin_m, line.R, *target, *gains, core._dt)
         assert np.array_equal(moved.origin_m, o) and np.array_equal(moved.R, R)
