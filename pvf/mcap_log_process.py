@@ -4,9 +4,14 @@ For the in-process system (:mod:`pvf.experiments`): its services and simulator s
 interpreter, so every microsecond the recorder holds the GIL is taken from the 1 kHz loop.
 Framing and indexing a message in MCAP costs more (~4 µs) than taking it from Zenoh; so
 the recorder only drains its subscriber and hands each batch to this child, which writes
-the file on another CPU. Batches cross a pipe pickled (the child is our own, started
-here with ``python -m``, never a peer). The child finishes the file whatever happens, so
-a parent that dies still leaves a readable log of what it sent.
+the file on another CPU, under the normal scheduler. Batches cross a pipe pickled (the
+child is our own, started here with ``python -m``, never a peer).
+
+The child runs in a session of its own, so a Ctrl-C or a signal to the parent's process
+group does not reach it: the parent finishes the log as it unwinds. If the parent dies,
+the child reads the end of its pipe and finishes the file with what it was sent. A child
+that is killed, fails, or stops keeping up fails the log (:class:`McapLogError`) with
+the last line it wrote to stderr.
 
     python -m pvf.mcap_log_process PATH NAMESPACE MTM PSM METADATA_JSON CPUS
 """
@@ -17,6 +22,7 @@ import contextlib
 import json
 import os
 import pickle
+import select
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +31,8 @@ from typing import IO, cast
 from pvf.affinity import spare_cpus
 from pvf.keys import Keys
 from pvf.mcap_log import McapLog, Record
+
+REPORT_PREFIX = "pvf-mcap-log-report "  # the report is the stdout line that starts so
 
 
 class McapLogError(RuntimeError):
@@ -56,12 +64,15 @@ class McapLogProcess:
             [sys.executable, "-m", __name__, *args, json.dumps(metadata or {}), cpus],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            start_new_session=True,
         )
         self._pipe = cast(IO[bytes], self._proc.stdin)
         self._finished = False
 
     def write(self, records: list[Record]) -> None:
-        """Hand ``records`` to the child (blocks while it is a pipe's worth behind).
+        """Hand ``records`` to the child (blocks while it is a pipe's worth behind; see
+        :meth:`abort`).
 
         Raises:
             McapLogError: the child has gone (its own report says why, if it made one).
@@ -71,11 +82,17 @@ class McapLogProcess:
         try:
             pickle.dump(records, self._pipe, protocol=pickle.HIGHEST_PROTOCOL)
             self._pipe.flush()
-        except (BrokenPipeError, OSError) as e:
+        except (BrokenPipeError, OSError, ValueError) as e:  # ValueError: pipe closed here
             self._finished = True
             reason = self._collect()
             raise McapLogError(f"the MCAP writer of {self.path} has gone: {reason}") from e
         self.sent += len(records)
+
+    def abort(self) -> None:
+        """Kill the child (one that stopped keeping up): a :meth:`write` blocked on it
+        then fails, and :meth:`finish` reports the log as incomplete."""
+        with contextlib.suppress(ProcessLookupError):
+            self._proc.kill()
 
     def finish(self) -> None:
         """Let the child finish the file, wait for it, and take its counts (idempotent).
@@ -86,10 +103,15 @@ class McapLogProcess:
         if self._finished:
             return
         self._finished = True
-        # The end marker (communicate closes the pipe). A child already gone: its report
-        # or its exit status says why.
-        with contextlib.suppress(BrokenPipeError, OSError):
-            pickle.dump(None, self._pipe)
+        # The end marker (communicate then closes the pipe), if the pipe takes it at once:
+        # a few bytes fit whenever it has room; a child with a full pipe is not reading.
+        with contextlib.suppress(BrokenPipeError, OSError, ValueError):
+            _, writable, _ = select.select([], [self._pipe], [], self._timeout_s)
+            if not writable:
+                self.abort()
+            else:
+                pickle.dump(None, self._pipe)
+                self._pipe.flush()
         error = self._collect()
         if error or self.count + self.unknown != self.sent:
             raise McapLogError(
@@ -99,19 +121,21 @@ class McapLogProcess:
 
     def _collect(self) -> str:
         """Wait for the child's end (killing it past the timeout), take its counts; the
-        error it reported, or what its exit says."""
+        error it reported, or what its exit and its stderr say."""
         try:
-            out, _ = self._proc.communicate(timeout=self._timeout_s)
+            out, err = self._proc.communicate(timeout=self._timeout_s)
         except subprocess.TimeoutExpired:
-            self._proc.kill()
+            self.abort()
             self._proc.communicate()
             return f"it did not finish within {self._timeout_s:g} s"
-        try:
-            reply = json.loads(out)
-            self.count, self.unknown = int(reply["count"]), int(reply["unknown"])
-            return str(reply["error"])
-        except (ValueError, KeyError, TypeError):
-            return f"it made no report (exit status {self._proc.returncode})"
+        for line in reversed(out.decode(errors="replace").splitlines()):
+            if line.startswith(REPORT_PREFIX):
+                reply = json.loads(line[len(REPORT_PREFIX) :])
+                self.count, self.unknown = int(reply["count"]), int(reply["unknown"])
+                return str(reply["error"])
+        lines = err.decode(errors="replace").strip().splitlines()
+        said = f": {lines[-1]}" if lines else ""
+        return f"it made no report (exit status {self._proc.returncode}){said}"
 
 
 def _serve(log: McapLog, pipe: IO[bytes]) -> str:
@@ -126,22 +150,30 @@ def _serve(log: McapLog, pipe: IO[bytes]) -> str:
         log.finish()
 
 
+def _leave_the_control_cpus(cpus: str) -> None:
+    """Normal scheduling on the CPUs given (those the recorder's process does not use);
+    where that is not allowed (a cpuset, no real-time policy), as inherited."""
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if cpus:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+
+
 def main(argv: list[str]) -> None:
     path, namespace, mtm, psm, metadata, cpus = argv
-    if cpus and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
     log: McapLog | None = None
     try:
+        _leave_the_control_cpus(cpus)
         log = McapLog(Path(path), Keys(namespace, mtm, psm), json.loads(metadata))
         error = _serve(log, sys.stdin.buffer)
-    except Exception as e:  # reported to the parent, which raises it
+    except BaseException as e:  # reported to the parent, which raises it
         error = f"{type(e).__name__}: {e}"
     count, unknown = (log.count, log.unknown) if log is not None else (0, 0)
-    try:
-        sys.stdout.write(json.dumps({"count": count, "unknown": unknown, "error": error}))
+    report = json.dumps({"count": count, "unknown": unknown, "error": error})
+    with contextlib.suppress(BrokenPipeError):  # a parent gone: the file is what is left
+        sys.stdout.write(f"\n{REPORT_PREFIX}{report}\n")
         sys.stdout.flush()
-    except BrokenPipeError:  # the parent stopped listening: the file is all that is left
-        pass
 
 
 if __name__ == "__main__":

@@ -54,11 +54,13 @@ class McapRecorder(Lifecycle):
         *,
         direct: bool = False,
         flush_s: float = 0.05,
+        join_timeout_s: float = 60.0,
     ):
         """``direct``: for a session shared with in-process publishers (see the module);
         the samples' log time is then when the writer took them (their own stamps carry
         the system's clock). Otherwise a callback queues each sample with its arrival
-        time. ``flush_s``: the writer's period, in [s]."""
+        time. ``flush_s``: the writer's period, in [s]; ``join_timeout_s``: how long
+        :meth:`close` waits for its last write, in [s]."""
         self.path = Path(path)
         self.keys = keys
         self.count = 0
@@ -70,6 +72,7 @@ class McapRecorder(Lifecycle):
         self._metadata = metadata
         self._direct = direct
         self._flush_s = flush_s
+        self._join_timeout_s = join_timeout_s
         # append/popleft: thread-safe. Unbounded, so that nothing is dropped.
         self._queue: deque[Record] = deque()
         self._stop = threading.Event()
@@ -93,6 +96,8 @@ class McapRecorder(Lifecycle):
         self._thread.start()
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        if self.error:  # the writer has stopped: do not grow the queue for nobody
+            return
         self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _drain(self) -> None:
@@ -102,6 +107,8 @@ class McapRecorder(Lifecycle):
             self._write_arrived()
         except McapLogError as e:
             self.error = str(e)
+        except Exception as e:  # e.g. the disk is full: the log ends here, and says so
+            self.error = f"the recorder of {self.path} stopped: {type(e).__name__}: {e}"
 
     def _write_arrived(self) -> None:
         records = self._ring_records() if self._direct else self._queued()
@@ -138,16 +145,27 @@ class McapRecorder(Lifecycle):
             return
         if self._direct:  # the last drain reads the ring: still subscribed
             self._stop.set()
-            self._thread.join()
+            self._join(log)
             self._sub.undeclare()
         else:
             self._sub.undeclare()
             self._stop.set()
-            self._thread.join()
+            self._join(log)
         self._log = None
         try:
-            log.finish()
-        except McapLogError as e:
+            if not self._thread.is_alive():  # else the thread still owns the file
+                log.finish()
+        except (McapLogError, OSError) as e:
             self.error = self.error or str(e)
         if self.error:
             raise McapLogError(self.error)
+
+    def _join(self, log: McapLog | McapLogProcess) -> None:
+        """Wait for the writer thread's last drain; one blocked on a writer process that
+        stopped reading is freed by killing that process (the log then fails)."""
+        self._thread.join(self._join_timeout_s)
+        if self._thread.is_alive() and isinstance(log, McapLogProcess):
+            log.abort()
+            self._thread.join(self._join_timeout_s)
+        if self._thread.is_alive():
+            self.error = self.error or f"the recorder of {self.path} did not stop writing"

@@ -239,3 +239,27 @@ def test_a_direct_recorder_whose_writer_dies_fails_at_close_and_says_so(tmp_path
         with pytest.raises(McapLogError, match="has gone"):
             rec.close()
     rec.close()  # idempotent, and quiet once closed
+
+
+def test_a_direct_recorder_whose_writer_stops_reading_still_closes_and_says_so(tmp_path):
+    import os
+    import signal
+
+    from hal.crtk.codec import encode_joint_state
+    from pvf.mcap_log_process import McapLogError, McapLogProcess
+    from pvf.recorder import McapRecorder
+
+    keys = Keys(namespace="test605")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        rec = McapRecorder(
+            session, keys, tmp_path / "direct.mcap", direct=True, flush_s=0.01, join_timeout_s=1.0
+        )
+        rec.connect()
+        log = rec._log
+        assert isinstance(log, McapLogProcess)
+        os.kill(log._proc.pid, signal.SIGSTOP)  # alive, reading nothing: the pipe fills
+        for k in range(20_000):  # ~1.6 MB, far more than a pipe holds
+            session.put(keys.mtm.measured_js, encode_joint_state(k, [], [float(k)]))
+        with pytest.raises(McapLogError):
+            rec.close()
+    assert log._proc.poll() is not None  # the stopped writer was killed, not left behind

@@ -6,6 +6,7 @@ No timing: the child is waited for by its own exit (bounded by ``finish_timeout_
 from __future__ import annotations
 
 import os
+import signal
 
 import pytest
 from mcap.reader import make_reader
@@ -67,7 +68,7 @@ def test_a_killed_child_fails_the_log(tmp_path):
     log.write(_records(10))
     log._proc.kill()
     log._proc.wait()
-    with pytest.raises(McapLogError):  # a pipe may take a few batches before it breaks
+    with pytest.raises(McapLogError, match="has gone"):  # the next write breaks the pipe
         _write_then_finish(log, batches=100)
 
 
@@ -81,6 +82,23 @@ def test_a_parent_gone_without_the_end_marker_still_leaves_a_readable_log(tmp_pa
     assert log._proc.wait(timeout=60) == 0
     assert b"went away" in out
     assert _stamps(path) == list(range(500))
+
+
+def test_the_child_has_a_session_of_its_own_so_a_ctrl_c_does_not_reach_it(tmp_path):
+    log = McapLogProcess(tmp_path / "log.mcap", KEYS)
+    try:
+        assert os.getsid(log._proc.pid) == log._proc.pid != os.getsid(0)
+    finally:
+        log.finish()
+
+
+def test_a_child_that_stops_reading_fails_the_log_within_the_timeout(tmp_path):
+    log = McapLogProcess(tmp_path / "log.mcap", KEYS, finish_timeout_s=1.0)
+    log.write(_records(10))
+    os.kill(log._proc.pid, signal.SIGSTOP)  # alive, but reading nothing
+    with pytest.raises(McapLogError, match="did not finish within 1 s"):
+        log.finish()
+    assert log._proc.poll() is not None  # killed and reaped, not left stopped
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="Linux affinity API")
