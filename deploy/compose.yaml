@@ -19,10 +19,11 @@ vars:                       # defaults; the command line overrides them (--set N
   NAMESPACE: ""             # key namespace; empty: the dVRK's own topic names
   READY_TIMEOUT_S: "60"
   # SCHED_FIFO priorities (1-99; root or `ulimit -r`), as the dVRK runs its 1 kHz loops;
-  # empty: the normal scheduler. The simulator, standing in for the arms' controllers,
-  # one above the services (pvf/realtime.py has the measured effect).
+  # empty: the normal scheduler. The simulator stands in for the arms' controllers: by
+  # default at the services' priority (never below them); best one above (pvf/realtime.py
+  # has the measured effect).
   RT_PRIORITY: ""
-  SIM_RT_PRIORITY: ""
+  SIM_RT_PRIORITY: "${RT_PRIORITY}"
 
 namespace: ${NAMESPACE}
 
