@@ -111,14 +111,16 @@ class PsmIK:
         converged = None  # (p, log3) at q once the errors are within tolerance
         model, data, tool = self.model, self.data, self.tool_id
         for _ in range(iterations):
-            # One kinematics pass gives both: the Jacobian call also places the tool frame.
+            # One kinematics pass gives both: in LOCAL_WORLD_ALIGNED the Jacobian call also
+            # places the tool frame in data.oMf (tests/slave/test_ik.py checks it; WORLD and
+            # LOCAL do not). p and R are views into data, valid until the next call.
             J = pin.computeFrameJacobian(model, data, q, tool, LWA)
             T = data.oMf[tool]
             p, R = T.translation, T.rotation
             log = pin.log3(R.T @ R_target)
             e = np.concatenate([p_target_m - p, R @ log])  # (6,) world
             if _norm(e[:3]) < tolerance_m and _norm(e[3:]) < tolerance_rad:
-                converged = p, log
+                converged = p.copy(), log
                 break
             J = W @ J
             dq = J.T @ _solve_spd(J @ J.T + damped, W @ e)

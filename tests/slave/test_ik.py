@@ -37,3 +37,22 @@ def test_rate_and_joint_limits(ik):
     far = ik.solve(q0, np.array([0.0, 0.0, -1.0]), R, dt_s=1.0)  # beyond the insertion limit
     assert np.all(far.q >= ik.qmin - 1e-12) and np.all(far.q <= ik.qmax + 1e-12)
     assert far.position_error_m > 0.1
+
+
+def test_the_jacobian_call_places_the_tool_frame_the_solver_reads(ik):
+    """The solver takes the tool pose from ``data.oMf`` after computeFrameJacobian in
+    LOCAL_WORLD_ALIGNED (one kinematics pass per iteration): that pose must be the forward
+    kinematics at the Jacobian's q, bit for bit, whatever data held before (seed 4)."""
+    import pinocchio as pin
+
+    from services.slave.ik import LWA
+
+    rng = np.random.default_rng(4)
+    lo, hi = ik.qmin, ik.qmax
+    for _ in range(200):
+        q_before, q = rng.uniform(lo, hi), rng.uniform(lo, hi)
+        pin.framesForwardKinematics(ik.model, ik.data, q_before)  # leave data elsewhere
+        pin.computeFrameJacobian(ik.model, ik.data, q, ik.tool_id, LWA)
+        placed = ik.data.oMf[ik.tool_id].homogeneous.copy()
+        p, R = ik.forward(q)
+        assert np.array_equal(placed[:3, 3], p) and np.array_equal(placed[:3, :3], R)
