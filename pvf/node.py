@@ -42,6 +42,13 @@ STATE_PERIOD_TICKS = 5  # master/slave/trocar states go out at the VF rate (200 
 TICK_S = 0.001
 
 
+# A pedal event stamped up to this far after a lockstep tick is the simulator running
+# ahead (a few ticks at most): it waits for its own tick (Inbox.poll_through). Anything
+# stamped further ahead is on another clock (an operator's wall-clock stamp against the
+# simulated one): applied now.
+PEDAL_SAME_CLOCK_S = 1.0
+
+
 def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
     """Whether a 1 kHz loop publishes its state at sample time ``t_s`` [s].
 
@@ -85,7 +92,11 @@ class Node(Lifecycle):
     bytes into a channel, and the extra thread would cost two GIL hand-offs per sample.
     With ``polled`` its inboxes read Zenoh's own queues instead, with no Python callback
     at all, and their waits never block (:mod:`pvf.polled_channel`: the one-thread
-    lockstep only).
+    lockstep only). With ``ordered`` (lockstep, on a session of its own) the callbacks also
+    run on Zenoh's receiving thread, so the samples of one link land in the inboxes in the
+    order they were sent, across subscribers: a pedal event the simulator sends before tick
+    t's joint states is then in its inbox by the time they are. (Otherwise each subscriber
+    hands off to a Python thread of its own, and that order is lost.)
     """
 
     def __init__(
@@ -96,9 +107,11 @@ class Node(Lifecycle):
         *,
         session: zenoh.Session | None = None,
         polled: bool = False,
+        ordered: bool = False,
     ):
         self.service = service
         self.polled = polled
+        self.ordered = ordered
         self.settings = settings
         self.keys = keys
         self._borrowed: zenoh.Session | None = session
@@ -179,7 +192,8 @@ class Node(Lifecycle):
         channel = FifoChannel() if fifo else LatestSample()
         box.channel = channel
         on_sample = channel.on_sample
-        handler = zenoh.handlers.Callback(on_sample, indirect=False) if self.borrowed else on_sample
+        direct = self.borrowed or self.ordered
+        handler = zenoh.handlers.Callback(on_sample, indirect=False) if direct else on_sample
         self._subscribers.append(self.session.declare_subscriber(key, handler))
         self.inboxes.append(box)  # type: ignore[arg-type]
         return box

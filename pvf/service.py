@@ -66,5 +66,6 @@ def run_service(
 ) -> None:
     """Serve ``service`` until ``stop`` is set, on ``session`` if given (borrowed), else
     on its own session from ``settings``."""
-    with Node(service.NAME, settings, keys, session=session) as node:
+    # Lockstep: samples in the order sent, across subscribers (pvf.node.Node, ordered).
+    with Node(service.NAME, settings, keys, session=session, ordered=lockstep) as node:
         serve(node, service(node, config, lockstep, wait_s), stop, ready)

@@ -18,7 +18,14 @@ from hal.crtk.codec import (
 )
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
-from pvf.node import TICK_S, Node, crtk_stamp_s, joint_state_decoder, on_state_tick
+from pvf.node import (
+    PEDAL_SAME_CLOCK_S,
+    TICK_S,
+    Node,
+    crtk_stamp_s,
+    joint_state_decoder,
+    on_state_tick,
+)
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
@@ -87,8 +94,12 @@ class SlaveService:
             crtk_stamp_s,
             fifo=lockstep,
         )
-        self.clutch_in = node.inbox(keys.footpedals.clutch, decode_joy)
-        self.present_in = node.inbox(keys.footpedals.operator_present, decode_joy)
+        # Pedal events in order, by stamp: in lockstep each is taken at the tick its stamp
+        # falls in (the simulator may already have sent the next ticks' events).
+        self.clutch_in = node.inbox(keys.footpedals.clutch, decode_joy, crtk_stamp_s, fifo=True)
+        self.present_in = node.inbox(
+            keys.footpedals.operator_present, decode_joy, crtk_stamp_s, fifo=True
+        )
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.last_t, self.seq = -1.0, 0
@@ -109,6 +120,11 @@ class SlaveService:
             self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
         )
         fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
+        # Real time: every event as it arrives (0 s: none waits; other hosts' clocks may be
+        # skewed).
+        window_s = PEDAL_SAME_CLOCK_S if self.lockstep else 0.0
+        clutch = pedal_pressed(self.clutch_in.poll_through(t, window_s))
+        present = pedal_pressed(self.present_in.poll_through(t, window_s))
         p_psm, R_psm = ik.forward(q)
         if mtm is None:
             out = None
@@ -119,10 +135,10 @@ class SlaveService:
                 R_mtm,
                 p_psm,
                 R_psm,
-                clutch=pedal_pressed(self.clutch_in.poll()),
+                clutch=clutch,
                 # Teleoperation only while the operator is known to be present: a
                 # presence never heard (e.g. after a restart) counts as absent.
-                operator_present=pedal_pressed(self.present_in.poll()),
+                operator_present=present,
                 master_fresh=fresh,
             )
         if (

@@ -27,7 +27,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick
+from pvf.node import PEDAL_SAME_CLOCK_S, Node, crtk_stamp_s, msg_stamp_s, on_state_tick
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -37,10 +37,6 @@ from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
 
 SERVICE = "vf_engine"
-# A coag event stamped up to this far after a VF tick is the lockstep sim running ahead
-# (a few ticks at most): it waits for its own tick. Anything stamped further ahead is on
-# another clock (an operator's wall-clock stamp against the simulated one): applied now.
-PEDAL_SAME_CLOCK_S = 1.0
 
 
 def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:

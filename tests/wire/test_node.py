@@ -147,3 +147,50 @@ def test_a_polled_node_reads_zenoh_queues_in_order_or_the_newest() -> None:
             assert newest is not None and newest.stamp_ns == 3_000_000  # the ring of one
             session.put("test602/a", b"\x00\x01\x00\x00garbage")
             assert fifo.poll() is got[-1] and fifo.rejected == 1
+
+
+def test_an_ordered_node_has_an_event_in_its_inbox_before_the_sample_sent_after_it() -> None:
+    """The lockstep's pedal rule (an event stamped at tick t is seen with tick t's joint
+    states) needs the samples of one link to reach the node's inboxes in the order sent,
+    across subscribers. A lockstep-like exchange: the producer sends event k, then sample
+    k, then waits for the consumer, who must find event k already in its inbox when it
+    takes sample k. (Without ``ordered``, each subscriber hands off to a thread of its own:
+    here 71 and 112 of 1000 events came late.)"""
+    from pvf.zenoh_session import loopback_client_settings
+
+    keys = Keys(namespace="test606")
+    port = free_loopback_port()
+    n, late = 1000, []
+    with (
+        open_session(loopback_router_settings(port)) as router,
+        Node("a", loopback_client_settings(port), keys, ordered=True) as node,
+    ):
+        event = node.inbox("test606/event", codec.decode_joy, crtk_stamp_s)
+        js = node.inbox("test606/js", codec.decode_joint_state, crtk_stamp_s, fifo=True)
+        node.announce()
+        assert wait_until(lambda: any(router.liveliness().get(keys.alive_all, timeout=1.0)), 5)
+        ev_pub = router.declare_publisher("test606/event")
+        js_pub = router.declare_publisher("test606/js")
+        taken = threading.Semaphore(0)
+
+        def produce() -> None:
+            for k in range(n):
+                ev_pub.put(codec.encode_joy(k * 1_000_000, [1]))
+                js_pub.put(codec.encode_joint_state(k * 1_000_000, [], [float(k)]))
+                if not taken.acquire(timeout=TIMEOUT_S):
+                    return
+
+        producer = threading.Thread(target=produce)
+        producer.start()
+        try:
+            for k in range(n):
+                got = js.wait_stamp(k * 1e-3, TIMEOUT_S)
+                assert got is not None and got.stamp_ns == k * 1_000_000
+                ev = event.poll()
+                if ev is None or ev.stamp_ns != k * 1_000_000:
+                    late.append(k)
+                taken.release()
+        finally:
+            taken.release()
+            producer.join(TIMEOUT_S)
+    assert late == []
