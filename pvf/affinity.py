@@ -88,7 +88,8 @@ def one_free_cpu() -> Iterator[int | None]:
 
 def spare_cpus() -> set[int]:
     """CPUs for work that should not take the calling thread's: the machine's CPUs outside
-    the calling thread's affinity if it is pinned to some of them, else every CPU."""
+    the calling thread's affinity if it is pinned to some of them, else every CPU. A
+    cpuset may still forbid some of them: whoever applies the set must allow for that."""
     every = set(range(os.cpu_count() or 1))
     if not hasattr(os, "sched_getaffinity"):
         return every
