@@ -49,6 +49,15 @@ TICK_S = 0.001
 PEDAL_SAME_CLOCK_S = 1.0
 
 
+def pedal_window_s(lockstep: bool) -> float:
+    """The ``same_clock_s`` of :meth:`Inbox.poll_through` for pedal events, in [s].
+
+    Lockstep: each event at the tick its stamp falls in. Real time: 0, every event as it
+    arrives (none waits: clocks of other hosts may be skewed).
+    """
+    return PEDAL_SAME_CLOCK_S if lockstep else 0.0
+
+
 def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
     """Whether a 1 kHz loop publishes its state at sample time ``t_s`` [s].
 

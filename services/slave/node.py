@@ -19,12 +19,12 @@ from hal.crtk.codec import (
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
-    PEDAL_SAME_CLOCK_S,
     TICK_S,
     Node,
     crtk_stamp_s,
     joint_state_decoder,
     on_state_tick,
+    pedal_window_s,
 )
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
@@ -81,6 +81,7 @@ class SlaveService:
         self.names = list(desc.joint_names)
         self.lockstep = lockstep
         self.wait_s = wait_s
+        self.pedal_window_s = pedal_window_s(lockstep)
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
         self.psm_in = node.inbox(
@@ -120,11 +121,8 @@ class SlaveService:
             self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
         )
         fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
-        # Real time: every event as it arrives (0 s: none waits; other hosts' clocks may be
-        # skewed).
-        window_s = PEDAL_SAME_CLOCK_S if self.lockstep else 0.0
-        clutch = pedal_pressed(self.clutch_in.poll_through(t, window_s))
-        present = pedal_pressed(self.present_in.poll_through(t, window_s))
+        clutch = pedal_pressed(self.clutch_in.poll_through(t, self.pedal_window_s))
+        present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
         p_psm, R_psm = ik.forward(q)
         if mtm is None:
             out = None

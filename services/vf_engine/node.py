@@ -27,7 +27,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import PEDAL_SAME_CLOCK_S, Node, crtk_stamp_s, msg_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick, pedal_window_s
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -93,6 +93,7 @@ class EngineService:
         self.cfg = cfg = config or EngineNodeConfig()
         self.core = VFEngineCore(cfg.engine, _initial_line(cfg))
         self.lockstep = lockstep
+        self.pedal_window_s = pedal_window_s(lockstep)
         self.wait_s = wait_s
         self.master_in = node.inbox(
             keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s
@@ -125,10 +126,7 @@ class EngineService:
         m = self.mode_in.poll()
         if m is not None:
             self.mode = Mode(m.mode)
-        # Lockstep: each event at the tick its stamp falls in. Real time: every event as it
-        # arrives (with a 0 s window, none waits; clocks of other hosts may be skewed).
-        window_s = PEDAL_SAME_CLOCK_S if self.lockstep else 0.0
-        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, window_s))
+        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, self.pedal_window_s))
         out = self.core.step(_inputs(ms, sl, tr, self.mode, coag, self.cfg))
         self.cmd_pub.put(encode(_command_msg(out, self.seq)))
         self.state_pub.put(encode(_state_msg(out, self.seq)))
