@@ -26,6 +26,21 @@ WARMUP_TICKS = 500
 # --fifo: SCHED_FIFO priorities, above every normal process (the kernel's RT throttling
 # stays on); the simulator, standing in for the dVRK's hardware loop, above the services.
 FIFO_SERVICES, FIFO_SIM = 10, 11
+# --fifo ranked: the teleoperation loops (slave, master) first, then the light 200 Hz VF
+# engine, the trocar last. Strictly rate-monotonic (the engine last) starved the engine
+# completely on 2 cores; here the trocar starves instead: the demand exceeds the cores.
+FIFO_RANKED = {"sim": 15, "slave": 14, "master": 14, "vf": 13, "trocar": 12}
+
+
+def fifo_priority(fifo: str, service: str) -> int:
+    """The SCHED_FIFO priority of ``service`` under ``--fifo`` (0: the normal scheduler)."""
+    if fifo == "ranked":
+        return FIFO_RANKED[service]
+    if service == "sim":
+        return FIFO_SIM if fifo else 0
+    return FIFO_SERVICES if fifo == "all" else 0
+
+
 SERVICES = ("master", "slave", "trocar", "vf")
 _children: list[subprocess.Popen[bytes]] = []
 

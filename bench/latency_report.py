@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from latency_children import FIFO_SERVICES, FIFO_SIM, SERVICES
+from latency_children import FIFO_RANKED, FIFO_SERVICES, FIFO_SIM, SERVICES
 
 
 def pct(ns: list[int]) -> tuple[float, float]:
@@ -65,6 +65,7 @@ def report(load: tuple[float, ...], fifo: str, rtt: dict, rt: dict, ls: dict, tm
     )
     sched = {"": "default (CFS)", "sim": f"sim SCHED_FIFO {FIFO_SIM}, services CFS"}
     sched["all"] = f"sim SCHED_FIFO {FIFO_SIM}, services SCHED_FIFO {FIFO_SERVICES}"
+    sched["ranked"] = f"SCHED_FIFO, rate-monotonic: {FIFO_RANKED}"
     con.print(f"scheduling of the sim and services: {sched[fifo]}")
     t = _table(
         "1. raw Zenoh round trip, 200 B at 1 kHz [µs]",

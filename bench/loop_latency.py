@@ -1,7 +1,7 @@
 """Loop latency of the whole system, services as processes on loopback (SPEC §6, §8).
 
     python bench/loop_latency.py [--seconds 15] [--lockstep-seconds 10] [--rtt-seconds 3]
-                                 [--profile] [--fifo sim|all]
+                                 [--profile] [--fifo sim|all|ranked]
 
 1. Raw Zenoh round trip, 200 B, paced at 1 kHz (the reference): a router process pings, a
    client process echoes from a :class:`LatestSample` hand-off (zenoh's callback thread →
@@ -20,8 +20,8 @@
    process; CPU per simulated tick of every process, hence the CPU-bound ceiling.
 
 ``--profile`` adds py-spy profiles of sim, slave and master during the real-time run (it
-perturbs it); ``--fifo sim|all`` runs the sim (and the services) under SCHED_FIFO, an
-experiment that needs root.
+perturbs it); ``--fifo sim|all|ranked`` runs the sim (and the services) under SCHED_FIFO, an
+experiment that needs root; ``ranked`` gives the services rate-monotonic priorities.
 The first 0.5 s of a run are left out (subscriptions settling). Every child runs in its
 own process group and is killed on exit. On 2 cores the figures depend on whatever else
 runs: the load average and the CPU taken by other processes are printed.
@@ -45,12 +45,14 @@ from pathlib import Path
 from typing import Any
 
 from latency_children import (
+    FIFO_RANKED,
     FIFO_SERVICES,
     FIFO_SIM,
     SERVICES,
     child_echo,
     child_ping,
     child_sim,
+    fifo_priority,
     kill_children,
     pvf_cmd,
     spawn,
@@ -111,13 +113,13 @@ def phase_realtime(tmp: Path, seconds: float, scenario: str, profile: bool, fifo
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     out = tmp / "realtime.json"
     sim_cmd = _me("--child", "sim", ep, scenario, str(seconds), str(out))
-    sim = spawn(sim_cmd, tmp / "rt_sim.log", FIFO_SIM if fifo else 0)
+    sim = spawn(sim_cmd, tmp / "rt_sim.log", fifo_priority(fifo, "sim"))
     wait_log(tmp / "rt_sim.log", "sim: listening", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
         cmd = pvf_cmd(s, "--connect", ep, *extra)
-        procs[s] = spawn(cmd, tmp / f"rt_{s}.log", FIFO_SERVICES if fifo == "all" else 0)
+        procs[s] = spawn(cmd, tmp / f"rt_{s}.log", fifo_priority(fifo, s))
     wait_log(tmp / "rt_sim.log", "sim: ticking", sim, 60)
     time.sleep(1.0)
     window = max(1.0, seconds - 2.5)
@@ -150,13 +152,13 @@ def phase_lockstep(tmp: Path, sim_seconds: float, scenario: str, fifo: str) -> d
 
     ep = f"tcp/127.0.0.1:{free_loopback_port()}"
     args = ("--duration", str(sim_seconds), "--listen", ep, "--scenario", scenario)
-    sim = spawn(pvf_cmd("sim", *args), tmp / "ls_sim.log", FIFO_SIM if fifo else 0)
+    sim = spawn(pvf_cmd("sim", *args), tmp / "ls_sim.log", fifo_priority(fifo, "sim"))
     wait_log(tmp / "ls_sim.log", "listening on", sim, 60)
     procs = {"sim": sim}
     for s in SERVICES:
         extra = ("--scenario", scenario) if s == "slave" else ()
         cmd = pvf_cmd(s, "--lockstep", "--connect", ep, *extra)
-        procs[s] = spawn(cmd, tmp / f"ls_{s}.log", FIFO_SERVICES if fifo == "all" else 0)
+        procs[s] = spawn(cmd, tmp / f"ls_{s}.log", fifo_priority(fifo, s))
     cpu = cpu_per_tick(sim, procs, ep)
     kill_children()
     m = _DONE.search((tmp / "ls_sim.log").read_text())
@@ -202,10 +204,10 @@ def main() -> None:
     )
     parser.add_argument(
         "--fifo",
-        choices=("sim", "all"),
+        choices=("sim", "all", "ranked"),
         default="",
         help=f"experiment (root): SCHED_FIFO {FIFO_SIM} for the sim, and {FIFO_SERVICES} for "
-        "the services with 'all'",
+        f"the services with 'all'; 'ranked': {FIFO_RANKED}",
     )
     args = parser.parse_args()
     load = os.getloadavg()
