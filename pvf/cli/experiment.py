@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from pvf.cli.errors import CLIError, run_guarded
 
+if TYPE_CHECKING:
+    from pvf.experiments.spec import Variant
+
 experiment_app = typer.Typer(
-    help="Reproduce the paper's experiments (SPEC §5) with baselines.", no_args_is_help=True
+    help="Reproduce the paper's experiments (SPEC §5) with baselines.",
+    no_args_is_help=True,
+    rich_markup_mode=None,  # as pvf's: "[s]" is a unit, not markup
 )
 
 OUT = typer.Option(Path("runs"), "--out", help="output folder (one subfolder per experiment)")
@@ -21,22 +27,34 @@ JOBS = typer.Option(2, "--jobs", min=1, max=8, help="variants run at once (each 
 VARIANTS = typer.Option(
     "ours,paper,no_tank,no_fixture", "--variants", help="comma-separated subset"
 )
+SEED = typer.Option(
+    None, "--seed", min=0, help="the surgeon's and sensor's randomness; default: the scenario's (1)"
+)
 
 
-def _run(
-    name: str, out: Path, duration: float | None, jobs: int, variants: str
-) -> dict[str, object]:
-    from pvf.experiments.report import run_experiment
-    from pvf.experiments.spec import EXPERIMENTS, Variant
+def _variants(variants: str) -> list[Variant]:
+    from pvf.experiments.spec import Variant
 
     try:
         chosen = [Variant(v.strip()) for v in variants.split(",") if v.strip()]
     except ValueError:
+        chosen = []
+    if not chosen:
         valid = ", ".join(v.value for v in Variant)
-        raise CLIError(f"--variants {variants!r}: valid variants are {valid}") from None
+        raise CLIError(f"--variants {variants!r}: valid variants are {valid}")
+    return chosen
+
+
+def _run(
+    name: str, out: Path, duration: float | None, jobs: int, variants: str, seed: int | None
+) -> dict[str, object]:
+    from pvf.experiments.report import run_experiment
+    from pvf.experiments.spec import EXPERIMENTS
+
+    chosen = _variants(variants)
     folder = out / name
     typer.echo(f"{name}: {len(chosen)} runs of the whole system (lockstep, over Zenoh) → {folder}")
-    summary = run_experiment(EXPERIMENTS[name], folder, duration, chosen, jobs)
+    summary = run_experiment(EXPERIMENTS[name].with_seed(seed), folder, duration, chosen, jobs)
     _print_summary(summary, folder)
     return summary
 
@@ -50,32 +68,80 @@ def _print_summary(summary: dict[str, object], folder: Path) -> None:
 
 @experiment_app.command("pose-adaptation")
 def pose_adaptation(
-    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+    out: Path = OUT,
+    duration: float = DURATION,
+    jobs: int = JOBS,
+    variants: str = VARIANTS,
+    seed: int = SEED,
 ) -> None:
     """Fig. 4: straight dissections in two regions; the line's pose is refitted."""
-    run_guarded(lambda: _run("pose-adaptation", out, duration, jobs, variants))
+    run_guarded(lambda: _run("pose-adaptation", out, duration, jobs, variants, seed))
 
 
 @experiment_app.command("geometry-adaptation")
 def geometry_adaptation(
-    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+    out: Path = OUT,
+    duration: float = DURATION,
+    jobs: int = JOBS,
+    variants: str = VARIANTS,
+    seed: int = SEED,
 ) -> None:
     """Fig. 5: hold-to-redraw a curve, guidance, redraw after the phantom moves."""
-    run_guarded(lambda: _run("geometry-adaptation", out, duration, jobs, variants))
+    run_guarded(lambda: _run("geometry-adaptation", out, duration, jobs, variants, seed))
 
 
 @experiment_app.command("all")
 def all_experiments(
-    out: Path = OUT, duration: float = DURATION, jobs: int = JOBS, variants: str = VARIANTS
+    out: Path = OUT,
+    duration: float = DURATION,
+    jobs: int = JOBS,
+    variants: str = VARIANTS,
+    seed: int = SEED,
 ) -> None:
     """Both experiments, then the comparison table."""
 
     def body() -> None:
         for name in ("pose-adaptation", "geometry-adaptation"):
-            _run(name, out, duration, jobs, variants)
+            _run(name, out, duration, jobs, variants, seed)
         _compare(out)
 
     run_guarded(body)
+
+
+@experiment_app.command("seeds")
+def seeds(
+    name: str = typer.Argument(..., help="pose-adaptation or geometry-adaptation"),
+    seed_list: str = typer.Option("1-5", "--seeds", help="e.g. 1-5 or 1,4,9"),
+    out: Path = typer.Option(Path("runs"), "--out", help="output folder (<out>/<name>-seeds)"),
+    duration: float = DURATION,
+    jobs: int = JOBS,
+    variants: str = typer.Option("ours,no_fixture", "--variants", help="comma-separated"),
+) -> None:
+    """One experiment over several seeds: the path-error cut per seed, its mean and spread."""
+    run_guarded(lambda: _seeds(name, seed_list, out, duration, jobs, variants))
+
+
+def _seeds(
+    name: str, seed_list: str, out: Path, duration: float | None, jobs: int, variants: str
+) -> None:
+    from pvf.experiments.seeds import SeedListError, parse_seeds, run_seeds, seeds_table
+    from pvf.experiments.spec import EXPERIMENTS
+
+    if name not in EXPERIMENTS:
+        raise CLIError(f"no experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
+    try:
+        chosen_seeds = parse_seeds(seed_list)
+    except SeedListError as e:
+        raise CLIError(f"--seeds: {e}") from None
+    chosen = _variants(variants)
+    folder = out / f"{name}-seeds"
+    typer.echo(
+        f"{name}: seeds {', '.join(map(str, chosen_seeds))}, variants "
+        f"{', '.join(v.value for v in chosen)} → {folder}"
+    )
+    sweep = run_seeds(EXPERIMENTS[name], chosen_seeds, folder, duration, chosen, jobs)
+    typer.echo(seeds_table(sweep))
+    typer.echo(f"wrote {folder / 'seeds.md'}, {folder / 'seeds.json'}")
 
 
 @experiment_app.command("compare")

@@ -20,6 +20,8 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # Plain help text: rich markup would swallow the units, e.g. "[s]".
+    rich_markup_mode=None,
 )
 
 

@@ -88,7 +88,7 @@ def _run(
     progress: Progress | None,
     record: bool,
 ) -> ServerStats:
-    meta = {"experiment": spec.name, "variant": variant.value}
+    meta = {"experiment": spec.name, "variant": variant.value, "seed": str(scenario.seed)}
     with loopback_system(scenario, cfg) as (server, settings, keys), ExitStack() as stack:
         # On the services' shared session the recorder is one more local subscriber: no
         # loopback TCP, no thread hand-off per sample (that cost as much as the system).

@@ -40,6 +40,8 @@ class ExperimentSpec:
         scenario: Built-in scenario it runs.
         mode: VF engine mode.
         switch_window_s: Where to look for the master force peak at task switching, [s].
+        seed: The scenario's random streams (tremor, wander, sensor noise); None: the
+            scenario file's.
     """
 
     name: str
@@ -47,6 +49,12 @@ class ExperimentSpec:
     mode: Mode
     switch_window_s: tuple[float, float]
     time_factor: float = 1.0  # < 1: a compressed copy for tests (see compress_time)
+    seed: int | None = None
+
+    def with_seed(self, seed: int | None) -> ExperimentSpec:
+        """The same experiment with the surgeon's and the sensor's randomness from ``seed``
+        (None: the scenario file's)."""
+        return replace(self, seed=seed)
 
     def compressed(self, factor: float) -> ExperimentSpec:
         """The same experiment ``factor`` times as long (fades and windows scaled too)."""
@@ -56,6 +64,9 @@ class ExperimentSpec:
     def load(self) -> Scenario:
         """The scenario."""
         sc = load_scenario(self.scenario)
+        if self.seed is not None:
+            # Validated: a seed out of range names the field, as a scenario file's would.
+            sc = type(sc).model_validate({**sc.model_dump(), "seed": self.seed})
         return sc if self.time_factor == 1.0 else compress_time(sc, self.time_factor)
 
     def paths(self, scenario: Scenario) -> list[TruePath]:
