@@ -86,7 +86,7 @@ def sweep_summary(name: str, summaries: Sequence[dict[str, object]]) -> dict[str
         row["cut_whole"] = s.get("path_error_rms_reduction_whole")
         row["margin_min_j"] = {v: r["metrics"]["passivity_margin_min_j"] for v, r in runs.items()}
         rows.append(row)
-    cuts = [float(r["cut"]) for r in rows if isinstance(r["cut"], float)]  # type: ignore[arg-type]
+    cuts = [float(r["cut"]) for r in rows if isinstance(r["cut"], float)]
     stats: dict[str, object] = {}
     if cuts:
         stats = {
