@@ -20,6 +20,7 @@ from pvf.experiments.spec import ExperimentSpec, Variant
 
 SWEEP_VARIANTS = (Variant.OURS, Variant.NO_FIXTURE)
 TARGET_CUT = 0.5  # SPEC §5 / issue: the fixture halves the RMS path error
+ROUND_OFF_J = 1e-12  # a passivity margin this close to zero is round-off: shown as 0
 _RANGE = re.compile(r"^(\d+)(?:-(\d+))?$")
 MAX_SEEDS = 100
 
@@ -102,7 +103,8 @@ def sweep_summary(name: str, summaries: Sequence[dict[str, object]]) -> dict[str
 def seeds_table(sweep: dict[str, object]) -> str:
     """The sweep as markdown: a row per seed, then the cut's mean, spread and range."""
     rows: list[dict[str, object]] = sweep["seeds"]  # type: ignore[assignment]
-    variants = sorted({v for r in rows for v in r["margin_min_j"]})  # type: ignore[attr-defined]
+    present = {v for r in rows for v in r["margin_min_j"]}  # type: ignore[attr-defined]
+    variants = [v.value for v in Variant if v.value in present]
 
     def mm(r: dict[str, object], key: str) -> str:
         v = r.get(key)
@@ -119,7 +121,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
         margins: dict[str, float] = r["margin_min_j"]  # type: ignore[assignment]
         cells = [str(r["seed"]), mm(r, "path_error_rms_ours_m")]
         cells += [mm(r, "path_error_rms_no_fixture_m"), pct(r["cut"]), pct(r["cut_whole"])]
-        cells += [f"{margins[v] * 1e3:+.4f}" if v in margins else "–" for v in variants]
+        cells += [_margin_mj(margins[v]) if v in margins else "–" for v in variants]
         out.append("| " + " | ".join(cells) + " |")
     if "cut_mean" in sweep:
         sd = float(sweep["cut_sd"])  # type: ignore[arg-type]
@@ -127,7 +129,13 @@ def seeds_table(sweep: dict[str, object]) -> str:
         out.append(
             f"\nThe fixture changes the RMS path error by {pct(sweep['cut_mean'])}{spread}, "
             f"from {pct(sweep['cut_min'])} to {pct(sweep['cut_max'])}; "
-            f"{sweep['seeds_meeting_target']} of {len(rows)} seeds reach "
-            f"{pct(sweep['target_cut'])}."
+            f"{sweep['seeds_meeting_target']} of {len(rows)} seeds meet the "
+            f"{pct(sweep['target_cut'])} target. Margins within {ROUND_OFF_J:g} J of zero "
+            "are round-off, shown as 0."
         )
     return "\n".join(out)
+
+
+def _margin_mj(margin_j: float) -> str:
+    """A passivity margin in [mJ], round-off shown as 0 rather than as "-0.0000"."""
+    return f"{0.0 if abs(margin_j) < ROUND_OFF_J else margin_j * 1e3:+.4f}"

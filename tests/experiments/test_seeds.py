@@ -52,7 +52,7 @@ def _summary(seed: int, ours_m: float, off_m: float, margin_j: float) -> dict[st
 def test_sweep_statistics_and_table_from_known_summaries():
     sweep = sweep_summary(
         "pose-adaptation",
-        [_summary(1, 0.1e-3, 0.3e-3, 0.0), _summary(2, 0.2e-3, 0.4e-3, -1e-3)],
+        [_summary(1, 0.1e-3, 0.3e-3, -3e-17), _summary(2, 0.2e-3, 0.4e-3, -1e-3)],
     )
     cuts = (2.0 / 3.0, 0.5)
     assert sweep["cut_mean"] == pytest.approx(sum(cuts) / 2, abs=1e-12)
@@ -61,8 +61,9 @@ def test_sweep_statistics_and_table_from_known_summaries():
     assert sweep["seeds_meeting_target"] == 2
     table = seeds_table(sweep)
     assert "| 1 | 0.100 | 0.300 | -67 % | -30 % | +0.0000 | +0.0000 |" in table
-    assert "| 2 | 0.200 | 0.400 | -50 % | -30 % | +0.0000 | -1.0000 |" in table
-    assert "2 of 2 seeds reach -50 %" in table
+    assert "| 2 | 0.200 | 0.400 | -50 % | -30 % | -1.0000 | +0.0000 |" in table
+    assert "2 of 2 seeds meet the -50 % target" in table
+    assert "margin min ours [mJ] | margin min no_fixture [mJ] |" in table  # variants' order
 
 
 def test_a_sweep_runs_each_seed_and_the_seed_changes_the_surgeon(tmp_path):
