@@ -111,7 +111,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
         return f"{float(v) * 1e3:.3f}" if isinstance(v, float) else "–"  # [m] → [mm]
 
     def pct(v: object) -> str:
-        return f"{-100 * float(v):+.0f} %" if isinstance(v, float) else "–"
+        return f"{-100 * float(v):+.1f} %" if isinstance(v, float) else "–"
 
     head = ["seed", "path error RMS ours [mm]", "no fixture [mm]", "change", "whole dissections"]
     head += [f"margin min {v} [mJ]" for v in variants]
@@ -125,7 +125,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
         out.append("| " + " | ".join(cells) + " |")
     if "cut_mean" in sweep:
         sd = float(sweep["cut_sd"])  # type: ignore[arg-type]
-        spread = "" if math.isnan(sd) else f" ± {100 * sd:.0f} (sd)"
+        spread = "" if math.isnan(sd) else f" ± {100 * sd:.1f} (sd)"
         out.append(
             f"\nThe fixture changes the RMS path error by {pct(sweep['cut_mean'])}{spread}, "
             f"from {pct(sweep['cut_min'])} to {pct(sweep['cut_max'])}; "

@@ -8,7 +8,7 @@ hand-made summaries to 1e-12.
 from __future__ import annotations
 
 import json
-import math
+import statistics
 
 import pytest
 from mcap.reader import make_reader
@@ -52,17 +52,23 @@ def _summary(seed: int, ours_m: float, off_m: float, margin_j: float) -> dict[st
 def test_sweep_statistics_and_table_from_known_summaries():
     sweep = sweep_summary(
         "pose-adaptation",
-        [_summary(1, 0.1e-3, 0.3e-3, -3e-17), _summary(2, 0.2e-3, 0.4e-3, -1e-3)],
+        [
+            _summary(1, 0.1e-3, 0.3e-3, -3e-17),
+            _summary(2, 0.2e-3, 0.4e-3, -1e-3),
+            _summary(3, 0.172e-3, 0.341e-3, 0.0),  # −49.56 %: rounds to −50 %, misses it
+        ],
     )
-    cuts = (2.0 / 3.0, 0.5)
-    assert sweep["cut_mean"] == pytest.approx(sum(cuts) / 2, abs=1e-12)
-    assert sweep["cut_sd"] == pytest.approx(abs(cuts[0] - cuts[1]) / math.sqrt(2), abs=1e-12)
-    assert (sweep["cut_min"], sweep["cut_max"]) == pytest.approx((0.5, 2 / 3), abs=1e-12)
+    cuts = (2.0 / 3.0, 0.5, 1.0 - 0.172 / 0.341)
+    assert sweep["cut_mean"] == pytest.approx(sum(cuts) / 3, abs=1e-12)
+    assert sweep["cut_sd"] == pytest.approx(statistics.stdev(cuts), abs=1e-12)
+    assert (sweep["cut_min"], sweep["cut_max"]) == pytest.approx((cuts[2], 2 / 3), abs=1e-12)
     assert sweep["seeds_meeting_target"] == 2
     table = seeds_table(sweep)
-    assert "| 1 | 0.100 | 0.300 | -67 % | -30 % | +0.0000 | +0.0000 |" in table
-    assert "| 2 | 0.200 | 0.400 | -50 % | -30 % | -1.0000 | +0.0000 |" in table
-    assert "2 of 2 seeds meet the -50 % target" in table
+    assert "| 1 | 0.100 | 0.300 | -66.7 % | -30.0 % | +0.0000 | +0.0000 |" in table
+    assert "| 2 | 0.200 | 0.400 | -50.0 % | -30.0 % | -1.0000 | +0.0000 |" in table
+    # one decimal, so that a seed shown at the target is one that meets it
+    assert "| 3 | 0.172 | 0.341 | -49.6 % |" in table
+    assert "2 of 3 seeds meet the -50.0 % target" in table
     assert "margin min ours [mJ] | margin min no_fixture [mJ] |" in table  # variants' order
 
 
