@@ -38,6 +38,16 @@ def crtk_stamp_s(value: object) -> float:
     return float(value.stamp_ns) * 1e-9  # type: ignore[attr-defined]
 
 
+def is_fresh(now_s: float, stamp_s: float, timeout_s: float) -> bool:
+    """Whether a sample stamped ``stamp_s`` may drive motion or force at ``now_s`` (both
+    in [s]): no older than ``timeout_s``, and no further ahead either. A sample stamped
+    in the future is on another clock (or replayed, or forged); trusting it would keep a
+    dead stream "fresh" until the clock caught up with it. The master treats a fixture
+    command the same way (services.master.core)."""
+    age = now_s - stamp_s
+    return -timeout_s <= age <= timeout_s
+
+
 STATE_PERIOD_TICKS = 5  # master/slave/trocar states go out at the VF rate (200 Hz)
 TICK_S = 0.001
 

@@ -6,6 +6,15 @@ stiffness falls to zero over ``stale_fade_s`` (SPEC: "stale fixture command → 
 fades the fixture out"; lowering the stiffness releases spring energy, so the fade is
 passive), and it is ignored outright once older than ``command_timeout_s + stale_fade_s``
 or when stamped in the future.
+
+Once a stale episode has begun, a command may raise the stiffness again only if it was
+stamped at or after the episode's first stale tick. The engine stamps a command with the
+time of the master report it was computed from, and every report of the episode says
+``command_fresh = False``, on which the engine starts again from zero stiffness: such a
+command fades the fixture back in. A command computed before the engine could know (in
+flight when the fade began) would step the stiffness back up on the hand and spend tank
+energy the engine did not budget for (the fade's released energy may have been discarded
+at a full tank), so it is rendered no stiffer than the last tick and the episode goes on.
 """
 
 from __future__ import annotations
@@ -89,6 +98,8 @@ class MasterCore:
         self.meter = PortMeter()
         self._tau = np.zeros(self.dynamics.n)
         self._t_prev: float | None = None
+        self._k_rendered = 0.0  # stiffness of the last tick [N/m]
+        self._stale_since_s: float | None = None  # first stale tick of an episode [s]
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""
@@ -120,6 +131,22 @@ class MasterCore:
         self._tau = np.asarray(tau_sent, dtype=np.float64)
 
     def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
+        """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s]."""
+        k, fresh = self._watchdog(t_s, command)
+        since = self._stale_since_s
+        if not fresh:
+            if since is None:
+                self._stale_since_s = t_s
+        elif since is not None and command is not None:  # (fresh implies a command)
+            if command.t_s < since:
+                k, fresh = min(k, self._k_rendered), False  # computed before the fade
+            else:
+                self._stale_since_s = None
+        self._k_rendered = k
+        return k, fresh
+
+    def _watchdog(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
+        """The command's stiffness [N/m] faded by its age, and whether it is fresh."""
         if command is None:
             return 0.0, False
         c = self.config

@@ -22,6 +22,7 @@ from pvf.node import (
     TICK_S,
     Node,
     crtk_stamp_s,
+    is_fresh,
     joint_state_decoder,
     on_state_tick,
     pedal_window_s,
@@ -120,7 +121,7 @@ class SlaveService:
         mtm: JointStateData | None = (
             self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
         )
-        fresh = mtm is not None and t - crtk_stamp_s(mtm) <= cfg.master_timeout_s
+        fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         clutch = pedal_pressed(self.clutch_in.poll_through(t, self.pedal_window_s))
         present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
         p_psm, R_psm = ik.forward(q)

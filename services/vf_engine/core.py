@@ -83,8 +83,13 @@ class VFEngineCore:
         self._t_prev = inp.t_s
         self._dt = dt
         last = self.tank.last_report
-        if not inp.inputs_fresh or last is None or stale_report:
-            reason = "master report not newer" if stale_report else "inputs stale"
+        if not inp.inputs_fresh or last is None or stale_report or not inp.master_rendering:
+            if stale_report:
+                reason = "master report not newer"
+            elif not inp.inputs_fresh:
+                reason = "inputs stale"
+            else:
+                reason = "master not rendering a fresh command"
             return self._zero_output(inp, reason if last is not None else "")
         self._withheld = ""
         x_m: F3 = last.x_m.tolist()  # the 200 Hz path runs on floats (see candidate.py)

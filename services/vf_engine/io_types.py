@@ -48,6 +48,12 @@ class EngineInputs:
         contact_force_n: Tissue force on the tool (3,), slave frame, in [N].
         teleop: The current master ↔ slave map.
         inputs_fresh: False when any input stream is stale: no fixture force is then computed.
+        master_rendering: False while the master reports that it is not rendering a fresh
+            command (its watchdog is fading the fixture out, or it has none yet). The
+            engine then starts again from zero stiffness, so that when commands reach the
+            master again the fixture fades back in instead of stepping to the stiffness
+            the engine last asked for (the master faded, the tank may have discarded
+            the energy that released).
     """
 
     t_s: float
@@ -60,6 +66,7 @@ class EngineInputs:
     contact_force_n: Vec3
     teleop: TeleopMap
     inputs_fresh: bool = True
+    master_rendering: bool = True
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, msg_stamp_s, on_state_tick, pedal_window_s
+from pvf.node import Node, crtk_stamp_s, is_fresh, msg_stamp_s, on_state_tick, pedal_window_s
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -187,8 +187,8 @@ def _inputs(
     cfg: EngineNodeConfig,
 ) -> EngineInputs:
     t = ms.t_s
-    slave_fresh = sl is not None and t - sl.t_s <= cfg.input_timeout_s
-    trocar_fresh = tr is not None and t - tr.t_s <= cfg.input_timeout_s
+    slave_fresh = sl is not None and is_fresh(t, sl.t_s, cfg.input_timeout_s)
+    trocar_fresh = tr is not None and is_fresh(t, tr.t_s, cfg.input_timeout_s)
     if sl is not None:
         teleop = teleop_map(sl)
         tip = np.array(sl.tip_m)
@@ -207,6 +207,7 @@ def _inputs(
         contact_force_n=force,
         teleop=teleop,
         inputs_fresh=slave_fresh and sl is not None and sl.teleop_state == "following",
+        master_rendering=ms.command_fresh,
     )
 
 
