@@ -5,10 +5,20 @@
 with p = B(q) q̇ and τ the commanded joint torque, so that ṙ = K_I (τ_ext − r): r is τ_ext
 seen through a first-order filter of bandwidth K_I. With robot dynamics
 B q̈ + C q̇ + g = τ + τ_ext and τ_ext = Jᵀ f_h, the hand force is f̂_h = (Jᵀ)^# r.
+
+Computed in its incremental form, r_k = r_{k−1} + α (ê_k − r_{k−1}) with
+ê_k = (p_k − p_{k−1}) / Δt − (τ + Cᵀ q̇ − g) the external torque the momentum balance
+shows over the tick. The sum above is this with α = K_I Δt (forward Euler), which
+overshoots once K_I Δt > 1 and diverges past 2: at K_I = 300 /s a gap of 3.4 ms in the
+measurements (a missed real-time deadline) would already swing f̂_h past the true force,
+and the fixture's torque law feeds on f̂_h. Here α = 1 − exp(−K_I Δt), the filter's exact
+zero-order-hold discretisation: the bandwidth K_I at any Δt, and for a long gap simply the
+external torque the momentum balance shows over the gap, never more.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,18 +42,15 @@ class MomentumObserver:
     gain_per_s: float
     n: int
     residual: Vec = field(init=False)
-    _integral: Vec = field(init=False, repr=False)
-    _p0: Vec | None = field(default=None, init=False, repr=False)
+    _p_prev: Vec | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.residual = np.zeros(self.n)
-        self._integral = np.zeros(self.n)
 
     def reset(self) -> None:
-        """Forget the history (e.g. after a gap in the measurements)."""
-        self._p0 = None
+        """Forget the history (the next update starts again from r = 0)."""
+        self._p_prev = None
         self.residual = np.zeros(self.n)
-        self._integral = np.zeros(self.n)
 
     def update(self, terms: DynamicsTerms, qd: Vec, tau_commanded: Vec, dt_s: float) -> Vec:
         """Advance one tick and return r (n,) ≈ τ_ext in [N m].
@@ -55,11 +62,12 @@ class MomentumObserver:
             dt_s: Tick period in [s].
         """
         p = terms.B @ qd
-        if self._p0 is None:
-            self._p0 = p
+        p_prev, self._p_prev = self._p_prev, p
+        if p_prev is None:
             return self.residual
-        self._integral += (tau_commanded + terms.coriolis_T_qd - terms.g + self.residual) * dt_s
-        self.residual = self.gain_per_s * (p - self._p0 - self._integral)
+        shown = (p - p_prev) / dt_s - (tau_commanded + terms.coriolis_T_qd - terms.g)
+        alpha = -math.expm1(-self.gain_per_s * dt_s)  # 1 − e^(−K_I Δt), in (0, 1)
+        self.residual = self.residual + alpha * (shown - self.residual)
         return self.residual
 
     @staticmethod
