@@ -28,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hal.models.description import ArmDescription
 from services.master.dynamics import ArmDynamics
-from services.master.impedance import ImpedanceParams, impedance_torque
+from services.master.impedance import ImpedanceParams, impedance_torque_split
 from services.master.observer import MomentumObserver
 from services.vf_engine.io_types import FixtureCommand
 from services.vf_engine.port import PortMeter, PortReport, PortSample
@@ -65,10 +65,11 @@ class MasterTick:
     """What one tick produced.
 
     Attributes:
-        tau: Joint torque (n,) to command, [N m].
+        tau: Joint torque (n,) to command, within the joints' limits (ftmax), [N m].
         x_m, xdot_m_per_s: Handle position and velocity (3,), MTM base frame.
         f_h_hat_n: Estimated hand force (3,) [N].
-        f_vf_n: Fixture force rendered this tick (3,) [N].
+        f_vf_n: Fixture force rendered this tick (3,) [N]: scaled down when the joints'
+            limits would not fit its torque (this is what the port meter accounts).
         report: Port report (running sums) after this tick.
         command_fresh: False if the command was stale (fading or ignored).
         stiffness_n_per_m: Stiffness actually rendered (after fade and saturation).
@@ -98,6 +99,8 @@ class MasterCore:
         self.meter = PortMeter()
         self._tau = np.zeros(self.dynamics.n)
         self._t_prev: float | None = None
+        self._ftmax = np.asarray(desc.ftmax, dtype=np.float64)  # joint torque limits [N m]
+        self._neg_ftmax = -self._ftmax
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
 
@@ -122,9 +125,35 @@ class MasterCore:
             f_vf, v, p = rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w
         else:
             f_vf, v, p = np.zeros(3), 0.0, 0.0
-        self._tau = impedance_torque(terms, qd, f_h, f_vf, self.impedance)
+        tau_free, tau_fixture = impedance_torque_split(terms, qd, f_h, f_vf, self.impedance)
+        self._tau, share = self._saturate(tau_free, tau_fixture)
+        if share < 1.0:  # the joints' limits cut the fixture: meter what was applied
+            f_vf, p = share * f_vf, share * p
         report = self.meter.add(PortSample(terms.x_m, f_vf, v, p, dt))
         return MasterTick(self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p)
+
+    def _saturate(self, tau_free: Vec, tau_fixture: Vec) -> tuple[Vec, float]:
+        """(joint torque (n,) within ±ftmax [N m], share α ∈ [0, 1] of the fixture in it).
+
+        The torque without the fixture is clipped to the joints' limits as the device
+        would; the fixture then gets the largest share α its torque fits in. Clipping the
+        sum instead would deliver a force other than f_vf at the handle while the port
+        meter (and so the tank) accounted f_vf: here what is metered is α f_vf, the force
+        the torque actually renders.
+        """
+        hi, lo = self._ftmax, self._neg_ftmax
+        tau = tau_free + tau_fixture
+        if bool(((tau <= hi) & (tau >= lo)).all()):
+            return tau, 1.0  # the common case: nothing saturates
+        free = np.minimum(np.maximum(tau_free, lo), hi)
+        up, down = tau_fixture > 0.0, tau_fixture < 0.0
+        share = 1.0
+        if up.any():
+            share = min(share, float(((hi - free)[up] / tau_fixture[up]).min()))
+        if down.any():
+            share = min(share, float(((lo - free)[down] / tau_fixture[down]).min()))
+        share = max(share, 0.0)
+        return np.minimum(np.maximum(free + share * tau_fixture, lo), hi), share
 
     def commanded(self, tau_sent: Vec) -> None:
         """Tell the observer the torque actually sent after the device clamped it."""

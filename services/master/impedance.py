@@ -67,9 +67,26 @@ def impedance_torque(
         f_vf_n: Fixture force (3,) in [N], base frame.
         params: The rendered impedance.
     """
+    tau_free, tau_per_fixture = impedance_torque_split(terms, qd, f_h_hat_n, f_vf_n, params)
+    return tau_free + tau_per_fixture
+
+
+def impedance_torque_split(
+    terms: DynamicsTerms,
+    qd: Vec,
+    f_h_hat_n: Vec,
+    f_vf_n: Vec,
+    params: ImpedanceParams,
+) -> tuple[Vec, Vec]:
+    """The torque of :func:`impedance_torque` as (without the fixture (n,), the fixture's
+    share (n,)), both in [N m]; the law is linear in f_vf, so α f_vf takes α of the share
+    (the master scales the fixture down this way when the joints would saturate)."""
     J = terms.J  # (3, n)
-    a_d = (f_h_hat_n + f_vf_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
+    a_free = (f_h_hat_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
     J_pinv = J.T @ damped_gram_inverse(J, params.pinv_damping)  # (n, 3)
     null = _identity(J.shape[1]) - J_pinv @ J
-    v = J_pinv @ (a_d - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
-    return terms.B @ v + terms.nle - J.T @ f_h_hat_n
+    B = terms.B
+    v = J_pinv @ (a_free - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
+    tau_free = B @ v + terms.nle - J.T @ f_h_hat_n
+    tau_fixture = B @ (J_pinv @ (f_vf_n / params.mass_kg))
+    return tau_free, tau_fixture

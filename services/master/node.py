@@ -91,8 +91,6 @@ class MasterService:
         keys = node.keys
         self.desc = desc = load_arm("mtm")
         self.core = MasterCore(desc, config)
-        self._ftmax = desc.ftmax
-        self._neg_ftmax = -desc.ftmax
         self.lockstep = lockstep
         self.wait_s = wait_s
         self.js_in = node.inbox(
@@ -127,10 +125,9 @@ class MasterService:
             self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
         core = self.core
         out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), self.cmd)
-        # np.clip, minus its overhead
-        tau = np.minimum(np.maximum(out.tau, self._neg_ftmax), self._ftmax)
-        core.commanded(tau)
-        self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], tau))
+        # Within the joints' limits already: the core saturates, so that the fixture force
+        # it reports (and the tank accounts) is the one this torque renders.
+        self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], out.tau))
         if on_state_tick(t):
             self._publish_state(t, out)
         return True

@@ -180,3 +180,38 @@ def test_after_a_gap_the_observer_neither_overshoots_nor_diverges(mtm, gap_s):
     expected = 0.1 * -np.expm1(-k_i * gap_s)
     assert r[1] == pytest.approx(expected, abs=1e-9)
     assert 0.0 < r[1] <= 0.1 + 1e-12
+
+
+def test_a_saturating_fixture_is_scaled_down_and_metered_as_applied():
+    # Seed 0: 200 random MTM poses within the joint limits, the handle at rest 2 cm from
+    # the attraction point at 600 N/m (8 N after the force limit) along x, y or z. Where
+    # the joints cannot fit the fixture's torque, the master renders α f_vf with α < 1 and
+    # reports (and meters) α f_vf: the torque it sends is exactly the free torque (clipped)
+    # plus the torque of the reported force. Tolerance 1e-9 N·m.
+    from services.master.core import MasterCore
+    from services.master.impedance import impedance_torque_split
+    from services.vf_engine.io_types import FixtureCommand
+
+    desc = load_arm("mtm")
+    rng = np.random.default_rng(0)
+    qd = np.zeros(desc.n_joints)
+    scaled = full = 0
+    for _ in range(200):
+        q = rng.uniform(desc.qmin, desc.qmax)
+        for axis in np.eye(3):
+            core = MasterCore(desc)
+            x = core.dynamics.terms(q, qd).x_m
+            cmd = FixtureCommand(0.0, x + 0.02 * axis, np.eye(3), 600.0, 0.0)
+            out = core.step(0.0, q, qd, cmd)
+            assert np.all(np.abs(out.tau) <= desc.ftmax + 1e-12)
+            terms = core.dynamics.terms(q, qd)
+            free, fix = impedance_torque_split(terms, qd, out.f_h_hat_n, out.f_vf_n, core.impedance)
+            free = np.clip(free, -desc.ftmax, desc.ftmax)
+            assert np.allclose(out.tau, free + fix, atol=1e-9)
+            applied = float(np.linalg.norm(out.f_vf_n))
+            assert applied <= 8.0 + 1e-9
+            if applied < 8.0 - 1e-6:
+                scaled += 1
+            else:
+                full += 1
+    assert scaled > 0 and full > scaled  # both cases met; saturation is the exception
