@@ -92,6 +92,11 @@ class ModeCommand(_Msg):
     mode: Literal["off", "pose", "geometry"]
 
 
+class TareCommand(_Msg):
+    """Operator → trocar sensor service: take the sensor's bias again (refused while the
+    tool is in contact: the bias would absorb the tissue force)."""
+
+
 class VFState(_Msg):
     """VF engine telemetry (200 Hz)."""
 
@@ -196,6 +201,7 @@ ALL_MESSAGES: tuple[type[_Msg], ...] = (
     TrocarState,
     SlaveState,
     ModeCommand,
+    TareCommand,
     VFState,
     FixtureGeometry,
     SimTick,

@@ -1,4 +1,4 @@
-"""``pvf pedal | mode | status | record``: talk to a running system."""
+"""``pvf pedal | mode | tare | status | record``: talk to a running system."""
 
 from __future__ import annotations
 
@@ -129,6 +129,52 @@ def register(app: typer.Typer) -> None:
                     f"the VF engine did not report mode {name.value!r} within {timeout} s"
                 )
             typer.echo(f"mode: {state.mode} (phase {state.phase}, k = {state.k_n_per_m:.0f} N/m)")
+
+        run_guarded(body)
+
+    @app.command()
+    def tare(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        timeout: float = typer.Option(
+            2.0, min=0.1, max=60.0, help="wait this long for the trocar service [s]"
+        ),
+    ) -> None:
+        """Re-tare the trocar force sensor; refused while the tool touches the tissue."""
+        from pvf.channels import LatestSample
+        from pvf.messages import TareCommand, TrocarState, decode, encode
+        from pvf.node import Inbox
+
+        def body() -> None:
+            session, keys, _ = open_system(connect, namespace)
+            with session:
+                latest = LatestSample()
+                box: Inbox[TrocarState] = Inbox(
+                    keys.pvf.trocar_state, lambda b: decode(TrocarState, b), channel=latest
+                )
+                sub = session.declare_subscriber(keys.pvf.trocar_state, latest.on_sample)
+                deadline = time.monotonic() + timeout
+                state = None
+                while time.monotonic() < deadline:
+                    # Again until the service reports a tare: a put before its subscriber
+                    # has matched this session is lost (a repeat only restarts the tare).
+                    session.put(keys.pvf.trocar_tare, encode(TareCommand(t_s=time.time(), seq=0)))
+                    state = box.wait(lambda s: s.taring, timeout_s=0.2)
+                    if state is not None:
+                        break
+                last = box.value
+                sub.undeclare()
+            if state is not None:
+                typer.echo("trocar: taring (the sensor's bias is being measured)")
+                return
+            if last is None:
+                raise CLIError(f"no trocar state on {keys.pvf.trocar_state} within {timeout} s")
+            if last.contact:
+                raise CLIError(
+                    "the trocar service refused the tare: the tool is in contact (the bias "
+                    "would absorb the tissue force); lift the tool and retry"
+                )
+            raise CLIError(f"the trocar service did not start a tare within {timeout} s")
 
         run_guarded(body)
 

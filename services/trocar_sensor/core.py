@@ -74,9 +74,18 @@ class TrocarCore:
         """The current bias (3,) subtracted from raw samples, in [N]."""
         return self._bias.copy()
 
-    def tare(self) -> None:
-        """Start collecting ``tare_samples`` raw samples; their mean becomes the bias."""
+    def tare(self) -> bool:
+        """Start collecting ``tare_samples`` raw samples, whose mean becomes the bias;
+        return whether it started.
+
+        Refused while the tool is in contact: the bias would absorb the tissue force, so
+        contact would be missed while pressing and a false contact (with interaction
+        points recorded from it) would appear on lift-off.
+        """
+        if self._contact:
+            return False
         self._tare_buf = []
+        return True
 
     def update(self, t_s: float, raw_force_n: Vec3) -> TrocarOutput | None:
         """Process one raw sample; returns ``None`` (and counts it) if it is rejected."""

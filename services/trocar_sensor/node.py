@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hal.crtk.codec import WrenchData, decode_wrench
-from pvf.messages import TrocarState, encode, vec3
+from pvf.messages import TareCommand, TrocarState, decode, encode, vec3
 from pvf.node import Node, crtk_stamp_s, on_state_tick
 from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
 
@@ -32,7 +32,10 @@ class TrocarService:
         self.core.tare()
         # FIFO: the filter and the contact debounce must see every sample, in order.
         self.raw = node.inbox(keys.trocar.measured_cf, decode_wrench, crtk_stamp_s, fifo=True)
-        self.tare = node.inbox(keys.pvf.trocar_tare, lambda b: b)
+        # Validated like every input: a payload that is not a TareCommand is rejected and
+        # counted, never taken as one.
+        self.tare = node.inbox(keys.pvf.trocar_tare, lambda b: decode(TareCommand, b))
+        self.tares_refused = 0  # tare commands that came while the tool was in contact
         self.pub = node.control_publisher(keys.pvf.trocar_state, lockstep)
         self.last_t, self.seq = -1.0, 0
 
@@ -46,7 +49,8 @@ class TrocarService:
         core = self.core
         if self.tare.poll() is not None:
             self.tare.value = None
-            core.tare()
+            if not core.tare():
+                self.tares_refused += 1
         t = w.stamp_ns * 1e-9
         out = core.update(t, np.asarray(w.force))
         if not on_state_tick(t):

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from hal.crtk.codec import encode_joy
 from hal.mujoco.scenario import load_scenario
 from pvf.cli.main import app
-from pvf.messages import FixtureCommandMsg, MasterState, VFState, decode
+from pvf.messages import FixtureCommandMsg, MasterState, TrocarState, VFState, decode
 from pvf.system import SystemConfig, loopback_system
 from pvf.zenoh_session import wait_until
 from services.vf_engine.io_types import Mode
@@ -35,6 +35,7 @@ class Probe:
         self.vf: list[VFState] = []
         self.cmd: list[FixtureCommandMsg] = []
         self.master: list[MasterState] = []
+        self.trocar: list[TrocarState] = []
         self._subs = [
             session.declare_subscriber(
                 keys.pvf.vf_state, lambda s: self.vf.append(decode(VFState, s.payload.to_bytes()))
@@ -46,6 +47,10 @@ class Probe:
             session.declare_subscriber(
                 keys.pvf.master_state,
                 lambda s: self.master.append(decode(MasterState, s.payload.to_bytes())),
+            ),
+            session.declare_subscriber(
+                keys.pvf.trocar_state,
+                lambda s: self.trocar.append(decode(TrocarState, s.payload.to_bytes())),
             ),
         ]
 
@@ -135,6 +140,18 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
             with zenoh.open(build_config(settings)) as session:
                 probe = Probe(session, keys)
                 assert wait_until(lambda: len(probe.vf) > 10, 30.0)
+                # The start-up tare is over; a payload that is not a TareCommand is
+                # rejected and counted, and starts no tare; `pvf tare` starts one.
+                assert wait_until(lambda: probe.trocar and not probe.trocar[-1].taring, 30.0)
+                n, rejected = len(probe.trocar), probe.trocar[-1].rejected
+                session.put(keys.pvf.trocar_tare, b"tare!")
+                assert wait_until(lambda: probe.trocar[-1].rejected > rejected, 20.0)
+                assert not any(s.taring for s in probe.trocar[n:])
+                n = len(probe.trocar)
+                res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "20"])
+                assert res.exit_code == 0, res.output
+                assert "trocar: taring" in res.output
+                assert any(s.taring for s in probe.trocar[n:])
                 res = cli.invoke(
                     app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"]
                 )

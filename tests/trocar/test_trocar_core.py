@@ -66,3 +66,18 @@ def test_config_errors_name_the_field():
         TrocarConfig(contact_on_n=0.5, contact_off_n=0.6)
     with pytest.raises(ValidationError, match="cutoff_hz"):
         TrocarConfig(cutoff_hz=-1.0)
+
+
+def test_a_tare_is_refused_while_in_contact_and_taken_once_the_tool_is_lifted():
+    # Noise-free: 2 N pressing. A tare then would learn 2 N as bias (contact lost while
+    # pressing, a false −2 N contact after lift-off); it is refused and nothing changes.
+    core = TrocarCore(TrocarConfig(cutoff_hz=200.0, debounce_s=0.01))
+    assert feed(core, 0.0, [[0, 0, 2.0]] * 100)[-1].contact
+    assert core.tare() is False
+    out = feed(core, 0.1, [[0, 0, 2.0]] * 50)[-1]
+    assert out.contact and not out.taring
+    assert np.array_equal(core.bias_n, np.zeros(3))
+    out = feed(core, 0.15, [[0, 0, 0.0]] * 100)[-1]  # lifted: no contact, a tare is taken
+    assert not out.contact
+    assert core.tare() is True
+    assert feed(core, 0.25, [[0, 0, 0.0]])[-1].taring
