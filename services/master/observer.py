@@ -8,17 +8,16 @@ B q̈ + C q̇ + g = τ + τ_ext and τ_ext = Jᵀ f_h, the hand force is f̂_h =
 
 Computed in its incremental form, r_k = r_{k−1} + α (ê_k − r_{k−1}) with
 ê_k = (p_k − p_{k−1}) / Δt − (τ + Cᵀ q̇ − g) the external torque the momentum balance
-shows over the tick. The sum above is this with α = K_I Δt (forward Euler), which
-overshoots once K_I Δt > 1 and diverges past 2: at K_I = 300 /s a gap of 3.4 ms in the
-measurements (a missed real-time deadline) would already swing f̂_h past the true force,
-and the fixture's torque law feeds on f̂_h. Here α = 1 − exp(−K_I Δt), the filter's exact
-zero-order-hold discretisation: the bandwidth K_I at any Δt, and for a long gap simply the
-external torque the momentum balance shows over the gap, never more.
+shows over the tick. The sum above is this with α = K_I Δt (forward Euler, kept at the
+nominal period), which overshoots once K_I Δt > 1 and diverges past 2: at K_I = 300 /s a
+gap of 3.4 ms in the measurements (a missed real-time deadline) would swing f̂_h past the
+true force, and the torque law feeds on f̂_h. So α = min(K_I Δt, 1): r moves towards ê_k,
+never past it; after a long gap it is the external torque the momentum balance shows
+over the gap.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,7 +65,7 @@ class MomentumObserver:
         if p_prev is None:
             return self.residual
         shown = (p - p_prev) / dt_s - (tau_commanded + terms.coriolis_T_qd - terms.g)
-        alpha = -math.expm1(-self.gain_per_s * dt_s)  # 1 − e^(−K_I Δt), in (0, 1)
+        alpha = min(self.gain_per_s * dt_s, 1.0)
         self.residual = self.residual + alpha * (shown - self.residual)
         return self.residual
 
