@@ -54,6 +54,7 @@ class MasterState(_Msg):
     dt_s: float = Field(gt=0.0, description="tick period [s]")
     command_seq: int = Field(ge=-1, description="seq of the fixture command used (-1: none)")
     command_fresh: bool = Field(description="False while the fixture command is stale")
+    meter_id: int = Field(0, ge=0, description="the port meter's id: new after a restart")
 
 
 class FixtureCommandMsg(_Msg):

@@ -152,6 +152,7 @@ class MasterService:
                     dt_s=TICK_S,
                     command_seq=self.cmd_seq,
                     command_fresh=out.command_fresh,
+                    meter_id=r.meter_id,
                 )
             )
         )

@@ -77,14 +77,25 @@ class VFEngineCore:
     def step(self, inp: EngineInputs) -> EngineOutput:
         """Advance one VF tick and return the command the master should render."""
         previous = self.tank.last_report
+        restarts = self.tank.stats.restarts
         self.tank.account(inp.master)
-        stale_report = previous is not None and inp.master.ticks <= previous.ticks
+        # A restarted master (another port meter) starts from nothing: so does the engine.
+        restarted = self.tank.stats.restarts != restarts
+        stale_report = previous is not None and not restarted and inp.master.ticks <= previous.ticks
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt
         last = self.tank.last_report
-        if not inp.inputs_fresh or last is None or stale_report or not inp.master_rendering:
-            if stale_report:
+        if (
+            not inp.inputs_fresh
+            or last is None
+            or stale_report
+            or restarted
+            or not inp.master_rendering
+        ):
+            if restarted:
+                reason = "master restarted"
+            elif stale_report:
                 reason = "master report not newer"
             elif not inp.inputs_fresh:
                 reason = "inputs stale"

@@ -195,7 +195,9 @@ def _inputs(
     else:
         teleop, tip = TeleopMap(), np.zeros(3)
     force = np.array(tr.force_n) if tr is not None and trocar_fresh else np.zeros(3)
-    report = PortReport(ms.ticks, np.array(ms.x_m), ms.spring_energy_j, ms.work_j, ms.dissipated_j)
+    report = PortReport(
+        ms.ticks, np.array(ms.x_m), ms.spring_energy_j, ms.work_j, ms.dissipated_j, ms.meter_id
+    )
     return EngineInputs(
         t_s=t,
         mode=mode,

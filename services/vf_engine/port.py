@@ -9,6 +9,7 @@ nothing is lost if intermediate reports are dropped, and the work is still exact
 
 from __future__ import annotations
 
+import secrets
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,9 @@ class PortReport:
         work_j: Σ f_kᵀ (x_{k+1} − x_k) up to the newest tick: energy the fixture gave the
             master (negative when the operator works against it), in [J].
         dissipated_j: Σ damping power · dt, in [J] (used by the paper's tank law only).
+        meter_id: Which meter the sums come from (random per :class:`PortMeter`): a
+            restarted master's sums start again from zero, and its tick count alone may
+            already be past the last one the tank saw.
     """
 
     ticks: int
@@ -54,6 +58,7 @@ class PortReport:
     spring_energy_j: float
     work_j: float
     dissipated_j: float
+    meter_id: int = 0
 
 
 @dataclass
@@ -64,6 +69,7 @@ class PortMeter:
     _ticks: int = field(default=0, init=False, repr=False)
     _work_j: float = field(default=0.0, init=False, repr=False)
     _dissipated_j: float = field(default=0.0, init=False, repr=False)
+    meter_id: int = field(default_factory=lambda: secrets.randbits(62) + 1)
 
     def add(self, sample: PortSample) -> PortReport:
         """Meter one tick and return the report as of this tick."""
@@ -74,5 +80,10 @@ class PortMeter:
         self._last = sample
         self._ticks += 1
         return PortReport(
-            self._ticks, sample.x_m, sample.spring_energy_j, self._work_j, self._dissipated_j
+            self._ticks,
+            sample.x_m,
+            sample.spring_energy_j,
+            self._work_j,
+            self._dissipated_j,
+            self.meter_id,
         )

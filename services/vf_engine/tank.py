@@ -114,14 +114,15 @@ class EnergyTank:
         Reports that are not newer than the last one (duplicates, reordering) are ignored.
         """
         prev = self._last
-        if prev is not None and report.ticks < prev.ticks:
-            # The master restarted its meter: nothing is known of the port in between, so
-            # take the new report as the baseline (spending nothing, creating nothing).
+        if prev is not None and _restarted(prev, report):
+            # Nothing is known of the port in between, and differences of sums from two
+            # meters mean nothing: the new report is the baseline (spending nothing,
+            # creating nothing).
             self.stats.restarts += 1
             self._last = report
             return
-        if prev is not None and report.ticks == prev.ticks:
-            return
+        if prev is not None and report.ticks <= prev.ticks:
+            return  # a duplicate, or an older report of the same meter arriving late
         self._last = report
         if prev is None:
             return
@@ -180,3 +181,14 @@ class EnergyTank:
 
 
 __all__ = ["EnergyTank", "PortReport", "PortSample", "TankLaw", "TankParams", "TankStats"]
+
+
+def _restarted(prev: PortReport, report: PortReport) -> bool:
+    """Whether ``report`` comes from another meter than ``prev`` (the master restarted).
+
+    By the meter's id; a master that sends none (id 0) is judged by its tick count going
+    back, which misses a restarted meter already past the last count seen.
+    """
+    if report.meter_id != prev.meter_id:
+        return True
+    return report.meter_id == 0 and report.ticks < prev.ticks

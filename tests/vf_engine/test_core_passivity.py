@@ -168,7 +168,17 @@ def test_a_master_restart_gives_a_zero_command_and_rebaselines_the_tank():
     fresh = PortMeter()  # the master restarted: its tick count starts again
     out = core.step(EngineInputs(5.0, Mode.POSE, False, fresh.add(s), *args))
     assert out.command.stiffness_n_per_m == 0.0
-    assert out.state.last_error == "master report not newer"
+    assert out.state.last_error == "master restarted"
     assert core.tank.stats.restarts == 1
     out = core.step(EngineInputs(5.005, Mode.POSE, False, fresh.add(s), *args))
     assert out.state.last_error == ""  # and it carries on from the new baseline
+    # A restart the tick count cannot show: the new master ran 2000 ticks before its
+    # first report reached the engine (past the 2 the old meter was at). Its meter id
+    # tells.
+    later = PortMeter()
+    for _ in range(1999):
+        later.add(s)
+    out = core.step(EngineInputs(5.01, Mode.POSE, False, later.add(s), *args))
+    assert out.command.stiffness_n_per_m == 0.0
+    assert out.state.last_error == "master restarted"
+    assert core.tank.stats.restarts == 2

@@ -126,3 +126,38 @@ def test_render_damping_only_dissipates_and_respects_limits():
         assert r.damping_power_w >= 0.0
         assert np.linalg.norm(r.force_n) <= 3.0 + 1e-12
         assert np.allclose((np.eye(3) - P) @ r.force_n, 0.0)  # free axes get no force
+
+
+def test_a_restarted_master_is_a_new_baseline_even_past_the_last_tick_count():
+    # The first meter reaches 10 ticks; a restarted master's meter, 50 ticks in (it ran
+    # while the engine was away), has its own sums: their difference with the first
+    # meter's is no energy at all. The tank re-baselines and counts a restart; the next
+    # report of the new meter is accounted from its own baseline. Exact to 1e-15 J.
+    tank = EnergyTank(params=TankParams(initial_j=0.005))
+    old, new = PortMeter(), PortMeter()
+    assert old.meter_id != new.meter_id
+    for _ in range(10):
+        tank.account(old.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.001)))
+    for k in range(50):  # the new meter's sums: 0.5 N over −1 mm per tick, −24.5 mJ
+        r = new.add(PortSample(np.array([-1e-3 * k, 0, 0]), np.array([0.5, 0, 0]), 0.0, 0.0, 0.001))
+    tank.account(r)
+    assert tank.stats.restarts == 1
+    assert tank.energy_j == pytest.approx(0.005, abs=1e-15)
+    # One more tick of the new meter: 0.5 N along −x over −1 mm gives the master
+    # f·Δx = −0.5 mJ, i.e. the operator pushed 0.5 mJ into the tank.
+    tank.account(new.add(PortSample(np.array([-0.050, 0, 0]), np.zeros(3), 0.0, 0.0, 0.001)))
+    assert tank.energy_j == pytest.approx(0.0055, abs=1e-15)
+
+
+def test_a_late_report_of_the_same_meter_is_ignored_not_a_restart():
+    # r0 arrives after r1 (reordered): ignored; r2 is then accounted from r1, so the
+    # work between r0 and r1 (1 N over 1 mm) is taken once, not twice. Exact to 1e-15 J.
+    tank = EnergyTank(params=TankParams(initial_j=0.005))
+    meter = PortMeter()
+    r0 = meter.add(PortSample(np.zeros(3), np.array([1.0, 0, 0]), 0.0, 0.0, 0.001))
+    r1 = meter.add(PortSample(np.array([0.001, 0, 0]), np.zeros(3), 0.0, 0.0, 0.001))
+    r2 = meter.add(PortSample(np.array([0.002, 0, 0]), np.zeros(3), 0.0, 0.0, 0.001))
+    for r in (r0, r1, r0, r2):
+        tank.account(r)
+    assert tank.stats.restarts == 0
+    assert tank.energy_j == pytest.approx(0.004, abs=1e-15)
