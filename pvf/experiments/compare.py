@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import math
 
+from pvf.experiments.metrics import margin_mj_text
+
+MARGIN = "margin"  # format of the passivity margin: round-off shown as +0.0000
 ROWS = (
-    ("passivity margin min [mJ]", "passivity_margin_min_j", 1e3, "{:+.4f}"),
+    ("passivity margin min [mJ]", "passivity_margin_min_j", 1, MARGIN),
     ("energy created [mJ]", "energy_created_j", 1e3, "{:.3f}"),
     ("tank min / max [mJ]", ("tank_min_j", "tank_max_j"), 1e3, "{:.2f}"),
     ("stiffness holds (empty tank)", "stiffness_holds", 1, "{:d}"),
@@ -24,6 +27,8 @@ def _cell(metrics: dict[str, object], key: object, scale: float, fmt: str) -> st
     v = metrics.get(str(key))
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
+    if fmt == MARGIN:
+        return margin_mj_text(float(v))  # type: ignore[arg-type]
     if fmt == "{:d}":
         return fmt.format(int(v))  # type: ignore[call-overload]
     return fmt.format(float(v) * scale)  # type: ignore[arg-type]

@@ -14,6 +14,13 @@ from pvf.experiments.log import RunLog
 ROUND_OFF_J = 1e-12  # summing ~1e5 products of ~1e-6 J: below this a margin is round-off
 
 
+def margin_mj_text(margin_j: float) -> str:
+    """A passivity margin given in [J], as text in [mJ]; round-off (within
+    :data:`ROUND_OFF_J` of zero) shown as +0.0000, not as a "-0.0000" that reads as a
+    violation."""
+    return f"{0.0 if abs(margin_j) < ROUND_OFF_J else margin_j * 1e3:+.4f}"
+
+
 @dataclass(frozen=True)
 class RunMetrics:
     """Metrics of one run (SI units in the names)."""

@@ -15,12 +15,12 @@ import statistics
 from collections.abc import Sequence
 from pathlib import Path
 
+from pvf.experiments.metrics import ROUND_OFF_J, margin_mj_text
 from pvf.experiments.report import run_experiment
 from pvf.experiments.spec import ExperimentSpec, Variant
 
 SWEEP_VARIANTS = (Variant.OURS, Variant.NO_FIXTURE)
 TARGET_CUT = 0.5  # SPEC §5 / issue: the fixture halves the RMS path error
-ROUND_OFF_J = 1e-12  # a passivity margin this close to zero is round-off: shown as 0
 _RANGE = re.compile(r"^(\d+)(?:-(\d+))?$")
 MAX_SEEDS = 100
 
@@ -121,7 +121,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
         margins: dict[str, float] = r["margin_min_j"]  # type: ignore[assignment]
         cells = [str(r["seed"]), mm(r, "path_error_rms_ours_m")]
         cells += [mm(r, "path_error_rms_no_fixture_m"), pct(r["cut"]), pct(r["cut_whole"])]
-        cells += [_margin_mj(margins[v]) if v in margins else "–" for v in variants]
+        cells += [margin_mj_text(margins[v]) if v in margins else "–" for v in variants]
         out.append("| " + " | ".join(cells) + " |")
     if "cut_mean" in sweep:
         sd = float(sweep["cut_sd"])  # type: ignore[arg-type]
@@ -134,8 +134,3 @@ def seeds_table(sweep: dict[str, object]) -> str:
             "are round-off, shown as 0."
         )
     return "\n".join(out)
-
-
-def _margin_mj(margin_j: float) -> str:
-    """A passivity margin in [mJ], round-off shown as 0 rather than as "-0.0000"."""
-    return f"{0.0 if abs(margin_j) < ROUND_OFF_J else margin_j * 1e3:+.4f}"

@@ -112,3 +112,19 @@ def test_help_keeps_the_units():
     assert res.exit_code == 0
     assert "[s]; default: the scenario's" in res.output
     assert "--seed" in res.output
+
+
+def test_the_compare_table_shows_round_off_margins_as_zero_and_real_ones_signed():
+    from pvf.experiments.compare import compare_table
+
+    def run(margin_j: float) -> dict[str, object]:
+        return {"metrics": {"passivity_margin_min_j": margin_j}, "real_time_factor": 2.0}
+
+    summary = {
+        "experiment": "pose-adaptation",
+        "duration_s": 60.0,
+        "seed": 1,
+        "runs": {"ours": run(-3e-17), "no_tank": run(-1.385e-3)},
+    }
+    table = compare_table([summary])
+    assert "| passivity margin min [mJ] | +0.0000 | -1.3850 |" in table
