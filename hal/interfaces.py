@@ -101,6 +101,11 @@ class Arm(Device, Protocol):
 
     def servo_jf(self, effort: Vec) -> Sent: ...
 
+    def hold(self) -> None:
+        """CRTK ``hold``: keep the joints at the current setpoint (where they are, if
+        effort-controlled), and start the next servo_jp stream from rest."""
+        ...
+
     def operating_state(self) -> OperatingState: ...
 
 

@@ -93,6 +93,13 @@ class ArmPlant:
             self.mode = ControlMode.POSITION
         self.pid.set_reference(q_ref, t_s)
 
+    def hold(self, t_s: float) -> None:
+        """Hold: the PID keeps its setpoint (an effort-controlled arm: where it is now)."""
+        if self.mode is not ControlMode.POSITION:
+            self.pid.reset(self.qpos, t_s)
+            self.mode = ControlMode.POSITION
+        self.pid.hold()
+
     def write_ctrl(self, t_s: float) -> None:
         """Compute this step's motor efforts and write them to MuJoCo's ctrl."""
         if self.mode is ControlMode.POSITION:

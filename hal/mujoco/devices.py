@@ -138,6 +138,13 @@ class SimArm(_Device):
         p.command_effort(sent)
         return Sent(sent, bool((sent != tau).any()))
 
+    def hold(self) -> None:
+        """CRTK ``hold``: the joints stay at the current position setpoint (where they are,
+        if the arm was effort-controlled); the next servo_jp stream starts from rest, so
+        a stream resuming after a hold is not read as a velocity step."""
+        self._require_connected()
+        self._plant.hold(self._world.time_s)
+
     def _checked(
         self, value: ArrayLike, names: Sequence[str] | None, command: str, lo: Vec, hi: Vec
     ) -> Vec:

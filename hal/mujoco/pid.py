@@ -12,6 +12,8 @@ The integrator does not wind up while the effort saturates.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -55,6 +57,12 @@ class JointPid:
         self._integral[:] = 0.0
         self._t_ref_s = t_s
         self._ref_interval_s = self.dt_s
+
+    def hold(self) -> None:
+        """Keep the present reference at rest: no velocity feed-forward now, and the next
+        reference starts a new stream (its velocity is not taken from the step to it)."""
+        self.reference_velocity[:] = 0.0
+        self._t_ref_s = -math.inf
 
     def set_reference(self, q_ref: Vec, t_s: float) -> None:
         """A new servo_jp position q_ref (n,) received at t_s [s]."""

@@ -56,7 +56,7 @@ class ServerStats:
 class _Command:
     inbox: Inbox[codec.JointStateData]
     last_t: float = -1.0
-    hold_q: np.ndarray | None = None  # joints latched when the watchdog fired
+    holding: bool = False  # the watchdog fired: the arm holds until commands come again
 
 
 class SimServer(Lifecycle):
@@ -212,7 +212,7 @@ class SimServer(Lifecycle):
         if stamp <= cmd.last_t:
             return  # already applied; the arm keeps it (effort or PID setpoint)
         cmd.last_t = stamp
-        cmd.hold_q = None
+        cmd.holding = False
         values = np.asarray(msg.effort if effort else msg.position)
         names = msg.names or None
         try:
@@ -226,11 +226,17 @@ class SimServer(Lifecycle):
             self.stats.last_error = f"{what}: {exc}"
 
     def _hold(self, cmd: _Command, arm: object) -> None:
-        """Watchdog: no fresh command: hold the joints where they were when it fired."""
+        """Watchdog: no fresh command: the arm holds its setpoint (an effort-controlled
+        arm: where it was when the watchdog fired) until commands come again.
+
+        Once, when the hold begins: repeating a setpoint every tick would make it a 1 kHz
+        stream, and the first fresh command after it a velocity step of (command − hold)
+        per millisecond, a motor kick at saturation.
+        """
         self.stats.watchdog_holds += 1
-        if cmd.hold_q is None:
-            cmd.hold_q = np.array(arm.measured_js().position)  # type: ignore[attr-defined]
-        arm.servo_jp(cmd.hold_q)  # type: ignore[attr-defined]
+        if not cmd.holding:
+            cmd.holding = True
+            arm.hold()  # type: ignore[attr-defined]
 
     def wait_for_services(self, services: Sequence[str], timeout_s: float) -> list[str]:
         """Block until the liveliness tokens of ``services`` are seen; return the missing."""

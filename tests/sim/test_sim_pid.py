@@ -60,3 +60,39 @@ def test_streamed_sine_is_tracked(static_scenario: Scenario) -> None:
     worst = np.array(errors).max(axis=0)
     assert worst[0] < 2e-3
     assert worst[2] < 2e-4
+
+
+def _yaw_ramp_with_stall(scenario: Scenario, stall: bool) -> np.ndarray:
+    """Yaw efforts (400,) [N m] of a 0.5 rad/s yaw ramp streamed at 1 kHz for 0.15 s, then
+    a constant setpoint streamed; with ``stall`` the stream stops at 0.2 s for 40 ms under
+    a hold (the server's watchdog) before it resumes, at the same setpoint."""
+    runner = SimRunner(scenario)
+    runner.connect()
+    q0 = np.array(scenario.psm.q0)
+    q = q0.copy()
+    efforts = []
+    for k in range(400):
+        t = k * runner.world.dt_s
+        if k < 150:
+            q = q0 + np.array([0.5 * t, 0.0, 0.0, 0.0, 0.0, 0.0])
+        if stall and 200 <= k < 240:
+            if k == 200:
+                runner.psm.hold()
+        else:
+            runner.psm.servo_jp(q)
+        runner.tick()
+        efforts.append(runner.psm.measured_js().effort[0])
+    return np.array(efforts)
+
+
+def test_a_stream_resuming_after_a_hold_does_not_kick_the_motor(static_scenario: Scenario) -> None:
+    # The hold keeps the setpoint at rest and the resumed stream starts from rest: the
+    # yaw effort from the resume (tick 240) on is within 0.05 N·m of the same stream
+    # without a stall. Repeating the measured joints as a 1 kHz setpoint during the hold
+    # made the first fresh command a velocity step, (setpoint − measured) per ms: up to
+    # 3.5 N·m off here, the motor at ftmax.
+    ftmax = float(SimRunner(static_scenario).world.psm.ftmax[0])
+    held = _yaw_ramp_with_stall(static_scenario, stall=True)
+    smooth = _yaw_ramp_with_stall(static_scenario, stall=False)
+    assert np.abs(held[240:300] - smooth[240:300]).max() < 0.05
+    assert np.abs(held[200:300]).max() < 0.2 * ftmax  # through the hold and the resume
