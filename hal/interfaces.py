@@ -65,7 +65,8 @@ class CartesianPose:
 
 @dataclass(frozen=True)
 class Sent:
-    """What a command actually sent: the clamped vector and whether clamping happened."""
+    """What a command actually sent: the clamped vector, in the device's ``joint_names``
+    order (whatever order the command named), and whether clamping happened."""
 
     value: Vec
     clamped: bool

@@ -28,6 +28,7 @@ from pvf.zenoh_session import (
     declare_alive_token,
     declare_control_publisher,
     declare_data_publisher,
+    declare_event_publisher,
 )
 
 T = TypeVar("T")
@@ -234,6 +235,18 @@ class Node(Lifecycle):
             )
         else:
             pub = declare_control_publisher(self.session, key)
+        self._publishers.append(pub)
+        return pub
+
+    def event_publisher(self, key: str, lockstep: bool = False) -> zenoh.Publisher:
+        """Publisher for an event stream (pedals): REAL_TIME priority, and block rather
+        than drop on congestion, in real time too. Events are sent once per change; a
+        dropped clutch press would leave the slave following while the surgeon moves the
+        MTM to reposition it. Lockstep: exactly a lockstep control publisher, so that the
+        events keep their order with the measurements they are stamped with."""
+        if lockstep:
+            return self.control_publisher(key, lockstep=True)
+        pub = declare_event_publisher(self.session, key)
         self._publishers.append(pub)
         return pub
 

@@ -292,6 +292,20 @@ def declare_control_publisher(
     )
 
 
+def declare_event_publisher(
+    session: zenoh.Session, key_expr: str, *, encoding: zenoh.Encoding | None = None
+) -> zenoh.Publisher:
+    """Publisher for an event topic (pedals): REAL_TIME priority, express, block on
+    congestion (an event is sent once; it must not be lost)."""
+    return session.declare_publisher(
+        key_expr,
+        encoding=encoding,
+        priority=zenoh.Priority.REAL_TIME,
+        express=True,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+    )
+
+
 def declare_data_publisher(
     session: zenoh.Session, key_expr: str, *, encoding: zenoh.Encoding | None = None
 ) -> zenoh.Publisher:

@@ -42,12 +42,15 @@ class Measurements:
                 "psm_js": k.psm.measured_js,
                 "psm_cp": k.psm.measured_cp,
                 "trocar": k.trocar.measured_cf,
-                "coag": k.footpedals.coag,
-                "clutch": k.footpedals.clutch,
-                "present": k.footpedals.operator_present,
                 "tick": k.pvf.sim_tick,
             }.items()
         }
+        for name, key in {
+            "coag": k.footpedals.coag,
+            "clutch": k.footpedals.clutch,
+            "present": k.footpedals.operator_present,
+        }.items():
+            self.pub[name] = node.event_publisher(key, lockstep)
         self._truth_pub = node.data_publisher(k.pvf.sim_truth)
         self._pedals: dict[str, PedalState] = {}
         self._seq = 0

@@ -44,6 +44,7 @@ class ServerStats:
     lockstep_timeouts: int = 0
     rejected_commands: int = 0
     watchdog_holds: int = 0
+    clamped_commands: int = 0  # applied, but clamped to the joint or effort limits
     wall_s: float = 0.0  # wall-clock time of the tick loop
     last_error: str = ""
 
@@ -216,10 +217,10 @@ class SimServer(Lifecycle):
         values = np.asarray(msg.effort if effort else msg.position)
         names = msg.names or None
         try:
-            if effort:
-                arm.servo_jf(values, names)  # type: ignore[attr-defined]
-            else:
-                arm.servo_jp(values, names)  # type: ignore[attr-defined]
+            command = arm.servo_jf if effort else arm.servo_jp  # type: ignore[attr-defined]
+            sent = command(values, names)
+            if sent.clamped:
+                self.stats.clamped_commands += 1
         except SimError as exc:
             self._device_rejected += 1
             self.stats.rejected_commands += 1

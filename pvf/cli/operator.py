@@ -87,7 +87,13 @@ def register(app: typer.Typer) -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
                 key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
-                session.put(key, encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]))
+                session.put(
+                    key,
+                    encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]),
+                    # An event is sent once: block rather than drop it on congestion.
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    priority=zenoh.Priority.REAL_TIME,
+                )
             typer.echo(f"pedal {name.value}: {action.value}")
 
         run_guarded(body)

@@ -98,6 +98,8 @@ def summarise(
                 "real_time_factor": round(r.sim_s / r.wall_s, 3),
                 "lockstep_timeouts": r.stats.lockstep_timeouts,
                 "rejected_commands": r.stats.rejected_commands,
+                "clamped_commands": r.stats.clamped_commands,
+                "watchdog_holds": r.stats.watchdog_holds,
             }
             for v, r in results.items()
         },

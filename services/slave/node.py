@@ -124,16 +124,21 @@ class SlaveService:
         fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         clutch = pedal_pressed(self.clutch_in.poll_through(t, self.pedal_window_s))
         present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
-        p_psm, R_psm = ik.forward(q)
+        p_psm, _ = ik.forward(q)
         if mtm is None:
             out = None
         else:
             p_mtm, R_mtm = self.mtm_fk.forward(np.asarray(mtm.position))
+            # The teleoperation anchors and aligns on the commanded pose (the dVRK's
+            # setpoint_cp), not the measured one: under a tissue load the two differ, and
+            # anchoring on the measured pose would step the command, at engage, by the
+            # tracking error while the IK continues from the commanded joints.
+            p_cmd, R_cmd = ik.forward(self.q_hold)
             out = self.teleop.update(
                 p_mtm,
                 R_mtm,
-                p_psm,
-                R_psm,
+                p_cmd,
+                R_cmd,
                 clutch=clutch,
                 # Teleoperation only while the operator is known to be present: a
                 # presence never heard (e.g. after a restart) counts as absent.

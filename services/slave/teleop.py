@@ -104,13 +104,14 @@ class TeleopCore:
             self.state = TeleopState.DISABLED
         elif clutch:
             self.state = TeleopState.CLUTCHED if prev is not TeleopState.DISABLED else prev
-        elif prev in (TeleopState.DISABLED, TeleopState.ALIGNING):
+        elif prev is not TeleopState.FOLLOWING:
+            # Engaging, also on a clutch release: the MTM floats while clutched and may
+            # have turned (or the clutch was pressed while still aligning), so following
+            # starts only once the orientations agree, as from disabled.
             aligned = (
                 not self.config.align_orientation or align_err < self.config.align_tolerance_rad
             )
             self.state = TeleopState.FOLLOWING if aligned else TeleopState.ALIGNING
-        elif prev is TeleopState.CLUTCHED:
-            self.state = TeleopState.FOLLOWING
         if self.state is TeleopState.FOLLOWING and prev is not TeleopState.FOLLOWING:
             # (Re-)anchor: the PSM starts from where it is, the MTM from where it is.
             self._map = TeleopMap(

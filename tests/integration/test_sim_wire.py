@@ -93,12 +93,20 @@ def test_bad_commands_are_rejected_counted_and_never_applied():
             assert wait_until(lambda: server.stats.rejected_commands >= 1, 10.0)
             session.put(keys.psm.servo_jp, encode_joint_state(10**9, [], [0.1, 0.2]))  # wrong size
             assert wait_until(lambda: server.stats.rejected_commands >= 2, 10.0)
+            last_error = server.stats.last_error
+            q_held = server.runner.psm.measured_js().position.copy()  # never applied: held
+            # Past a joint limit by less than the rejection margin: applied, clamped, counted.
+            psm = server.runner.world.psm
+            over = q_before.copy()
+            over[0] = psm.qmax[0] + 0.01 * (psm.qmax[0] - psm.qmin[0])
+            session.put(keys.psm.servo_jp, encode_joint_state(2 * 10**9, [], over))
+            assert wait_until(lambda: server.stats.clamped_commands >= 1, 10.0)
         finally:
             stop.set()
             th.join(10.0)
-        q_after = server.runner.psm.measured_js().position
-    assert "PSM servo_jp" in server.stats.last_error and "shape" in server.stats.last_error
-    assert np.allclose(q_after, q_before, atol=1e-3)  # still holding where it was
+    assert "PSM servo_jp" in last_error and "shape" in last_error
+    assert np.allclose(q_held, q_before, atol=1e-3)
+    assert server.stats.rejected_commands == 2
 
 
 def _lockstep_run(transport: str, scheduler: str) -> tuple[np.ndarray, np.ndarray]:

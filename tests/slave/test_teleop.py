@@ -67,3 +67,24 @@ def test_relative_orientation_engages_without_alignment():
     out = step(core, [0, 0, 0], [0, 0, 0], mtm_R=R_m @ twist)
     # The PSM turns by the MTM's relative rotation, expressed through the offset.
     assert np.allclose(out.target_rotation, R_m @ twist @ R_m.T, atol=1e-12)
+
+
+@pytest.mark.parametrize("aligning_first", [False, True])
+def test_a_clutch_release_follows_only_once_the_orientations_agree(aligning_first):
+    # Absolute orientation: the MTM turns 40° while clutched (or the clutch is pressed
+    # while still aligning); on release the PSM must not swing to it: it waits, aligning,
+    # until the MTM is back within 5°.
+    core = TeleopCore()
+    turned = exp_so3(np.array([0.0, 0.0, math.radians(40.0)]))
+    if aligning_first:
+        assert step(core, [0, 0, 0], [0, 0, 0], mtm_R=turned).state is TeleopState.ALIGNING
+    else:
+        assert step(core, [0, 0, 0], [0, 0, 0]).state is TeleopState.FOLLOWING
+    assert step(core, [0, 0, 0], [0, 0, 0], mtm_R=turned, clutch=True).state is (
+        TeleopState.CLUTCHED
+    )
+    out = step(core, [0, 0, 0], [0, 0, 0], mtm_R=turned)
+    assert out.state is TeleopState.ALIGNING and out.target_rotation is None
+    assert math.degrees(out.alignment_error_rad) == pytest.approx(40.0, abs=1e-9)
+    near = exp_so3(np.array([0.0, 0.0, math.radians(3.0)]))
+    assert step(core, [0, 0, 0], [0, 0, 0], mtm_R=near).state is TeleopState.FOLLOWING

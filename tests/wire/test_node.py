@@ -8,6 +8,7 @@ from __future__ import annotations
 import threading
 
 import pytest
+import zenoh
 
 from hal.crtk import codec
 from pvf.channels import FifoChannel, ReceivedSample
@@ -194,3 +195,16 @@ def test_an_ordered_node_has_an_event_in_its_inbox_before_the_sample_sent_after_
             taken.release()
             producer.join(TIMEOUT_S)
     assert late == []
+
+
+def test_pedal_events_are_never_dropped_on_congestion_and_measurements_may_be() -> None:
+    # Real time: a 1 kHz stream drops a sample rather than block a loop; an event (a
+    # pedal, sent once per change) blocks rather than be lost.
+    keys = Keys(namespace="test602")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("sim", None, keys, session=session) as node:
+            event = node.event_publisher(keys.footpedals.clutch)
+            stream = node.control_publisher(keys.psm.measured_js)
+            assert event.congestion_control == zenoh.CongestionControl.BLOCK
+            assert event.priority == zenoh.Priority.REAL_TIME
+            assert stream.congestion_control == zenoh.CongestionControl.DROP

@@ -1,0 +1,68 @@
+"""The slave service on a loopback Zenoh session: it engages on the commanded PSM pose.
+
+Under a tissue load the measured PSM joints differ from the commanded ones. Following
+(re)starts must not step the command by that difference: with the MTM still, releasing
+the clutch leaves servo_jp where it was (the dVRK anchors on setpoint_cp). The test
+feeds PSM and MTM joint states and pedal events by hand, one 1 ms tick at a time, to a
+lockstep slave (every sample taken by its stamp). Tolerance 1e-12 rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hal.crtk import codec
+from hal.interfaces import PEDAL_BUTTON, PedalState
+from hal.models.description import load_arm
+from pvf.keys import Keys
+from pvf.node import Node
+from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session
+from services.slave.node import SlaveService
+
+TIMEOUT_S = 10.0
+OFFSET = np.array([0.002, -0.002, -0.004, 0.0, 0.0, 0.0])  # measured − commanded [rad, m]
+
+
+def test_releasing_the_clutch_under_load_does_not_step_the_command() -> None:
+    keys = Keys(namespace="test_slave_anchor")
+    psm, mtm = load_arm("psm"), load_arm("mtm")
+    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    q_mtm = np.array([0.0, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("slave", None, keys, session=session, ordered=True) as node:
+            slave = SlaveService(node, lockstep=True, wait_s=TIMEOUT_S)
+            commands: list[np.ndarray] = []
+
+            def tick(k: int, clutch: PedalState | None = None, load: bool = True) -> None:
+                ns = k * 1_000_000
+                if clutch is not None:
+                    session.put(
+                        keys.footpedals.clutch, codec.encode_joy(ns, [PEDAL_BUTTON[clutch]])
+                    )
+                if k == 1:
+                    joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
+                    session.put(keys.footpedals.operator_present, joy)
+                held = q_psm if slave.q_hold is None else slave.q_hold
+                measured = held + OFFSET if load else held
+                z = [0.0] * 6
+                session.put(
+                    keys.mtm.measured_js,
+                    codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
+                )
+                session.put(
+                    keys.psm.measured_js, codec.encode_joint_state(ns, psm.joint_names, measured, z)
+                )
+                assert slave.step(TIMEOUT_S)
+                commands.append(np.array(slave.q_hold))
+
+            tick(1, load=False)  # operator present, engaged on the first tick
+            for k in range(2, 20):
+                tick(k)  # following, the MTM still, the PSM held off by the load
+            assert np.abs(commands[-1] - commands[1]).max() < 1e-12  # no drift while following
+            tick(20, PedalState.PRESSED)
+            for k in range(21, 30):
+                tick(k)
+            tick(30, PedalState.RELEASED)
+            for k in range(31, 40):
+                tick(k)
+            assert np.abs(np.array(commands[-10:]) - commands[1]).max() < 1e-12
