@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.engagement import Engagement
+from services.vf_engine.errors import InvalidInputError
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import (
     EngineInputs,
@@ -76,6 +77,12 @@ class VFEngineCore:
 
     def step(self, inp: EngineInputs) -> EngineOutput:
         """Advance one VF tick and return the command the master should render."""
+        if not math.isfinite(inp.t_s):
+            raise InvalidInputError(f"t_s = {inp.t_s!r} is out of range; valid: a finite time [s]")
+        if not _finite_inputs(inp):
+            # Checked before the tank sees the report: one NaN in its sums would leave the
+            # tank NaN for good, and a NaN budget gates nothing.
+            return self._zero_output(inp, "non-finite input")
         previous = self.tank.last_report
         restarts = self.tank.stats.restarts
         self.tank.account(inp.master)
@@ -116,9 +123,8 @@ class VFEngineCore:
         )
         self._beta_s_prev = beta_s
         beta_t = life.beta_time(inp.t_s)
-        if cand is not None:
-            waits = life.mode is Mode.POSE and c.pose_engage_on_fit
-            beta_t *= self._engagement.beta(inp.t_s, not waits or self._pose_engaged(cand, inp))
+        if cand is not None and fx is not None:
+            beta_t *= self._engagement.beta(inp.t_s, self._may_render(fx, cand, inp))
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
@@ -143,6 +149,16 @@ class VFEngineCore:
         if motion_scale > 0.0 and fx.kind is FixtureKind.LINE and target is not None:
             fx = self.pose.stepped(fx, target, self._dt * motion_scale)
         return render_candidate(fx, x_m, inp.teleop, self._near_prev)
+
+    def _may_render(self, fx: Fixture, cand: Candidate, inp: EngineInputs) -> bool:
+        """Whether ``fx`` may render now. A pose line only while it is locked on its fit,
+        and, once pose mode is left (the line fading out), only if it was locked then: a
+        line kept off because it was not on the surgeon's work stays off."""
+        if not (self.config.pose_engage_on_fit and fx.kind is FixtureKind.LINE):
+            return True
+        if self.life.mode is Mode.POSE:
+            return self._pose_engaged(cand, inp)
+        return self.life.pose_lock.locked
 
     def _pose_engaged(self, cand: Candidate, inp: EngineInputs) -> bool:
         life = self.life
@@ -311,3 +327,20 @@ def _stiffness_for_energy(energy_j: float, rho_m: float, max_force_n: float) -> 
         return 2.0 * energy_j / (rho_m * rho_m)
     denom = max_force_n * rho_m - energy_j  # saturated: V = F ρ − F²/(2k)
     return math.inf if denom <= 0.0 else max_force_n**2 / (2.0 * denom)
+
+
+def _finite_inputs(inp: EngineInputs) -> bool:
+    """Whether every number of ``inp`` the engine computes with is finite (one sum:
+    NaN and inf propagate through it). The node's decoders already reject non-finite
+    messages; this guards the core on its own."""
+    r = inp.master
+    total = (
+        r.spring_energy_j
+        + r.work_j
+        + r.dissipated_j
+        + sum(r.x_m.tolist())
+        + sum(inp.master_velocity_m_per_s.tolist())
+        + sum(inp.slave_tip_m.tolist())
+        + sum(inp.contact_force_n.tolist())
+    )
+    return math.isfinite(total)

@@ -22,10 +22,11 @@ from services.vf_engine.io_types import EngineInputs, Mode, Phase
 from services.vf_engine.line import LineFixture, fit_line_pose
 from services.vf_engine.pose_lock import PoseLock, retrace_m
 from services.vf_engine.recorder import InteractionRecorder
-from services.vf_engine.shaping import fade_in, fade_out
+from services.vf_engine.shaping import fade_in, fade_in_start_for, fade_out, fade_out_start_for
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
+POSE_FIT_FAILED = "pose fit failed"
 
 
 class FixtureLifecycle:
@@ -108,9 +109,10 @@ class FixtureLifecycle:
         swapped = False
         t = inp.t_s
         if inp.mode is not self._mode:
+            beta = self.beta_time(t)  # in the mode being left
             self._mode = inp.mode
             self._pending = self._initial_line_fixture() if inp.mode is Mode.POSE else None
-            self._begin_switch(t, k_applied)
+            self._begin_switch(t, k_applied, beta)
         if self._mode is Mode.GEOMETRY:
             self._pedal(inp.coag_pressed, t, k_applied)
         self._coag_prev = inp.coag_pressed
@@ -123,23 +125,34 @@ class FixtureLifecycle:
             self._adapt_pose_target(t)
         return swapped
 
-    def _begin_switch(self, t: float, k_applied: float) -> None:
+    def _begin_switch(self, t: float, k_applied: float, beta: float) -> None:
+        """Start fading the rendered fixture out, from ``beta``, its temporal factor now.
+
+        A fade-out already under way (switching, or recording a drawing) goes on as it
+        is; one begun part-way through a fade-in starts from where that stood. Starting
+        it at 1 instead would step the stiffness up, through the feed-forward of (27),
+        at the very moment the fixture is meant to go away.
+        """
         if self._fixture is None and k_applied <= 0.0:
             self._t_fade_out = -math.inf  # nothing to fade: switch at once
-        elif self._phase is not Phase.SWITCHING:
-            self._t_fade_out = t
+        elif self._phase not in (Phase.SWITCHING, Phase.RECORDING):
+            self._t_fade_out = fade_out_start_for(t, beta, self.config.fade_out_s)
         self._phase = Phase.SWITCHING
 
     def _pedal(self, pressed: bool, t: float, k_applied: float) -> None:
         if pressed and not self._coag_prev:
             self.drawing.clear()
             self._pending = None
-            self._begin_switch(t, k_applied)
+            self._begin_switch(t, k_applied, self.beta_time(t))
             self._phase = Phase.RECORDING
         elif not pressed and self._coag_prev and self._phase is Phase.RECORDING:
             self._pending = self._fit_drawing()
             if self._pending is None and self._fixture is not None:
-                self._phase, self._t_fade_in, self._t_fade_out = Phase.ACTIVE, t, math.inf
+                # No new fixture (a tap, too few points, a failed fit): the old one fades
+                # back in from where its fade-out stands, not from zero.
+                beta = self.beta_time(t)
+                self._phase, self._t_fade_out = Phase.ACTIVE, math.inf
+                self._t_fade_in = fade_in_start_for(t, beta, self.config.fade_in_s)
             else:
                 self._phase = Phase.SWITCHING
 
@@ -180,13 +193,20 @@ class FixtureLifecycle:
             self.pose_target = None
             return
         pts = self.pose_points.points(last=c.pose_points)
-        prev = None if self._fixture is None else self._fixture.geometry.d1(0.0)
+        fx = self._fixture
+        prev = None if fx is None else fx.geometry.d1(0.0)
+        line = None if fx is None else fx.geometry
+        prev_normal = line.R[:, 2] if isinstance(line, LineFixture) else None
         try:
-            origin, R = fit_line_pose(pts, self.pose_points.mean_normal(last=c.pose_points), prev)
+            origin, R = fit_line_pose(
+                pts, self.pose_points.mean_normal(last=c.pose_points), prev, prev_normal
+            )
         except VFError as exc:
-            self.last_error = f"pose fit failed: {exc}"
+            self.last_error = f"{POSE_FIT_FAILED}: {exc}"
             self.pose_target = None
             return
+        if self.last_error.startswith(POSE_FIT_FAILED):
+            self.last_error = ""
         self.pose_target = (origin, R)
         along = (pts - origin) @ R[:, 1]  # (N,) [m]
         self.pose_span_m = float(along.max() - along.min())

@@ -154,6 +154,7 @@ def fit_line_pose(
     points_m: ArrayLike,
     normal_hint: ArrayLike,
     previous_direction: ArrayLike | None = None,
+    previous_normal: ArrayLike | None = None,
 ) -> tuple[Vec3, Mat3]:
     """Total-least-squares pose of a line fixture from interaction points.
 
@@ -163,6 +164,11 @@ def fit_line_pose(
             direction); it is orthogonalised against the line and becomes the frame's z.
         previous_direction: Line direction (3,) of the previous fit; the new direction's
             sign is chosen to agree with it so the frame never flips.
+        previous_normal: Frame z (3,) of the line now rendered; the new normal's sign is
+            chosen to agree with it. The fixture's projector does not depend on these
+            signs, but the pose tracking does: a target frame turned by π about the line
+            (a predefined line whose z points into the tissue) has no rotation error
+            direction, and the line would never turn to its fit.
 
     Returns:
         (origin (3,) = centroid, R (3, 3) with columns x = y × z, y = direction, z = normal).
@@ -192,5 +198,9 @@ def fit_line_pose(
     if n_norm < 1e-6:
         raise DegenerateGeometryError("normal_hint is parallel to the fitted line direction")
     normal = normal / n_norm
+    if previous_normal is not None:
+        prev_n = as_finite_array(previous_normal, "previous_normal", (3,))
+        if normal @ prev_n < 0.0:
+            normal = -normal
     lateral = cross3(direction, normal)
     return centroid, np.column_stack([lateral, direction, normal])

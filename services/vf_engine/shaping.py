@@ -56,6 +56,20 @@ def fade_in(t_s: float, t_start_s: float, duration_s: float) -> float:
     return 0.5 * (1.0 - math.cos(math.pi * u))
 
 
+def fade_out_start_for(t_s: float, beta: float, duration_s: float) -> float:
+    """The start time [s] of a fade-out (18) that stands at ``beta`` ∈ [0, 1] at ``t_s``:
+    a fade-out begun from a partial value (a fade-in cut short) continues from it."""
+    u = math.acos(min(1.0, max(-1.0, 2.0 * beta - 1.0))) / math.pi
+    return t_s - u * duration_s
+
+
+def fade_in_start_for(t_s: float, beta: float, duration_s: float) -> float:
+    """The start time [s] of a fade-in (19) that stands at ``beta`` ∈ [0, 1] at ``t_s``:
+    a fade-in begun from a partial value (a fade-out cut short) continues from it."""
+    u = math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * beta))) / math.pi
+    return t_s - u * duration_s
+
+
 def _progress(t_s: float, t_start_s: float, duration_s: float) -> float:
     if not (duration_s > 0.0 and math.isfinite(duration_s)):
         raise InvalidInputError(f"duration_s = {duration_s!r} is out of range; valid: (0, inf)")

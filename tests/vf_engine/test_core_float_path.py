@@ -6,6 +6,7 @@ the straightforward numpy forms of the same math, to round-off.
 """
 
 import dataclasses
+import math
 import pickle
 
 import numpy as np
@@ -20,7 +21,7 @@ from services.vf_engine.errors import InvalidInputError
 from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import EngineInputs, EngineState, Mode
 from services.vf_engine.line import LineFixture
-from services.vf_engine.port import PortMeter, PortSample
+from services.vf_engine.port import PortMeter, PortReport, PortSample
 from services.vf_engine.so3 import exp_so3, orthonormalize, track_pose
 
 TOL = 1e-14  # a few ulps of the O(1) and O(0.1 m) quantities involved
@@ -131,8 +132,50 @@ def test_a_non_finite_handle_position_gives_a_withheld_zero_command():
     assert out.command.stiffness_n_per_m > 0.0
     bad = PortSample(np.array([0.0, np.nan, 0.0]), np.zeros(3), 0.0, 0.0, 0.001)
     out = core.step(EngineInputs(5.0, Mode.POSE, False, meter.add(bad), *args))
-    assert out.state.last_error == "non-finite fixture command withheld"
+    assert out.state.last_error == "non-finite input"
     assert out.command.stiffness_n_per_m == 0.0 and not out.command.projector.any()
+    assert np.isfinite(core.tank.energy_j)  # the report never reached the tank
+
+
+@pytest.mark.parametrize("where", ["tip", "force", "velocity", "work"])
+def test_any_non_finite_input_gives_a_zero_command_and_leaves_the_tank_finite(where):
+    # One NaN in the port's running sums would otherwise leave the tank NaN for good (and
+    # a NaN budget gates nothing); a NaN tip would enter the recorded points.
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    tm, meter = TeleopMap(), PortMeter()
+    s = PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.001)
+    for i in range(200):
+        out = core.step(
+            EngineInputs(i * 0.005, Mode.POSE, False, meter.add(s), np.zeros(3), np.zeros(3),
+                         True, np.array([0.0, 0.0, 1.0]), tm)
+        )  # fmt: skip
+    assert out.command.stiffness_n_per_m > 0.0
+    nan3 = np.array([0.0, np.nan, 0.0])
+    report = meter.add(s)
+    if where == "work":
+        report = PortReport(report.ticks, report.x_m, 0.0, np.nan, 0.0, report.meter_id)
+    inp = EngineInputs(
+        1.0, Mode.POSE, False, report,
+        nan3 if where == "velocity" else np.zeros(3),
+        nan3 if where == "tip" else np.zeros(3),
+        True,
+        nan3 if where == "force" else np.array([0.0, 0.0, 1.0]),
+        tm,
+    )  # fmt: skip
+    out = core.step(inp)
+    assert out.command.stiffness_n_per_m == 0.0 and out.state.last_error == "non-finite input"
+    assert np.isfinite(core.tank.energy_j)
+    assert np.all(np.isfinite(core.life.pose_points.points()))
+
+
+def test_a_non_finite_clock_is_an_error_naming_the_field():
+    core = VFEngineCore(STIFF_AT_ONCE)
+    inp = EngineInputs(
+        math.nan, Mode.OFF, False, PortMeter().add(PortSample(np.zeros(3), np.zeros(3), 0.0,
+        0.0, 0.001)), np.zeros(3), np.zeros(3), False, np.zeros(3), TeleopMap(),
+    )  # fmt: skip
+    with pytest.raises(InvalidInputError, match="t_s"):
+        core.step(inp)
 
 
 def _states_of_a_pose_run(n):

@@ -61,3 +61,14 @@ def test_bad_radii_raise(d, vanish):
 def test_bad_duration_raises(dur):
     with pytest.raises(InvalidInputError, match="duration_s"):
         fade_in(0.0, 0.0, dur)
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.1, 0.345, 0.5, 0.9, 1.0])
+def test_a_fade_started_from_a_partial_value_stands_at_it(beta):
+    # The start times that make a fade-out (18) or a fade-in (19) pass through ``beta``
+    # at t = 7 s, duration 2.5 s. Tolerance 1e-12.
+    from services.vf_engine.shaping import fade_in_start_for, fade_out_start_for
+
+    t, T = 7.0, 2.5
+    assert fade_out(t, fade_out_start_for(t, beta, T), T) == pytest.approx(beta, abs=1e-12)
+    assert fade_in(t, fade_in_start_for(t, beta, T), T) == pytest.approx(beta, abs=1e-12)

@@ -1,0 +1,150 @@
+"""The fixture's fades stay continuous through pedal taps and mode switches.
+
+The engine core in closed loop with a rendered master port (5 master ticks of 1 ms per
+VF tick), the handle held 4 mm off the fixture (a geometry curve drawn as a half circle
+of 5 cm radius in master space, or a pose line). Deterministic; tolerances are stated at
+each assertion. Each case once stepped the stiffness: a fade-out restarted at β = 1, an
+unengaged pose line rendered while fading out, a tap dropped the fixture to zero.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.config import EngineConfig
+from services.vf_engine.core import VFEngineCore
+from services.vf_engine.io_types import EngineInputs, EngineOutput, FixtureCommand, Mode
+from services.vf_engine.line import LineFixture, fit_line_pose
+from services.vf_engine.port import PortMeter, PortSample
+from services.vf_engine.render import render_fixture_force
+
+HOLD = np.array([0.0, 0.054, 0.0])  # 4 mm outside the drawn half circle, master [m]
+STEP_K = 15.0  # [N/m] per VF tick: more than the fades and (27) move k, far below a step
+
+
+class Loop:
+    """The engine and a rendered master port; :meth:`tick` is one VF tick."""
+
+    def __init__(self, config: EngineConfig | None = None, line: LineFixture | None = None):
+        self.core = VFEngineCore(config or EngineConfig(), initial_line=line)
+        self.tm = TeleopMap(scale=0.2)
+        self.meter = PortMeter()
+        self.cmd = FixtureCommand(0.0, np.zeros(3), np.zeros((3, 3)), 0.0, 0.0)
+        self.ticks = 0
+        self.k: list[float] = []
+
+    def tick(
+        self,
+        x: np.ndarray,
+        mode: Mode,
+        coag: bool,
+        contact: bool = False,
+        tip: np.ndarray | None = None,
+        force: np.ndarray | None = None,
+    ) -> EngineOutput:
+        c = self.cmd
+        for _ in range(5):
+            r = render_fixture_force(
+                x, np.zeros(3), c.x_d_m, c.projector, c.stiffness_n_per_m, 1.5,
+                self.core.config.limits,
+            )  # fmt: skip
+            report = self.meter.add(PortSample(x, r.force_n, r.spring_energy_j, 0.0, 0.001))
+            self.ticks += 1
+        tip = self.tm.to_slave(x) if tip is None else tip
+        force = np.array([0.0, 0.0, 1.0]) if force is None else force
+        inp = EngineInputs(
+            self.ticks * 0.001, mode, coag, report, np.zeros(3), tip, contact, force, self.tm
+        )
+        out = self.core.step(inp)
+        self.cmd = out.command
+        self.k.append(out.command.stiffness_n_per_m)
+        return out
+
+    def draw_and_release(self, settle_ticks: int) -> None:
+        for th in np.linspace(0.0, math.pi, 400):
+            x = np.array([0.05 * math.cos(th), 0.05 * math.sin(th), 0.0])
+            self.tick(x, Mode.GEOMETRY, True, contact=True)
+        for _ in range(settle_ticks):
+            self.tick(HOLD, Mode.GEOMETRY, False)
+
+    def largest_rise(self, since: int) -> float:
+        return float(np.diff(self.k[since:]).max(initial=0.0))
+
+
+def test_a_fade_out_begun_during_a_fade_in_starts_from_where_it_stood():
+    for action in ("press coag", "mode off"):
+        loop = Loop()
+        loop.draw_and_release(settle_ticks=200)  # 1 s into the 2.5 s fade-in
+        k_before = loop.k[-1]
+        assert 100.0 < k_before < 400.0
+        since = len(loop.k) - 1
+        for _ in range(100):
+            if action == "press coag":
+                loop.tick(HOLD, Mode.GEOMETRY, True)
+            else:
+                loop.tick(HOLD, Mode.OFF, False)
+        assert loop.largest_rise(since) < STEP_K, action
+        assert loop.k[-1] < k_before, action  # and it is fading out
+
+
+def test_switching_off_while_recording_keeps_the_faded_fixture_off():
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=700)  # fully faded in
+    assert loop.k[-1] > 590.0
+    for _ in range(600):  # coag held 3 s without contact: the curve fades out to 0
+        loop.tick(HOLD, Mode.GEOMETRY, True)
+    assert loop.k[-1] == 0.0
+    for _ in range(200):  # off with the pedal still held
+        loop.tick(HOLD, Mode.OFF, True)
+    assert max(loop.k[-200:]) == 0.0
+
+
+def test_a_coag_tap_keeps_the_fixture_and_does_not_drop_its_force():
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=700)
+    since = len(loop.k) - 1
+    out = loop.tick(HOLD, Mode.GEOMETRY, True)  # a one-tick tap: nothing drawn
+    for _ in range(50):
+        out = loop.tick(HOLD, Mode.GEOMETRY, False)
+    assert "a curve needs" in out.state.last_error
+    assert out.state.fixture_version == 1
+    # Within 1 % of K_max throughout: the fade-out had barely begun, the fade-in resumes.
+    assert min(loop.k[since:]) > 594.0
+
+
+def test_leaving_pose_mode_never_renders_a_line_that_was_not_engaged():
+    # The predefined line, 0.8 mm (4 mm at the master) off the tool, never locked on a fit
+    # (no contact): stiffness 0 in pose mode, and 0 while it fades out in off mode.
+    loop = Loop(line=LineFixture(np.array([0.0008, 0.0, 0.0]), np.eye(3), 0.12))
+    for _ in range(600):
+        loop.tick(np.zeros(3), Mode.POSE, False)
+    for _ in range(200):
+        loop.tick(np.zeros(3), Mode.OFF, False)
+    assert max(loop.k) == 0.0
+
+
+def test_a_pose_line_whose_normal_points_into_the_tissue_still_turns_to_its_fit():
+    # The predefined line's z is +z; the contact force says the surface normal is −z.
+    # The fitted frame keeps the rendered line's normal sign: a target turned by π about
+    # the line has no rotation error direction, and the line stayed 30° off its fit.
+    phi = math.radians(30.0)
+    d = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    loop = Loop(EngineConfig(pose_engage_on_fit=False), LineFixture(np.zeros(3), np.eye(3), 0.12))
+    for i in range(3000):
+        tip = 0.02 * math.sin(2.0 * math.pi * 0.25 * i * 0.005) * d
+        x = loop.tm.to_master(tip)
+        loop.tick(x, Mode.POSE, False, contact=True, tip=tip, force=np.array([0.0, 0.0, -1.0]))
+    direction = loop.core.fixture.geometry.direction
+    assert math.degrees(math.acos(min(1.0, abs(float(direction @ d))))) < 0.5
+
+
+def test_the_fitted_normal_takes_the_sign_of_the_rendered_line():
+    pts = np.column_stack([np.zeros(20), np.linspace(-0.01, 0.01, 20), np.zeros(20)])
+    _, R = fit_line_pose(pts, [0.0, 0.0, -1.0])
+    assert R[2, 2] == -1.0
+    _, R = fit_line_pose(pts, [0.0, 0.0, -1.0], previous_normal=[0.0, 0.0, 1.0])
+    assert R[2, 2] == 1.0 and np.allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) > 0.0
