@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import typer
 import zenoh
@@ -15,6 +17,9 @@ from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
 from pvf.zenoh_session import build_config
 from services.vf_engine.io_types import Mode
+
+if TYPE_CHECKING:
+    from pvf.messages import _Msg
 
 CONNECT = typer.Option(
     None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
@@ -108,28 +113,20 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Switch the VF engine's mode and wait until it reports the new mode."""
-        from pvf.channels import LatestSample
-        from pvf.messages import ModeCommand, VFState, decode, encode
-        from pvf.node import Inbox
+        from pvf.messages import ModeCommand, VFState, encode
 
         def body() -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
-                latest = LatestSample()
-                box: Inbox[VFState] = Inbox(
-                    keys.pvf.vf_state, lambda b: decode(VFState, b), channel=latest
+                state, _ = _send_until(
+                    session,
+                    keys.pvf.mode,
+                    lambda: encode(ModeCommand(t_s=time.time(), seq=0, mode=name.value)),
+                    keys.pvf.vf_state,
+                    VFState,
+                    lambda s: s.mode == name.value,
+                    timeout,
                 )
-                sub = session.declare_subscriber(keys.pvf.vf_state, latest.on_sample)
-                deadline = time.monotonic() + timeout
-                state = None
-                while time.monotonic() < deadline:
-                    session.put(
-                        keys.pvf.mode, encode(ModeCommand(t_s=time.time(), seq=0, mode=name.value))
-                    )
-                    state = box.wait(lambda s: s.mode == name.value, timeout_s=0.2)
-                    if state is not None:
-                        break
-                sub.undeclare()
             if state is None:
                 raise CLIError(
                     f"the VF engine did not report mode {name.value!r} within {timeout} s"
@@ -147,29 +144,21 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Re-tare the trocar force sensor; refused while the tool touches the tissue."""
-        from pvf.channels import LatestSample
-        from pvf.messages import TareCommand, TrocarState, decode, encode
-        from pvf.node import Inbox
+        from pvf.messages import TareCommand, TrocarState, encode
 
         def body() -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
-                latest = LatestSample()
-                box: Inbox[TrocarState] = Inbox(
-                    keys.pvf.trocar_state, lambda b: decode(TrocarState, b), channel=latest
+                # A repeat only restarts the tare: harmless until the service reports it.
+                state, last = _send_until(
+                    session,
+                    keys.pvf.trocar_tare,
+                    lambda: encode(TareCommand(t_s=time.time(), seq=0)),
+                    keys.pvf.trocar_state,
+                    TrocarState,
+                    lambda s: s.taring,
+                    timeout,
                 )
-                sub = session.declare_subscriber(keys.pvf.trocar_state, latest.on_sample)
-                deadline = time.monotonic() + timeout
-                state = None
-                while time.monotonic() < deadline:
-                    # Again until the service reports a tare: a put before its subscriber
-                    # has matched this session is lost (a repeat only restarts the tare).
-                    session.put(keys.pvf.trocar_tare, encode(TareCommand(t_s=time.time(), seq=0)))
-                    state = box.wait(lambda s: s.taring, timeout_s=0.2)
-                    if state is not None:
-                        break
-                last = box.value
-                sub.undeclare()
             if state is not None:
                 typer.echo("trocar: taring (the sensor's bias is being measured)")
                 return
@@ -237,3 +226,41 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"recorded {rec.count} messages ({rec.unknown} on unknown keys) to {file}")
 
         run_guarded(body)
+
+
+M = TypeVar("M", bound="_Msg")
+
+
+def _send_until(
+    session: zenoh.Session,
+    key: str,
+    payload: Callable[[], bytes],
+    state_key: str,
+    state_type: type[M],
+    done: Callable[[M], bool],
+    timeout_s: float,
+) -> tuple[M | None, M | None]:
+    """Put ``payload()`` on ``key`` every 0.2 s until a ``state_type`` state on
+    ``state_key`` satisfies ``done`` or ``timeout_s`` [s] passes; return (that state or
+    None, the newest state seen or None).
+
+    Again and again because a put before the service's subscriber has matched this new
+    session is lost; the commands sent this way are idempotent.
+    """
+    from pvf.channels import LatestSample
+    from pvf.messages import decode
+    from pvf.node import Inbox
+
+    latest = LatestSample()
+    box: Inbox[M] = Inbox(state_key, lambda b: decode(state_type, b), channel=latest)
+    sub = session.declare_subscriber(state_key, latest.on_sample)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            session.put(key, payload())
+            state = box.wait(done, timeout_s=0.2)
+            if state is not None:
+                return state, state
+        return None, box.value
+    finally:
+        sub.undeclare()
