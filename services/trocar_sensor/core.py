@@ -70,6 +70,16 @@ class TrocarCore:
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
 
     @property
+    def in_contact(self) -> bool:
+        """Whether contact is detected now (after hysteresis and debouncing)."""
+        return self._contact
+
+    @property
+    def taring(self) -> bool:
+        """Whether a tare is collecting samples now."""
+        return self._tare_buf is not None
+
+    @property
     def bias_n(self) -> Vec3:
         """The current bias (3,) subtracted from raw samples, in [N]."""
         return self._bias.copy()
@@ -82,7 +92,7 @@ class TrocarCore:
         contact would be missed while pressing and a false contact (with interaction
         points recorded from it) would appear on lift-off.
         """
-        if self._contact:
+        if self.in_contact:
             return False
         self._tare_buf = []
         return True
