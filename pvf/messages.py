@@ -119,12 +119,15 @@ class VFState(_Msg):
 
 
 class FixtureGeometry(_Msg):
-    """VF engine: a new fixture (on every fit), slave frame, for plots and logs."""
+    """VF engine: a new fixture (on every fit), and a pose line as it tracks its fit
+    (same version, every 0.5 s), slave frame, for plots and logs."""
 
     version: int = Field(ge=0)
     kind: Literal["line", "curve"]
     samples_m: tuple[Vec3, ...] = Field(description="points along Γ(s), s uniform in [0, 1]")
-    points_m: tuple[Vec3, ...] = Field(description="the interaction points it was fitted to")
+    points_m: tuple[Vec3, ...] = Field(
+        description="the interaction points it was fitted to (a pose line: its newest n_p)"
+    )
 
 
 class SimTick(_Msg):

@@ -32,11 +32,14 @@ from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
 from services.vf_engine.errors import VFError
+from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
 from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
 
 SERVICE = "vf_engine"
+# A pose line moves with its fit every tick: logged as it moves, at this period [s].
+MOVED_FIXTURE_PERIOD_S = 0.5
 
 
 def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:
@@ -109,6 +112,8 @@ class EngineService:
         self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         self.mode = cfg.initial_mode
         self.last_t, self.seq, self.version = -1.0, 0, 0
+        self._published: Fixture | None = None  # the fixture object last published
+        self._t_published, self._geom_seq = -math.inf, 0
 
     def step(self, wait_s: float) -> bool:
         """Serve the next master state, waiting up to ``wait_s`` [s] for one; return
@@ -135,19 +140,27 @@ class EngineService:
         return True
 
     def _publish_new_fixture(self, t_s: float) -> None:
+        """Publish the fixture when a new one is rendered; a pose line also as it tracks
+        its fit (the same version, moved), at most every :data:`MOVED_FIXTURE_PERIOD_S`."""
         core = self.core
         fx = core.fixture
-        if fx is None or fx.version == self.version:
+        if fx is None or fx is self._published:
             return
-        self.version = fx.version
+        new = fx.version != self.version
+        if not new and t_s - self._t_published < MOVED_FIXTURE_PERIOD_S:
+            return
+        self.version, self._published, self._t_published = fx.version, fx, t_s
         s = np.linspace(0.0, 1.0, self.cfg.geometry_samples)
         samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
-        pts = core.drawing_points() if fx.kind.value == "curve" else np.zeros((0, 3))
+        if fx.kind is FixtureKind.CURVE:
+            pts = core.drawing_points()
+        else:  # the points of the pose fit it tracks
+            pts = core.life.pose_points.points(last=core.config.pose_points)
         self.geom_pub.put(
             encode(
                 FixtureGeometry(
                     t_s=t_s,
-                    seq=fx.version,
+                    seq=self._geom_seq,
                     version=fx.version,
                     kind=fx.kind.value,
                     samples_m=tuple(vec3(p) for p in samples),
@@ -155,6 +168,7 @@ class EngineService:
                 )
             )
         )
+        self._geom_seq += 1
 
 
 def decode_slave_state(payload: bytes) -> SlaveState:

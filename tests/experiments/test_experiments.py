@@ -51,6 +51,18 @@ def test_pose_outputs_exist_and_parse(pose):
     assert summary["runs"]["ours"]["lockstep_timeouts"] == 0
 
 
+def test_the_pose_line_is_logged_as_it_tracks_its_fit(pose):
+    # The predefined line first, then the line as it moves (the same version, every 0.5 s
+    # of simulated time), with the points of its fit.
+    _, out, _ = pose
+    lines = [f for f in read_run(out / "run.mcap").fixtures if f.kind == "line"]
+    assert len(lines) > 5
+    assert [f.seq for f in lines] == sorted({f.seq for f in lines})  # in order, no repeat
+    moved = np.abs(np.array(lines[-1].samples_m) - np.array(lines[0].samples_m)).max()
+    assert moved > 1e-3  # [m]: the predefined line is 1.5 mm and 6° off line 1
+    assert len(lines[-1].points_m) >= 10
+
+
 def test_pose_stiffness_reaches_k_max_and_the_user_can_leave(pose):
     _, out, summary = pose
     assert _m(summary, "ours")["k_max_n_per_m"] >= 0.98 * K_MAX
