@@ -15,6 +15,7 @@ import zenoh
 
 from hal.crtk.codec import JointStateData, decode_joint_state
 from hal.lifecycle import Lifecycle
+from hal.models.description import ArmDescription
 from pvf.channels import FifoChannel, LatestSample
 
 # Re-exported: the inbox lives in pvf.inbox; services import it from here with the Node.
@@ -79,10 +80,26 @@ def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
     return round(t_s / TICK_S) % period_ticks == 0
 
 
-def joint_state_decoder(n_joints: int) -> Callable[[bytes], JointStateData]:
+MEASURED_LIMIT_MARGIN = 0.1  # of a joint's range: measured joints beyond it are a fault
+
+
+def joint_state_decoder(
+    n_joints: int, desc: ArmDescription | None = None
+) -> Callable[[bytes], JointStateData]:
     """A CDR decoder of ``sensor_msgs/JointState`` that also requires ``n_joints``
     positions and velocities, so a wrong-sized sample is rejected and counted in the
-    inbox rather than failing inside a core."""
+    inbox rather than failing inside a core.
+
+    With ``desc``, measured positions must also lie within the arm's joint limits widened
+    by :data:`MEASURED_LIMIT_MARGIN` of each range: a joint far outside them is an encoder
+    or calibration fault, and teleoperating from it would drive the other arm towards an
+    absurd target (the consumer then treats the stream as stale and holds).
+    """
+    bounds: list[tuple[str, float, float]] = []
+    if desc is not None:
+        for name, lo, hi in zip(desc.joint_names, desc.qmin, desc.qmax, strict=True):
+            pad = MEASURED_LIMIT_MARGIN * (float(hi) - float(lo))
+            bounds.append((name, float(lo) - pad, float(hi) + pad))
 
     def decode(payload: bytes) -> JointStateData:
         js = decode_joint_state(payload)
@@ -91,6 +108,14 @@ def joint_state_decoder(n_joints: int) -> Callable[[bytes], JointStateData]:
                 f"JointState needs {n_joints} positions and velocities, got "
                 f"{js.position.shape[0]} and {js.velocity.shape[0]}"
             )
+        if bounds:
+            # Plain floats: this runs for every measured joint state at 1 kHz.
+            for q, (name, lo, hi) in zip(js.position.tolist(), bounds, strict=True):
+                if not lo <= q <= hi:
+                    raise ValueError(
+                        f"JointState position of {name} = {q:.4g} is out of range; "
+                        f"valid: [{lo:.4g}, {hi:.4g}] (the joint limits and a margin)"
+                    )
         return js
 
     return decode

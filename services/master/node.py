@@ -94,7 +94,7 @@ class MasterService:
         self.lockstep = lockstep
         self.wait_s = wait_s
         self.js_in = node.inbox(
-            keys.mtm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s
+            keys.mtm.measured_js, joint_state_decoder(desc.n_joints, desc), crtk_stamp_s
         )
         # Lockstep: in order, so that each tick gets exactly its scheduled command even
         # when the engine has already sent the next one.

@@ -86,13 +86,16 @@ class SlaveService:
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
         self.psm_in = node.inbox(
-            keys.psm.measured_js, joint_state_decoder(desc.n_joints), crtk_stamp_s, fifo=lockstep
+            keys.psm.measured_js,
+            joint_state_decoder(desc.n_joints, desc),
+            crtk_stamp_s,
+            fifo=lockstep,
         )
         # The MTM pose from its joints (FK on the same description) rather than from
         # measured_cp: one stream fewer at 1 kHz, and the same numbers.
         self.mtm_in = node.inbox(
             keys.mtm.measured_js,
-            joint_state_decoder(mtm_desc.n_joints),
+            joint_state_decoder(mtm_desc.n_joints, mtm_desc),
             crtk_stamp_s,
             fifo=lockstep,
         )

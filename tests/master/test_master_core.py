@@ -162,6 +162,22 @@ def test_joint_state_decoder_rejects_the_wrong_size():
         dec(encode_joint_state(1, [], np.zeros(7)))  # no velocity
 
 
+def test_joint_state_decoder_rejects_joints_far_outside_their_limits():
+    # MTM shoulder_pitch: limits [−0.31416, 1.13446] rad, range 1.449 rad, margin 10 %:
+    # 1.2 rad (past the limit, within the margin) is a measurement; 1.3 rad is a fault.
+    from hal.crtk.codec import encode_joint_state
+    from pvf.node import joint_state_decoder
+
+    desc = load_arm("mtm")
+    dec = joint_state_decoder(7, desc)
+    q = np.zeros(7)
+    q[1] = 1.2
+    assert dec(encode_joint_state(1, [], q, np.zeros(7))).position[1] == 1.2
+    q[1] = 1.3
+    with pytest.raises(ValueError, match=r"shoulder_pitch = 1\.3 is out of range"):
+        dec(encode_joint_state(1, [], q, np.zeros(7)))
+
+
 @pytest.mark.parametrize("gap_s", [0.001, 0.0034, 0.007, 0.03, 0.2])
 def test_after_a_gap_the_observer_neither_overshoots_nor_diverges(mtm, gap_s):
     # A held arm (q̇ = 0) and a 0.1 N·m step of external torque on joint 2, seen first by
