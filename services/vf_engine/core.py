@@ -29,7 +29,7 @@ from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain
 from services.vf_engine.shaping import spatial_beta
-from services.vf_engine.tank import EnergyTank, TankLaw
+from services.vf_engine.tank import EnergyTank, Report, TankLaw
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -83,32 +83,14 @@ class VFEngineCore:
             # Checked before the tank sees the report: one NaN in its sums would leave the
             # tank NaN for good, and a NaN budget gates nothing.
             return self._zero_output(inp, "non-finite input")
-        previous = self.tank.last_report
-        restarts = self.tank.stats.restarts
-        self.tank.account(inp.master)
-        # A restarted master (another port meter) starts from nothing: so does the engine.
-        restarted = self.tank.stats.restarts != restarts
-        stale_report = previous is not None and not restarted and inp.master.ticks <= previous.ticks
+        report = self.tank.account(inp.master)
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt
         last = self.tank.last_report
-        if (
-            not inp.inputs_fresh
-            or last is None
-            or stale_report
-            or restarted
-            or not inp.master_rendering
-        ):
-            if restarted:
-                reason = "master restarted"
-            elif stale_report:
-                reason = "master report not newer"
-            elif not inp.inputs_fresh:
-                reason = "inputs stale"
-            else:
-                reason = "master not rendering a fresh command"
-            return self._zero_output(inp, reason if last is not None else "")
+        withheld = _withheld_because(report, inp)
+        if last is None or withheld:
+            return self._zero_output(inp, withheld)
         self._withheld = ""
         x_m: F3 = last.x_m.tolist()  # the 200 Hz path runs on floats (see candidate.py)
         life, c = self.life, self.config
@@ -327,6 +309,19 @@ def _stiffness_for_energy(energy_j: float, rho_m: float, max_force_n: float) -> 
         return 2.0 * energy_j / (rho_m * rho_m)
     denom = max_force_n * rho_m - energy_j  # saturated: V = F ρ − F²/(2k)
     return math.inf if denom <= 0.0 else max_force_n**2 / (2.0 * denom)
+
+
+def _withheld_because(report: Report, inp: EngineInputs) -> str:
+    """Why no fixture force may be computed this tick ("" if it may)."""
+    if report is Report.RESTART:
+        return "master restarted"  # a new master starts from nothing: so does the engine
+    if report is Report.STALE:
+        return "master report not newer"
+    if not inp.inputs_fresh:
+        return "inputs stale"
+    if not inp.master_rendering:
+        return "master not rendering a fresh command"
+    return ""
 
 
 def _finite_inputs(inp: EngineInputs) -> bool:

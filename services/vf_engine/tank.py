@@ -32,6 +32,15 @@ from services.vf_engine.port import PortReport, PortSample
 Vec3 = NDArray[np.float64]
 
 
+class Report(StrEnum):
+    """What a port report was to the tank (:meth:`EnergyTank.account`)."""
+
+    FIRST = "first"  # the baseline: nothing accounted yet
+    NEW = "new"  # accounted from the previous one
+    STALE = "stale"  # not newer than the last one: ignored
+    RESTART = "restart"  # another meter (the master restarted): the new baseline
+
+
 class TankLaw(StrEnum):
     """Which energy-tank law gates the fixture changes."""
 
@@ -108,24 +117,26 @@ class EnergyTank:
         """The newest port report accounted, or ``None`` before the first."""
         return self._last
 
-    def account(self, report: PortReport) -> None:
-        """Account the master's port from the previous report to ``report``.
+    def account(self, report: PortReport) -> Report:
+        """Account the master's port from the previous report to ``report``; say what
+        ``report`` was.
 
         Reports that are not newer than the last one (duplicates, reordering) are ignored.
         """
         prev = self._last
-        if prev is not None and _restarted(prev, report):
+        if prev is None:
+            self._last = report
+            return Report.FIRST
+        if _restarted(prev, report):
             # Nothing is known of the port in between, and differences of sums from two
             # meters mean nothing: the new report is the baseline (spending nothing,
             # creating nothing).
             self.stats.restarts += 1
             self._last = report
-            return
-        if prev is not None and report.ticks <= prev.ticks:
-            return  # a duplicate, or an older report of the same meter arriving late
+            return Report.RESTART
+        if report.ticks <= prev.ticks:
+            return Report.STALE  # a duplicate, or an older report of the same meter
         self._last = report
-        if prev is None:
-            return
         work = report.work_j - prev.work_j
         self.stats.port_work_j += work
         if self.law is TankLaw.PORT:
@@ -133,6 +144,7 @@ class EnergyTank:
         elif self.law is TankLaw.PAPER:
             self._add(report.dissipated_j - prev.dissipated_j)  # φ: harvest, capped at T̄
         self._observe()
+        return Report.NEW
 
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:
         """Paper's law only: pay γ ½ x̃ᵀ ΔK x̃ for a stiffness change ΔK = Δk P.
@@ -180,7 +192,15 @@ class EnergyTank:
             s.underflows += 1
 
 
-__all__ = ["EnergyTank", "PortReport", "PortSample", "TankLaw", "TankParams", "TankStats"]
+__all__ = [
+    "EnergyTank",
+    "PortReport",
+    "PortSample",
+    "Report",
+    "TankLaw",
+    "TankParams",
+    "TankStats",
+]
 
 
 def _restarted(prev: PortReport, report: PortReport) -> bool:
