@@ -279,14 +279,14 @@ def subscribe_latest(
 # ---------------------------------------------------------------- publishing
 
 
-DROP, BLOCK = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
-
-
 def declare_control_publisher(
     session: zenoh.Session, key_expr: str, *, encoding: zenoh.Encoding | None = None
 ) -> zenoh.Publisher:
     """Publisher for a control topic: REAL_TIME priority, express, drop on congestion."""
-    return _publisher(session, key_expr, encoding, zenoh.Priority.REAL_TIME, True, DROP)
+    return session.declare_publisher(
+        key_expr, encoding=encoding, priority=zenoh.Priority.REAL_TIME, express=True,
+        congestion_control=zenoh.CongestionControl.DROP,
+    )  # fmt: skip
 
 
 def declare_event_publisher(
@@ -294,31 +294,20 @@ def declare_event_publisher(
 ) -> zenoh.Publisher:
     """Publisher for an event topic (pedals): REAL_TIME priority, express, block on
     congestion (an event is sent once; it must not be lost)."""
-    return _publisher(session, key_expr, encoding, zenoh.Priority.REAL_TIME, True, BLOCK)
+    return session.declare_publisher(
+        key_expr, encoding=encoding, priority=zenoh.Priority.REAL_TIME, express=True,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+    )  # fmt: skip
 
 
 def declare_data_publisher(
     session: zenoh.Session, key_expr: str, *, encoding: zenoh.Encoding | None = None
 ) -> zenoh.Publisher:
     """Publisher for state/telemetry: DATA priority, batched, drop on congestion."""
-    return _publisher(session, key_expr, encoding, zenoh.Priority.DATA, False, DROP)
-
-
-def _publisher(
-    session: zenoh.Session,
-    key_expr: str,
-    encoding: zenoh.Encoding | None,
-    priority: zenoh.Priority,
-    express: bool,
-    congestion_control: zenoh.CongestionControl,
-) -> zenoh.Publisher:
     return session.declare_publisher(
-        key_expr,
-        encoding=encoding,
-        priority=priority,
-        express=express,
-        congestion_control=congestion_control,
-    )
+        key_expr, encoding=encoding, priority=zenoh.Priority.DATA, express=False,
+        congestion_control=zenoh.CongestionControl.DROP,
+    )  # fmt: skip
 
 
 def has_matching_subscribers(publisher: zenoh.Publisher) -> bool:

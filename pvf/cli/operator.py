@@ -15,7 +15,7 @@ from hal.interfaces import PEDAL_BUTTON, PedalState
 from pvf.cli.common import client_settings, endpoint_default, keys_for, namespace_default
 from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
-from pvf.zenoh_session import build_config
+from pvf.zenoh_session import build_config, declare_event_publisher
 from services.vf_engine.io_types import Mode
 
 if TYPE_CHECKING:
@@ -92,13 +92,9 @@ def register(app: typer.Typer) -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
                 key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
-                session.put(
-                    key,
-                    encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]),
-                    # An event is sent once: block rather than drop it on congestion.
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                    priority=zenoh.Priority.REAL_TIME,
-                )
+                pub = declare_event_publisher(session, key)  # an event: never dropped
+                pub.put(encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]))
+                pub.undeclare()
             typer.echo(f"pedal {name.value}: {action.value}")
 
         run_guarded(body)
