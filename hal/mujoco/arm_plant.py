@@ -88,17 +88,19 @@ class ArmPlant:
 
     def command_position(self, q_ref: Vec, t_s: float) -> None:
         """servo_jp: joint positions (n,) [rad | m] for the PID from the next step on."""
-        if self.mode is not ControlMode.POSITION:
-            self.pid.reset(self.qpos, t_s)
-            self.mode = ControlMode.POSITION
+        self._position_mode(t_s)
         self.pid.set_reference(q_ref, t_s)
 
     def hold(self, t_s: float) -> None:
         """Hold: the PID keeps its setpoint (an effort-controlled arm: where it is now)."""
+        self._position_mode(t_s)
+        self.pid.hold()
+
+    def _position_mode(self, t_s: float) -> None:
+        """Hand the motors to the PID, holding the present joints if it did not have them."""
         if self.mode is not ControlMode.POSITION:
             self.pid.reset(self.qpos, t_s)
             self.mode = ControlMode.POSITION
-        self.pid.hold()
 
     def write_ctrl(self, t_s: float) -> None:
         """Compute this step's motor efforts and write them to MuJoCo's ctrl."""
