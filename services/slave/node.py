@@ -127,7 +127,6 @@ class SlaveService:
         fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         clutch = pedal_pressed(self.clutch_in.poll_through(t, self.pedal_window_s))
         present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
-        p_psm, _ = ik.forward(q)
         if mtm is None:
             out = None
         else:
@@ -157,8 +156,8 @@ class SlaveService:
                 self.q_hold, out.target_position_m, out.target_rotation, TICK_S
             ).q
         self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
-        if on_state_tick(t):
-            self._publish_state(t, out, p_psm)
+        if on_state_tick(t):  # the measured tip, for telemetry only: at the state rate
+            self._publish_state(t, out, ik.forward(q)[0])
         return True
 
     def _publish_state(self, t: float, out: TeleopOutput | None, p_psm: np.ndarray) -> None:
