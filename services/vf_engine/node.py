@@ -111,7 +111,7 @@ class EngineService:
         self.state_pub = node.data_publisher(keys.pvf.vf_state)
         self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         self.mode = cfg.initial_mode
-        self.last_t, self.seq, self.version = -1.0, 0, 0
+        self.last_t, self.seq = -1.0, 0
         self._published: Fixture | None = None  # the fixture object last published
         self._t_published, self._geom_seq = -math.inf, 0
 
@@ -146,10 +146,11 @@ class EngineService:
         fx = core.fixture
         if fx is None or fx is self._published:
             return
-        new = fx.version != self.version
-        if not new and t_s - self._t_published < MOVED_FIXTURE_PERIOD_S:
+        last = self._published
+        moved = last is not None and fx.version == last.version  # the same line, tracked
+        if moved and t_s - self._t_published < MOVED_FIXTURE_PERIOD_S:
             return
-        self.version, self._published, self._t_published = fx.version, fx, t_s
+        self._published, self._t_published = fx, t_s
         s = np.linspace(0.0, 1.0, self.cfg.geometry_samples)
         samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
         if fx.kind is FixtureKind.CURVE:
