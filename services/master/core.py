@@ -155,10 +155,6 @@ class MasterCore:
         share = max(share, 0.0)
         return np.minimum(np.maximum(free + share * tau_fixture, lo), hi), share
 
-    def commanded(self, tau_sent: Vec) -> None:
-        """Tell the observer the torque actually sent after the device clamped it."""
-        self._tau = np.asarray(tau_sent, dtype=np.float64)
-
     def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
         """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s]."""
         k, fresh = self._watchdog(t_s, command)
