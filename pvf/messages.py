@@ -69,11 +69,20 @@ class FixtureCommandMsg(_Msg):
 class TrocarState(_Msg):
     """Trocar sensor service → VF engine: filtered tissue force on the tool, slave frame."""
 
+    sample_t_s: float | None = Field(
+        None,
+        description="time of the raw sample the values come from [s] (older than t_s "
+        "after rejected samples: watchdogs age this); None: t_s",
+    )
     force_n: Vec3
     norm_n: float = Field(ge=0.0)
     contact: bool
     taring: bool
     rejected: int = Field(ge=0)
+    tares_taken: int = Field(0, ge=0)
+    tares_refused: int = Field(0, ge=0, description="asked for while in or near contact")
+    tares_aborted: int = Field(0, ge=0, description="a touch during the tare window")
+    clock_restarts: int = Field(0, ge=0, description="jumps of the sample clock")
 
 
 class SlaveState(_Msg):

@@ -19,7 +19,7 @@ from pvf.zenoh_session import build_config, declare_event_publisher
 from services.vf_engine.io_types import Mode
 
 if TYPE_CHECKING:
-    from pvf.messages import _Msg
+    from pvf.messages import TrocarState, _Msg
 
 CONNECT = typer.Option(
     None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
@@ -139,14 +139,15 @@ def register(app: typer.Typer) -> None:
             2.0, min=0.1, max=60.0, help="wait this long for the trocar service [s]"
         ),
     ) -> None:
-        """Re-tare the trocar force sensor; refused while the tool touches the tissue."""
+        """Re-tare the trocar force sensor and wait for the result; refused while the tool
+        touches the tissue, aborted if it touches during the tare."""
         from pvf.messages import TareCommand, TrocarState, encode
 
         def body() -> None:
             session, keys, _ = open_system(connect, namespace)
             with session:
                 # A repeat only restarts the tare: harmless until the service reports it.
-                state, last = _send_until(
+                started, last = _send_until(
                     session,
                     keys.pvf.trocar_tare,
                     lambda: encode(TareCommand(t_s=time.time(), seq=0)),
@@ -155,17 +156,28 @@ def register(app: typer.Typer) -> None:
                     lambda s: s.taring,
                     timeout,
                 )
-            if state is not None:
-                typer.echo("trocar: taring (the sensor's bias is being measured)")
-                return
-            if last is None:
-                raise CLIError(f"no trocar state on {keys.pvf.trocar_state} within {timeout} s")
-            if last.contact:
-                raise CLIError(
-                    "the trocar service refused the tare: the tool is in contact (the bias "
-                    "would absorb the tissue force); lift the tool and retry"
+                if started is None:
+                    raise _tare_not_started(last, keys.pvf.trocar_state, timeout)
+                # Now only wait (another put would start the tare again).
+                ended, _ = _send_until(
+                    session,
+                    None,
+                    bytes,
+                    keys.pvf.trocar_state,
+                    TrocarState,
+                    lambda s: not s.taring,
+                    timeout,
                 )
-            raise CLIError(f"the trocar service did not start a tare within {timeout} s")
+            if ended is None:
+                raise CLIError(f"the trocar service did not finish the tare within {timeout} s")
+            if ended.tares_taken > started.tares_taken:
+                typer.echo("trocar: tared (the sensor's bias was measured again)")
+                return
+            raise CLIError(
+                "the trocar service aborted the tare: the force changed while it measured "
+                "(the tool touched something); the old bias stays; keep the tool clear and "
+                "retry"
+            )
 
         run_guarded(body)
 
@@ -227,9 +239,22 @@ def register(app: typer.Typer) -> None:
 M = TypeVar("M", bound="_Msg")
 
 
+def _tare_not_started(last: TrocarState | None, state_key: str, timeout_s: float) -> CLIError:
+    """Why a tare did not start, from the newest trocar state seen (or None)."""
+    if last is None:
+        return CLIError(f"no trocar state on {state_key} within {timeout_s} s")
+    if last.contact or last.tares_refused > 0:
+        return CLIError(
+            "the trocar service refused the tare: the tool is in or near contact "
+            f"({last.norm_n:.2f} N; the bias would absorb the tissue force); lift the tool "
+            "and retry"
+        )
+    return CLIError(f"the trocar service did not start a tare within {timeout_s} s")
+
+
 def _send_until(
     session: zenoh.Session,
-    key: str,
+    key: str | None,
     payload: Callable[[], bytes],
     state_key: str,
     state_type: type[M],
@@ -238,7 +263,7 @@ def _send_until(
 ) -> tuple[M | None, M | None]:
     """Put ``payload()`` on ``key`` every 0.2 s until a ``state_type`` state on
     ``state_key`` satisfies ``done`` or ``timeout_s`` [s] passes; return (that state or
-    None, the newest state seen or None).
+    None, the newest state seen or None). ``key`` None: only wait.
 
     Again and again because a put before the service's subscriber has matched this new
     session is lost; the commands sent this way are idempotent.
@@ -253,7 +278,8 @@ def _send_until(
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            session.put(key, payload())
+            if key is not None:
+                session.put(key, payload())
             state = box.wait(done, timeout_s=0.2)
             if state is not None:
                 return state, state

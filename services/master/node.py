@@ -20,8 +20,8 @@ from pvf.node import (
     crtk_stamp_s,
     joint_state_decoder,
     msg_stamp_s,
-    on_state_tick,
 )
+from pvf.state_pacer import StatePacer
 from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
 
@@ -101,6 +101,7 @@ class MasterService:
         self.cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
+        self.pacer = StatePacer(lockstep)
         self.names = list(desc.joint_names)
         self.last_t, self.seq = -1.0, 0
         self.cmd: FixtureCommand | None = None
@@ -128,7 +129,7 @@ class MasterService:
         # Within the joints' limits already: the core saturates, so that the fixture force
         # it reports (and the tank accounts) is the one this torque renders.
         self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], out.tau))
-        if on_state_tick(t):
+        if self.pacer.due(t):
             self._publish_state(t, out)
         return True
 

@@ -24,9 +24,9 @@ from pvf.node import (
     crtk_stamp_s,
     is_fresh,
     joint_state_decoder,
-    on_state_tick,
     pedal_window_s,
 )
+from pvf.state_pacer import StatePacer
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
@@ -107,6 +107,7 @@ class SlaveService:
         )
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
+        self.pacer = StatePacer(lockstep)
         self.last_t, self.seq = -1.0, 0
         self.q_hold: np.ndarray | None = None
 
@@ -156,7 +157,7 @@ class SlaveService:
                 self.q_hold, out.target_position_m, out.target_rotation, TICK_S
             ).q
         self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
-        if on_state_tick(t):  # the measured tip, for telemetry only: at the state rate
+        if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True
 

@@ -1,6 +1,17 @@
 """Tool–tissue force processing: tare, low-pass filter, contact detection (SPEC §3.6).
 
 Pure: raw force samples and their times in, filtered force and contact state out.
+
+A tare must never learn a tissue force as the sensor's bias: contact would then be
+missed while the tool presses, and a false contact (recording interaction points in free
+air) would appear on lift-off. So a tare is refused while contact is detected, pending
+or near (the filtered force at the release threshold), and one whose samples did not stay
+steady (a touch during the tare window) is aborted: a commanded tare keeps the old bias,
+the start-up tare, which has none, tries again.
+
+The sample clock may step (a robot's clock corrected, a simulator reset): a gap longer
+than ``restart_gap_s`` either way restarts the filter and the detector instead of
+rejecting every later sample as out of order.
 """
 
 from __future__ import annotations
@@ -14,6 +25,11 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Vec3 = NDArray[np.float64]
 
+# A tare's window is checked for steadiness in this many blocks: each block's mean must
+# stay within contact_off_n of the window's mean (at the simulator's 0.02 N noise a block
+# of 10 samples wanders by ~0.01 N; a touch moves a block by δ or more).
+TARE_BLOCKS = 20
+
 
 class TrocarConfig(BaseModel):
     """Filter and detector parameters."""
@@ -22,10 +38,25 @@ class TrocarConfig(BaseModel):
 
     cutoff_hz: float = Field(30.0, gt=0.0, le=500.0, description="first-order low-pass [Hz]")
     contact_on_n: float = Field(0.5, gt=0.0, le=20.0, description="δ: contact above [N]")
-    contact_off_n: float = Field(0.35, ge=0.0, le=20.0, description="contact ends below [N]")
+    # > 0: at 0 the release test (norm ≥ 0) always holds and contact would never end.
+    contact_off_n: float = Field(
+        0.35,
+        gt=0.0,
+        le=20.0,
+        description="contact ends below [N]; also how far a tare's samples may wander",
+    )
     debounce_s: float = Field(0.01, ge=0.0, le=1.0, description="state must hold this long [s]")
-    tare_samples: int = Field(200, ge=1, le=100000, description="samples averaged by a tare")
+    tare_samples: int = Field(
+        200, ge=TARE_BLOCKS, le=100000, description="samples averaged by a tare"
+    )
     max_force_n: float = Field(50.0, gt=0.0, le=1000.0, description="reject beyond [N]")
+    restart_gap_s: float = Field(
+        0.5,
+        gt=0.0,
+        le=60.0,
+        description="a jump of the sample clock longer than this, either way, restarts the "
+        "filter and the contact detector [s]; shorter backward steps are rejected",
+    )
 
     @model_validator(mode="after")
     def _hysteresis(self) -> TrocarConfig:
@@ -62,12 +93,18 @@ class TrocarCore:
 
     config: TrocarConfig = field(default_factory=TrocarConfig)
     rejected: int = 0
+    tares_taken: int = 0
+    tares_refused: int = 0  # asked for while in (or near) contact
+    tares_aborted: int = 0  # the window was not steady (the tool touched something)
+    clock_restarts: int = 0  # jumps of the sample clock beyond restart_gap_s
     _bias: Vec3 = field(default_factory=lambda: np.zeros(3), init=False, repr=False)
     _filtered: Vec3 | None = field(default=None, init=False, repr=False)
     _t_prev: float | None = field(default=None, init=False, repr=False)
     _contact: bool = field(default=False, init=False, repr=False)
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
+    _tared: bool = field(default=False, init=False, repr=False)  # a bias was ever taken
+    _norm: float = field(default=0.0, init=False, repr=False)  # last filtered ‖f‖ [N]
 
     @property
     def in_contact(self) -> bool:
@@ -85,40 +122,47 @@ class TrocarCore:
         return self._bias.copy()
 
     def tare(self) -> bool:
-        """Start collecting ``tare_samples`` raw samples, whose mean becomes the bias;
-        return whether it started.
+        """Start collecting ``tare_samples`` raw samples, whose mean becomes the bias if
+        they stay steady; return whether it started (a tare in progress starts again).
 
-        Refused while the tool is in contact: the bias would absorb the tissue force, so
-        contact would be missed while pressing and a false contact (with interaction
-        points recorded from it) would appear on lift-off.
+        Refused (and counted) while contact is detected or pending, or the filtered force
+        is at the release threshold: the bias would absorb the tissue force.
         """
-        if self.in_contact:
+        pending = self._since != -math.inf
+        if self._contact or pending or self._norm >= self.config.contact_off_n:
+            self.tares_refused += 1
             return False
         self._tare_buf = []
+        self._since = -math.inf
         return True
 
     def update(self, t_s: float, raw_force_n: Vec3) -> TrocarOutput | None:
         """Process one raw sample; returns ``None`` (and counts it) if it is rejected."""
         raw = np.asarray(raw_force_n, dtype=np.float64)
+        prev = self._t_prev
         if (
             raw.shape != (3,)
             # A non-finite sum: NaN or inf, or else values so large that the force limit
             # below rejects them anyway (cheaper than np.isfinite on three values).
             or not math.isfinite(sum(raw.tolist()))
             or not math.isfinite(t_s)
-            or _norm(raw) > self.config.max_force_n
-            or (self._t_prev is not None and t_s <= self._t_prev)
+            or _vnorm(raw) > self.config.max_force_n
+            or (prev is not None and prev - self.config.restart_gap_s <= t_s <= prev)
         ):
             self.rejected += 1
+            # A debounce spans consecutive valid samples only: a state pending across a
+            # gap of rejected ones would be confirmed by time, not by the force.
+            self._since = -math.inf
             return None
+        if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
+            self._restart()
         if self._tare_buf is not None:
             self._tare_buf.append(raw)
             if len(self._tare_buf) >= self.config.tare_samples:
-                self._bias = np.mean(self._tare_buf, axis=0)
-                self._tare_buf = None
-                self._filtered = None
+                self._finish_tare()
             self._t_prev = t_s
             self._contact = False
+            self._norm = 0.0
             return TrocarOutput(t_s, np.zeros(3), 0.0, False, True)
         f = raw - self._bias
         if self._filtered is None or self._t_prev is None:
@@ -128,9 +172,35 @@ class TrocarCore:
             a = 1.0 - math.exp(-2.0 * math.pi * self.config.cutoff_hz * (t_s - self._t_prev))
             self._filtered = self._filtered + a * (f - self._filtered)
         self._t_prev = t_s
-        norm = _norm(self._filtered)
+        norm = self._norm = _vnorm(self._filtered)
         self._detect(t_s, norm)
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
+
+    def _finish_tare(self) -> None:
+        """Take the window's mean as the bias if every block of it stayed near the mean;
+        else abort: keep the old bias, or (no bias yet) collect a new window."""
+        samples = np.array(self._tare_buf)  # (n, 3)
+        mean = samples.mean(axis=0)  # (3,)
+        blocks = np.array([b.mean(axis=0) for b in np.array_split(samples, TARE_BLOCKS)])
+        wander = float(np.sqrt(((blocks - mean) ** 2).sum(axis=1)).max())
+        if wander <= self.config.contact_off_n:
+            self._bias, self._tared = mean, True
+            self.tares_taken += 1
+            self._tare_buf = None
+        else:
+            self.tares_aborted += 1
+            self._tare_buf = None if self._tared else []
+        self._filtered = None  # the filter restarts on the new (or old) bias
+        self._since = -math.inf
+
+    def _restart(self) -> None:
+        """The sample clock jumped: forget the filter and the detector (not the bias); a
+        tare in progress starts its window again."""
+        self.clock_restarts += 1
+        self._filtered, self._t_prev = None, None
+        self._contact, self._since, self._norm = False, -math.inf, 0.0
+        if self._tare_buf is not None:
+            self._tare_buf = []
 
     def _detect(self, t_s: float, norm_n: float) -> None:
         c = self.config
@@ -145,6 +215,6 @@ class TrocarCore:
             self._since = -math.inf
 
 
-def _norm(v: Vec3) -> float:
+def _vnorm(v: Vec3) -> float:
     """‖v‖ computed as ``np.linalg.norm`` does (√(v·v)), minus its overhead (1 kHz)."""
     return math.sqrt(v.dot(v))

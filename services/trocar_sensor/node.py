@@ -6,7 +6,8 @@ import numpy as np
 
 from hal.crtk.codec import WrenchData, decode_wrench
 from pvf.messages import TareCommand, TrocarState, decode, encode, vec3
-from pvf.node import Node, crtk_stamp_s, on_state_tick
+from pvf.node import Node, crtk_stamp_s
+from pvf.state_pacer import StatePacer
 from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
@@ -14,8 +15,9 @@ SERVICE = "trocar_sensor"
 
 class TrocarService:
     """The trocar sensor's loop body on an open node: :meth:`step` serves one sample.
-    Tares at start (the first ``tare_samples`` samples). Its input is the simulator's
-    raw wrench only, so it never waits for another stream (``wait_s`` is not used)."""
+    Tares at start (the first ``tare_samples`` steady samples). Its input is the
+    simulator's raw wrench only, so it never waits for another stream (``wait_s`` is not
+    used)."""
 
     NAME = SERVICE
 
@@ -35,38 +37,53 @@ class TrocarService:
         # Validated like every input: a payload that is not a TareCommand is rejected and
         # counted, never taken as one.
         self.tare = node.inbox(keys.pvf.trocar_tare, lambda b: decode(TareCommand, b))
-        self.tares_refused = 0  # tare commands that came while the tool was in contact
         self.pub = node.control_publisher(keys.pvf.trocar_state, lockstep)
+        self.pacer = StatePacer(lockstep)
         self.last_t, self.seq = -1.0, 0
+        self._served: WrenchData | None = None
+        self._accepted: TrocarOutput | None = None  # the core's last output
 
     def step(self, wait_s: float) -> bool:
         """Filter the next raw wrench, waiting up to ``wait_s`` [s] for one; return whether
         one was served."""
-        w: WrenchData | None = self.raw.wait_newer(self.last_t, timeout_s=wait_s)
+        # Every sample in order, whatever its stamp: the core decides what an old or a
+        # jumped stamp means (an inbox keyed on "newer than the last" would silently drop
+        # every sample after one stamped in the future, or after a clock reset).
+        served = self._served
+        w: WrenchData | None = self.raw.wait(lambda v: v is not served, timeout_s=wait_s)
         if w is None:
             return False
-        self.last_t = crtk_stamp_s(w)
+        self._served = w
+        self.last_t = t = crtk_stamp_s(w)
         core = self.core
         if self.tare.poll() is not None:
             self.tare.value = None
-            if not core.tare():
-                self.tares_refused += 1
-        t = w.stamp_ns * 1e-9
+            core.tare()
         out = core.update(t, np.asarray(w.force))
-        if not on_state_tick(t):
+        if out is not None:
+            self._accepted = out
+        if not self.pacer.due(t):
             return True
-        if out is None:
-            # A rejected sample on a state tick still gets a state, saying "no contact":
-            # the engine waits for this tick's state in lockstep.
-            out = TrocarOutput(t, np.zeros(3), 0.0, False, False)
+        # A rejected sample on a state tick (the engine waits for this tick's state in
+        # lockstep) carries the core's last output with that output's own time: the
+        # engine's watchdog ages it, so one bad sample holds the contact state and a run
+        # of them ends it, instead of a fresh "no contact" that reads as a lift-off.
+        held = self._accepted
+        if held is None:
+            held = TrocarOutput(t, np.zeros(3), 0.0, False, core.taring)
         msg = TrocarState(
-            t_s=out.t_s,
+            t_s=t,
             seq=self.seq,
-            force_n=vec3(out.force_n),
-            norm_n=out.norm_n,
-            contact=out.contact,
-            taring=out.taring,
+            sample_t_s=held.t_s,
+            force_n=vec3(held.force_n),
+            norm_n=held.norm_n,
+            contact=held.contact,
+            taring=held.taring,
             rejected=core.rejected + self.node.rejected_total(),
+            tares_taken=core.tares_taken,
+            tares_refused=core.tares_refused,
+            tares_aborted=core.tares_aborted,
+            clock_restarts=core.clock_restarts,
         )
         self.pub.put(encode(msg))
         self.seq += 1

@@ -27,7 +27,8 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, is_fresh, msg_stamp_s, on_state_tick, pedal_window_s
+from pvf.node import Node, crtk_stamp_s, is_fresh, msg_stamp_s, pedal_window_s
+from pvf.state_pacer import StatePacer
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -109,6 +110,7 @@ class EngineService:
         self.coag_in = node.inbox(keys.footpedals.coag, decode_joy, crtk_stamp_s, fifo=True)
         self.cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
         self.state_pub = node.data_publisher(keys.pvf.vf_state)
+        self.pacer = StatePacer(lockstep)
         self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         self.mode = cfg.initial_mode
         self.last_t, self.seq = -1.0, 0
@@ -122,7 +124,7 @@ class EngineService:
         if ms is None:
             return False
         self.last_t = ms.t_s
-        if not on_state_tick(ms.t_s):
+        if not self.pacer.due(ms.t_s):
             return False
         if self.lockstep:
             self.slave_in.wait_stamp(ms.t_s, self.wait_s)
@@ -203,7 +205,10 @@ def _inputs(
 ) -> EngineInputs:
     t = ms.t_s
     slave_fresh = sl is not None and is_fresh(t, sl.t_s, cfg.input_timeout_s)
-    trocar_fresh = tr is not None and is_fresh(t, tr.t_s, cfg.input_timeout_s)
+    # The trocar's values are as old as the raw sample they come from (sample_t_s).
+    trocar_fresh = tr is not None and is_fresh(
+        t, tr.t_s if tr.sample_t_s is None else tr.sample_t_s, cfg.input_timeout_s
+    )
     if sl is not None:
         teleop = teleop_map(sl)
         tip = np.array(sl.tip_m)

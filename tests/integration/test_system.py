@@ -150,8 +150,10 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
                 n = len(probe.trocar)
                 res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "20"])
                 assert res.exit_code == 0, res.output
-                assert "trocar: taring" in res.output
+                assert "trocar: tared" in res.output
                 assert any(s.taring for s in probe.trocar[n:])
+                # The start-up tare and this one:
+                assert wait_until(lambda: probe.trocar[-1].tares_taken == 2, 20.0)
                 res = cli.invoke(
                     app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"]
                 )

@@ -7,6 +7,7 @@ from pydantic import ValidationError
 from services.trocar_sensor.core import TrocarConfig, TrocarCore
 
 DT = 0.001
+PRESS_2N = np.array([0.0, 0.0, 2.0])  # [N]
 
 
 def feed(core, t0, forces):
@@ -81,3 +82,86 @@ def test_a_tare_is_refused_while_in_contact_and_taken_once_the_tool_is_lifted():
     assert not out.contact
     assert core.tare() is True
     assert feed(core, 0.25, [[0, 0, 0.0]])[-1].taring
+
+
+def tared(bias, cfg=None):
+    """A core whose tare on ``bias`` (3,) [N] is over (noise-free)."""
+    core = TrocarCore(cfg or TrocarConfig(cutoff_hz=200.0, debounce_s=0.01))
+    core.tare()
+    feed(core, 0.0, [bias] * core.config.tare_samples)
+    assert not core.taring and core.tares_taken == 1
+    return core
+
+
+def test_a_touch_during_a_tare_aborts_it_and_the_old_bias_stays():
+    # Noise-free; a 2 N press 5 ms into the 200 ms window (reviewer's case: it was learnt
+    # as bias, hiding the press and leaving a false contact after lift-off).
+    bias = np.array([0.3, -0.2, 1.1])
+    core = tared(bias)
+    learnt = core.bias_n
+    assert core.tare() is True
+    feed(core, 0.2, [bias] * 5 + [bias + PRESS_2N] * 195)
+    assert not core.taring and core.tares_aborted == 1 and core.tares_taken == 1
+    assert np.array_equal(core.bias_n, learnt)
+    assert feed(core, 0.4, [bias + PRESS_2N] * 50)[-1].contact  # the press is seen
+    assert not feed(core, 0.45, [bias] * 50)[-1].contact  # no false contact on lift-off
+
+
+def test_the_start_up_tare_tries_again_until_its_window_is_steady():
+    # No bias yet, so an aborted start-up tare measures a new window: the tool brushed
+    # the tissue in the first one (1 N for 50 ms), the second is clean.
+    bias = np.array([5.0, -3.0, 12.0])  # a large offset, as the simulator may draw
+    core = TrocarCore(TrocarConfig(cutoff_hz=200.0))
+    core.tare()
+    touch = [bias] * 100 + [bias + np.array([1.0, 0, 0])] * 50 + [bias] * 50
+    outs = feed(core, 0.0, touch + [bias] * 200)
+    assert core.tares_aborted == 1 and core.tares_taken == 1
+    assert all(o.taring and not o.contact for o in outs)
+    np.testing.assert_allclose(core.bias_n, bias, rtol=0, atol=1e-12)
+
+
+def test_a_tare_is_refused_while_contact_is_pending_or_the_force_is_near_it():
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [[0, 0, 0.6]] * 5)  # above δ for 5 ms: contact pending (debounce 10 ms)
+    assert not core.in_contact
+    assert core.tare() is False and core.tares_refused == 1
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [[0, 0, 0.4]] * 50)  # between off (0.35) and δ (0.5): near contact
+    assert core.tare() is False and core.tares_refused == 1
+    assert np.array_equal(core.bias_n, np.zeros(3))
+
+
+def test_a_debounce_spans_consecutive_valid_samples_only():
+    # Two 0.8 N samples 16 ms apart with 15 rejected (NaN) ones between: no contact, where
+    # the stamp-time debounce alone confirmed it.
+    core = tared(np.zeros(3))
+    t0 = 0.2
+    assert core.update(t0, [0, 0, 0.8]) is not None
+    for i in range(1, 16):
+        assert core.update(t0 + i * DT, [np.nan, 0, 0]) is None
+    assert not core.update(t0 + 16 * DT, [0, 0, 0.8]).contact
+
+
+def test_a_jump_of_the_sample_clock_restarts_the_detector_instead_of_wedging_it():
+    core = tared(np.zeros(3))
+    assert feed(core, 0.2, [[0, 0, 2.0]] * 50)[-1].contact
+    assert core.update(1e6, [0, 0, 2.0]) is not None  # one sample stamped in the future
+    # Back on the right clock: accepted (the reviewer saw 0 of 5000 accepted), the
+    # detector restarted, so contact is confirmed again by its debounce.
+    outs = feed(core, 0.251, [[0, 0, 2.0]] * 50)
+    assert all(o is not None for o in outs) and outs[-1].contact
+    assert core.clock_restarts == 2  # forward to 1e6, back from it
+    assert feed(core, 5.0, [[0, 0, 2.0]] * 50)[-1].contact  # a 4.7 s gap: restart 3
+    assert feed(core, 0.0, [[0, 0, 0.0]] * 50)[-1] is not None  # a reset to t = 0
+    assert core.clock_restarts == 4 and not core.in_contact
+    assert core.tare() is True  # nothing left stuck "in contact"
+    # A short step back (a reordered sample) is still rejected, not a restart.
+    rejected = core.rejected
+    assert core.update(0.0, [0, 0, 0]) is None and core.rejected == rejected + 1
+
+
+def test_settings_that_break_detection_are_rejected_naming_the_field():
+    with pytest.raises(ValidationError, match="contact_off_n"):
+        TrocarConfig(contact_off_n=0.0)  # contact would never end
+    with pytest.raises(ValidationError, match="tare_samples"):
+        TrocarConfig(tare_samples=1)  # a bias from one noisy sample

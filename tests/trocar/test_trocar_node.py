@@ -1,5 +1,5 @@
 """`pvf tare` against a running trocar service: refused while the tool presses the tissue,
-taken once it is lifted.
+taken once it is lifted, aborted (the old bias kept) when the tool touches during it.
 
 The trocar service on a loopback router session, fed raw wrenches (noise-free, stamped
 1 ms apart) by a thread that steps it; the CLI talks to it over Zenoh like an operator.
@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from hal.crtk import codec
@@ -28,7 +29,7 @@ from services.trocar_sensor.node import TrocarService
 TIMEOUT_S = 20.0
 
 
-def test_pvf_tare_is_refused_in_contact_and_taken_after_lift_off() -> None:
+def test_pvf_tare_is_refused_in_contact_taken_after_lift_off_aborted_on_a_touch() -> None:
     port = free_loopback_port()
     keys = Keys()
     force = np.array([0.0, 0.0, 0.0])  # the tissue force on the tool [N], set by the test
@@ -37,11 +38,15 @@ def test_pvf_tare_is_refused_in_contact_and_taken_after_lift_off() -> None:
             svc = TrocarService(node)
             node.announce()
             stop = threading.Event()
+            touch_in_tare = threading.Event()  # the feed presses 50 ms into a tare
 
             def feed() -> None:
-                k = 0
+                k = taring = 0
                 while not stop.is_set():
                     k += 1
+                    taring = taring + 1 if touch_in_tare.is_set() and svc.core.taring else 0
+                    if taring > 50:
+                        force[2] = 2.0
                     payload = codec.encode_wrench(k * 1_000_000, force.copy(), np.zeros(3))
                     session.put(keys.trocar.measured_cf, payload)
                     svc.step(1.0)
@@ -57,14 +62,59 @@ def test_pvf_tare_is_refused_in_contact_and_taken_after_lift_off() -> None:
                 assert wait_until(lambda: svc.core.in_contact, TIMEOUT_S)
                 res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "1"])
                 assert res.exit_code != 0
-                assert "refused the tare: the tool is in contact" in res.output
-                assert svc.tares_refused >= 1
+                assert "refused the tare: the tool is in or near contact" in res.output
+                assert svc.core.tares_refused >= 1
                 assert np.array_equal(svc.core.bias_n, np.zeros(3))  # nothing learnt
                 force[2] = 0.0  # lifted
                 assert wait_until(lambda: not svc.core.in_contact, TIMEOUT_S)
                 res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "10"])
                 assert res.exit_code == 0, res.output
-                assert "trocar: taring" in res.output
+                assert "trocar: tared" in res.output
+                # A touch during the tare: aborted, and the bias learnt before stays.
+                bias = svc.core.bias_n
+                touch_in_tare.set()
+                res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "10"])
+                assert res.exit_code != 0
+                assert "aborted the tare" in res.output, res.output
+                assert svc.core.tares_aborted == 1
+                assert np.array_equal(svc.core.bias_n, bias)
+                assert wait_until(lambda: svc.core.in_contact, TIMEOUT_S)  # 2 N is seen
             finally:
                 stop.set()
                 th.join(TIMEOUT_S)
+
+
+def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_time() -> None:
+    # The reviewer's case: a 60 N sample (beyond max_force_n) while pressing 2 N was
+    # published as a fresh "no contact", which the engine read as a lift-off (and, in pose
+    # mode, a new contact start that cleared the pose points).
+    from pvf.messages import TrocarState, decode
+
+    port = free_loopback_port()
+    keys = Keys()
+    states: list[TrocarState] = []
+    with open_session(loopback_router_settings(port)) as session:
+        sub = session.declare_subscriber(
+            keys.pvf.trocar_state,
+            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
+        )
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node)
+
+            def put(k: int, fz: float) -> None:
+                session.put(
+                    keys.trocar.measured_cf,
+                    codec.encode_wrench(k * 1_000_000, np.array([0.0, 0.0, fz]), np.zeros(3)),
+                )
+                assert svc.step(TIMEOUT_S)
+
+            for k in range(1, 500):  # the start-up tare (200 ms), then pressing 2 N
+                put(k, 0.0 if k <= 200 else 2.0)
+            assert svc.core.in_contact
+            put(500, 60.0)  # a state tick (500 ms), rejected by the core
+            assert wait_until(lambda: any(s.t_s == 0.5 for s in states), TIMEOUT_S)
+        sub.undeclare()
+    at = next(s for s in states if s.t_s == 0.5)
+    assert at.contact and at.norm_n > 1.9  # the last accepted output, held
+    assert at.sample_t_s == pytest.approx(0.499, abs=1e-12)  # its own time: watchdogs age it
+    assert at.rejected >= 1

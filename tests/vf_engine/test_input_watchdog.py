@@ -70,3 +70,14 @@ def test_stale_or_future_states_neither_drive_a_force_nor_count_as_contact(stamp
 def test_a_master_reporting_its_command_stale_is_passed_on():
     inp = _inputs(_master(fresh=False), _slave(T), _trocar(T), Mode.POSE, False, CFG)
     assert inp.inputs_fresh and not inp.master_rendering
+
+
+@pytest.mark.parametrize(("sample_age_s", "contact"), [(0.02, True), (0.04, False)])
+def test_a_held_trocar_state_is_as_old_as_its_raw_sample(sample_age_s: float, contact: bool):
+    # After rejected raw samples the trocar service repeats its last output, stamped for
+    # this tick (t_s) but carrying the raw sample's time: held within the watchdog, then
+    # no contact.
+    held = _trocar(T).model_copy(update={"sample_t_s": T - sample_age_s})
+    inp = _inputs(_master(), _slave(T), held, Mode.POSE, False, CFG)
+    assert inp.contact is contact
+    assert bool(inp.contact_force_n[2] == 1.0) is contact
