@@ -111,6 +111,13 @@ class FixtureLifecycle:
         if inp.mode is not self._mode:
             beta = self.beta_time(t)  # in the mode being left
             self._mode = inp.mode
+            if inp.mode is Mode.POSE:
+                # Pose mode starts from its predefined line, fitted to the work done in
+                # it: points kept from another mode (another task, another region)
+                # would pull the first fit towards them.
+                self.pose_points.clear()
+                self.pose_target = None
+                self.pose_lock.release()
             self._pending = self._initial_line_fixture() if inp.mode is Mode.POSE else None
             self._begin_switch(t, k_applied, beta)
         if self._mode is Mode.GEOMETRY:
