@@ -10,7 +10,9 @@ MARGIN = "margin"  # format of the passivity margin: round-off shown as +0.0000
 ROWS = (
     ("passivity margin min [mJ]", "passivity_margin_min_j", 1, MARGIN),
     ("energy created [mJ]", "energy_created_j", 1e3, "{:.3f}"),
+    ("work delivered max / S_0 [mJ]", ("work_delivered_max_j", "storage_initial_j"), 1e3, "{:.2f}"),
     ("tank min / max [mJ]", ("tank_min_j", "tank_max_j"), 1e3, "{:.2f}"),
+    ("tank underflows (T < ε)", "tank_underflows", 1, "{:d}"),
     ("stiffness holds (empty tank)", "stiffness_holds", 1, "{:d}"),
     ("K max [N/m]", "k_max_n_per_m", 1, "{:.0f}"),
     ("master force peak at switch [N]", "master_force_peak_switch_n", 1, "{:.2f}"),

@@ -28,8 +28,10 @@ class RunMetrics:
     tank_min_j: float
     tank_max_j: float
     tank_underflows: int
-    passivity_margin_min_j: float  # min over the run of S_0 − S_n − Σ f_vfᵀ Δx
+    passivity_margin_min_j: float  # min over the run of S_0 − S_n − Σ f_vfᵀ Δx, T⁺
     energy_created_j: float  # max(0, −margin): what a non-passive law injected
+    work_delivered_max_j: float  # max over n of Σ f_vfᵀ Δx (passive: ≤ S_0)
+    storage_initial_j: float  # S_0 = V_0 + T_0
     stiffness_holds: int  # stiffness held (or lowered) by an empty tank
     stiffness_hold_s: tuple[float, ...]
     k_max_n_per_m: float
@@ -44,16 +46,44 @@ class RunMetrics:
         return asdict(self)
 
 
-def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
-    """(t (N,), margin (N,)) in [J]: S_0 − S_n − Σ f_vfᵀ Δx with S = V + T at each VF tick."""
+def _storage_and_work(log: RunLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (N,), storage S = V + max(T, 0) (N,), work Σ f_vfᵀ Δx since the start (N,)) in
+    [J] at each VF tick.
+
+    A tank below zero is no stored energy but a debt already delivered to the hand, so
+    it counts as zero: with T itself, a law that overdraws (the paper's, or ours if its
+    gate failed) would balance the books by construction, since every law here updates
+    T from the same port report the work comes from.
+    """
     ms, vf = log.master, log.vf
     idx = np.searchsorted(ms.t_s, vf.t_s)
     ok = (idx < len(ms.t_s)) & (np.abs(ms.t_s[np.minimum(idx, len(ms.t_s) - 1)] - vf.t_s) < 1e-6)
     idx, t = idx[ok], vf.t_s[ok]
     V, W = ms["spring_energy_j"][idx], ms["work_j"][idx]
-    T = vf["tank_energy_j"][ok]
-    S = V + T
-    return t, (S[0] - S) - (W - W[0])
+    T = np.maximum(vf["tank_energy_j"][ok], 0.0)
+    return t, V + T, W - W[0]
+
+
+def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
+    """(t (N,), margin (N,)) in [J]: S_0 − S_n − Σ f_vfᵀ Δx at each VF tick (SPEC §3.5).
+
+    For our tank the margin is the energy discarded at T̄ as long as T ≥ 0 (its update
+    is exactly T_b = T_a + V_a − V_b − W): it shows a failure only through T < 0. The
+    evidence that the gate works is the tank's minimum against ε and its underflow
+    count; :func:`delivered_work` is a bound that needs no tank at all.
+    """
+    t, S, W = _storage_and_work(log)
+    return t, (S[0] - S) - W
+
+
+def delivered_work(log: RunLog) -> tuple[float, float]:
+    """(largest work the fixture delivered to the hand since the start, S_0), both in
+    [J]. Passivity with S ≥ 0 implies the first never exceeds the second, whatever the
+    tank's bookkeeping."""
+    _, S, W = _storage_and_work(log)
+    if not len(W):
+        return math.nan, math.nan
+    return float(max(W.max(), 0.0)), float(S[0])
 
 
 def lateral_error(
@@ -82,6 +112,9 @@ def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> li
     """
     vf = log.vf
     held = vf["stiffness_held"] > 0.5
+    # Each flagged tick stands for its whole VF period: a stretch of n ticks lasts n
+    # periods (the span from its first to its last tick is one period short).
+    period = float(np.median(np.diff(vf.t_s))) if len(vf.t_s) > 1 else 0.0
     runs: list[list[float]] = []
     for t, h in zip(vf.t_s, held, strict=True):
         if not h:
@@ -90,7 +123,8 @@ def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> li
             runs[-1][1] = t
         else:
             runs.append([t, t])
-    return [b - a for a, b in runs if b - a >= min_s]
+    lengths = [b - a + period for a, b in runs]
+    return [d for d in lengths if d >= min_s - 1e-9]
 
 
 def run_metrics(
@@ -101,6 +135,7 @@ def run_metrics(
 ) -> RunMetrics:
     """Every metric of one run."""
     _, margin = passivity_margin(log)
+    delivered, s0 = delivered_work(log)
     err = lateral_error(log, scenario, paths)
     err_whole = lateral_error(log, scenario, paths, whole=True)
     ms = log.master
@@ -115,6 +150,8 @@ def run_metrics(
         tank_underflows=int(log.vf["tank_underflows"].max()),
         passivity_margin_min_j=m_min,
         energy_created_j=0.0 if m_min >= -ROUND_OFF_J else -m_min,
+        work_delivered_max_j=delivered,
+        storage_initial_j=s0,
         stiffness_holds=len(holds),
         stiffness_hold_s=tuple(round(h, 3) for h in holds),
         k_max_n_per_m=float(log.vf["k_n_per_m"].max()),

@@ -74,6 +74,8 @@ class MasterTick:
         command_fresh: False if the command was stale (fading or ignored).
         stiffness_n_per_m: Stiffness actually rendered (after fade and saturation).
         damping_power_w: Power dissipated by the fixture damper this tick, [W].
+        fixture_share: α ∈ [0, 1]: the share of the fixture the joints' limits let
+            through this tick (1: all of it).
     """
 
     tau: Vec
@@ -85,6 +87,7 @@ class MasterTick:
     command_fresh: bool
     stiffness_n_per_m: float
     damping_power_w: float
+    fixture_share: float = 1.0
 
 
 class MasterCore:
@@ -106,6 +109,11 @@ class MasterCore:
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""
+        if self._t_prev is None:
+            # A (re)started master renders nothing computed before it ran: a command
+            # already in flight then (from an engine that has not yet seen this master's
+            # new port meter) would otherwise step the stiffness at full K.
+            self._stale_since_s = t_s
         dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
         self._t_prev = t_s
         terms = self.dynamics.terms(q, qd)
@@ -127,10 +135,17 @@ class MasterCore:
             f_vf, v, p = np.zeros(3), 0.0, 0.0
         tau_free, tau_fixture = impedance_torque_split(terms, qd, f_h, f_vf, self.impedance)
         self._tau, share = self._saturate(tau_free, tau_fixture)
-        if share < 1.0:  # the joints' limits cut the fixture: meter what was applied
-            f_vf, p = share * f_vf, share * p
+        if share < 1.0:
+            # The joints' limits cut the fixture to α of itself: what renders is the
+            # spring α k, so its force, damping and energy are metered at α. (Metering the
+            # whole V made the tank pay for a spring that was not there: at 0.7 m/s, with
+            # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
+            # stiffness to α k, so that α recovering is a stiffness increase it gates.
+            f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
         report = self.meter.add(PortSample(terms.x_m, f_vf, v, p, dt))
-        return MasterTick(self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p)
+        return MasterTick(
+            self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
+        )
 
     def _saturate(self, tau_free: Vec, tau_fixture: Vec) -> tuple[Vec, float]:
         """(joint torque (n,) within ±ftmax [N m], share α ∈ [0, 1] of the fixture in it).

@@ -154,6 +154,7 @@ class MasterService:
                     command_seq=self.cmd_seq,
                     command_fresh=out.command_fresh,
                     meter_id=r.meter_id,
+                    fixture_share=out.fixture_share,
                 )
             )
         )

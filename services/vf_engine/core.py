@@ -109,6 +109,8 @@ class VFEngineCore:
             beta_t *= self._engagement.beta(inp.t_s, self._may_render(fx, cand, inp))
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
+        if inp.master_saturated_k_n_per_m is not None:
+            k_cand = min(k_cand, inp.master_saturated_k_n_per_m)  # lowering: passive
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
         if cand is not None:
             self._near_prev = cand.near
@@ -338,4 +340,5 @@ def _finite_inputs(inp: EngineInputs) -> bool:
         + sum(inp.slave_tip_m.tolist())
         + sum(inp.contact_force_n.tolist())
     )
-    return math.isfinite(total)
+    sat = inp.master_saturated_k_n_per_m
+    return math.isfinite(total) and (sat is None or math.isfinite(sat))

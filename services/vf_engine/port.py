@@ -76,7 +76,8 @@ class PortMeter:
         prev = self._last
         if prev is not None:
             self._work_j += float(prev.force_n @ (sample.x_m - prev.x_m))
-            self._dissipated_j += prev.damping_power_w * prev.dt_s
+            # The damper acted with prev's power over the interval ending now (sample.dt_s).
+            self._dissipated_j += prev.damping_power_w * sample.dt_s
         self._last = sample
         self._ticks += 1
         return PortReport(

@@ -124,15 +124,18 @@ class EnergyTank:
         Reports that are not newer than the last one (duplicates, reordering) are ignored.
         """
         prev = self._last
-        if prev is None:
+        if prev is None or _restarted(prev, report):
+            # Nothing is known of the port before (or in between), and differences of
+            # sums from two meters mean nothing: the new report is the baseline. A spring
+            # already loaded there is energy the storage did not hold until now: the tank
+            # pays for it, else it would be credited when the spring relaxes.
+            if self.law is TankLaw.PORT and report.spring_energy_j > 0.0:
+                self._add(-report.spring_energy_j)
+                self._observe()
             self._last = report
-            return Report.FIRST
-        if _restarted(prev, report):
-            # Nothing is known of the port in between, and differences of sums from two
-            # meters mean nothing: the new report is the baseline (spending nothing,
-            # creating nothing).
+            if prev is None:
+                return Report.FIRST
             self.stats.restarts += 1
-            self._last = report
             return Report.RESTART
         if report.ticks <= prev.ticks:
             return Report.STALE  # a duplicate, or an older report of the same meter

@@ -207,6 +207,7 @@ def test_a_saturating_fixture_is_scaled_down_and_metered_as_applied():
     from services.master.core import MasterCore
     from services.master.impedance import impedance_torque_split
     from services.vf_engine.io_types import FixtureCommand
+    from services.vf_engine.render import render_fixture_force
 
     desc = load_arm("mtm")
     rng = np.random.default_rng(0)
@@ -226,8 +227,35 @@ def test_a_saturating_fixture_is_scaled_down_and_metered_as_applied():
             assert np.allclose(out.tau, free + fix, atol=1e-9)
             applied = float(np.linalg.norm(out.f_vf_n))
             assert applied <= 8.0 + 1e-9
+            # The spring metered and reported is the one rendered, α k (review finding: the
+            # whole V was metered, and the tank paid for a spring that was not there).
+            whole = render_fixture_force(
+                x, np.zeros(3), cmd.x_d_m, cmd.projector, 600.0, 1.5, core.config.limits
+            )
+            share = out.fixture_share
+            assert out.report.spring_energy_j == pytest.approx(share * whole.spring_energy_j)
+            assert out.stiffness_n_per_m == pytest.approx(share * 600.0)
+            assert applied == pytest.approx(share * np.linalg.norm(whole.force_n), abs=1e-9)
             if applied < 8.0 - 1e-6:
                 scaled += 1
             else:
                 full += 1
     assert scaled > 0 and full > scaled  # both cases met; saturation is the exception
+
+
+def test_a_started_master_renders_no_command_computed_before_it_ran():
+    # Review finding: a restarted master rendered a command already in flight at full
+    # stiffness (6 N at once), from an engine that had not yet seen the new port meter.
+    from services.master.core import MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+
+    core = MasterCore(load_arm("mtm"))
+    q, qd = Q0.copy(), np.zeros(7)
+    x = core.dynamics.terms(q, qd).x_m
+    early = FixtureCommand(9.995, x + np.array([0.01, 0, 0]), np.eye(3), 600.0, 0.0)
+    out = core.step(10.0, q, qd, early)  # fresh by the watchdog (5 ms old), but too early
+    assert out.stiffness_n_per_m == 0.0 and not out.command_fresh
+    assert np.all(out.f_vf_n == 0.0)
+    later = FixtureCommand(10.0, x + np.array([0.01, 0, 0]), np.eye(3), 100.0, 0.0)
+    out = core.step(10.001, q, qd, later)  # computed once this master ran: rendered
+    assert out.command_fresh and out.stiffness_n_per_m == 100.0

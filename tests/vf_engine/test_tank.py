@@ -161,3 +161,27 @@ def test_a_late_report_of_the_same_meter_is_ignored_not_a_restart():
         tank.account(r)
     assert tank.stats.restarts == 0
     assert tank.energy_j == pytest.approx(0.004, abs=1e-15)
+
+
+def test_a_spring_loaded_at_a_new_baseline_is_paid_for_not_credited_for_free():
+    # Review finding: a restarted master's first report, with the spring already loaded
+    # (V = 5 mJ), was a free baseline; the spring relaxing then credited the tank 5 mJ it
+    # never paid. Now the baseline's V is debited, and the relaxation only pays it back.
+    # Exact sums, tolerance 1e-15 J.
+    tank = EnergyTank(params=TankParams(initial_j=0.006))
+    first, second = PortMeter(), PortMeter()  # two meter ids: a restart
+    tank.account(first.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.001)))
+    tank.account(second.add(PortSample(np.zeros(3), np.zeros(3), 0.005, 0.0, 0.001)))
+    assert tank.stats.restarts == 1
+    assert tank.energy_j == pytest.approx(0.001, abs=1e-15)
+    tank.account(second.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.001)))
+    assert tank.energy_j == pytest.approx(0.006, abs=1e-15)  # S = V + T unchanged
+
+
+def test_the_damper_energy_is_metered_over_the_interval_it_acted():
+    # Review finding: the power held from one tick was multiplied by the previous tick's
+    # period; one late tick (3 ms) metered 1 mJ of a 3 mJ dissipation. Tolerance 1e-15 J.
+    meter = PortMeter()
+    meter.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 1.0, 0.001))
+    r = meter.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 1.0, 0.003))
+    assert r.dissipated_j == pytest.approx(0.003, abs=1e-15)

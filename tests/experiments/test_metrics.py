@@ -1,0 +1,59 @@
+"""Experiment metrics on hand-made logs: the passivity margin with a tank that overdraws,
+the work bound that needs no tank, and the length of stiffness holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pvf.experiments.log import RunLog, Series
+from pvf.experiments.metrics import delivered_work, hold_runs, passivity_margin
+
+VF_DT_S = 0.005
+
+
+def _log(tank_j, work_j, spring_j=None, held=None) -> RunLog:
+    n = len(tank_j)
+    t = np.arange(n) * VF_DT_S
+    spring = np.zeros(n) if spring_j is None else np.asarray(spring_j, float)
+    held = np.zeros(n) if held is None else np.asarray(held, float)
+    master = Series(t, {"spring_energy_j": spring, "work_j": np.asarray(work_j, float)})
+    vf = Series(t, {"tank_energy_j": np.asarray(tank_j, float), "stiffness_held": held})
+    empty = Series(np.zeros(0), {})
+    return RunLog(master, vf, empty, empty, empty)
+
+
+def test_a_tank_that_overdraws_shows_the_energy_it_created():
+    # The tank pays 3 mJ of work from 2 mJ and ends at −1 mJ. Counting T itself as storage
+    # balances the books (margin 0, the review's finding); a debt stores nothing, so the
+    # margin is −1 mJ, and the work delivered (3 mJ) exceeds S_0 (2 mJ). Exact sums, 1e-15 J.
+    log = _log(tank_j=[0.002, 0.001, -0.001], work_j=[0.0, 0.001, 0.003])
+    _, margin = passivity_margin(log)
+    assert margin.min() == pytest.approx(-0.001, abs=1e-15)
+    delivered, s0 = delivered_work(log)
+    assert delivered == pytest.approx(0.003, abs=1e-15) and s0 == pytest.approx(0.002)
+    assert delivered > s0
+
+
+def test_a_passive_run_has_a_non_negative_margin_and_delivers_at_most_s0():
+    # Work paid from the tank and the spring, T ≥ 0 throughout. Tolerance 1e-15 J.
+    log = _log(
+        tank_j=[0.010, 0.008, 0.006, 0.009],
+        work_j=[0.0, 0.002, 0.003, 0.001],
+        spring_j=[0.0, 0.0, 0.001, 0.0],
+    )
+    _, margin = passivity_margin(log)
+    assert margin.min() >= -1e-15
+    delivered, s0 = delivered_work(log)
+    assert delivered == pytest.approx(0.003, abs=1e-15) and delivered <= s0
+
+
+def test_a_hold_lasts_as_many_vf_periods_as_it_has_flagged_ticks():
+    # Review finding: a 5-tick hold (25 ms) measured first-to-last tick (20 ms, in float
+    # 0.01999…) and was dropped by the 20 ms minimum. Tolerance 1e-12 s.
+    held = np.zeros(100)
+    held[10:15] = 1.0  # 5 ticks: 25 ms
+    held[50:54] = 1.0  # 4 ticks: 20 ms, the minimum, kept
+    held[80:81] = 1.0  # 1 tick: 5 ms, dropped
+    runs = hold_runs(_log(tank_j=np.full(100, 0.002), work_j=np.zeros(100), held=held))
+    assert runs == pytest.approx([0.025, 0.020], abs=1e-12)
