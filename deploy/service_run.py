@@ -59,6 +59,9 @@ class ServiceRun:
             **config.env,
             **self.spec.env,
             "PVF_NAMESPACE": config.namespace,
+            # How many times this service was restarted: a restarted VF engine does not
+            # start with a full tank (services/vf_engine/node.py, restarted_config).
+            "PVF_RESTARTS": str(self.restarts),
         }
         popen = spawn(argv, env)
         log.say(f"started {self.name} (pid {popen.pid}): {shown}")  # before its output

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import typer
@@ -102,14 +103,22 @@ def register(app: typer.Typer) -> None:
         lockstep: bool = LOCKSTEP,
         rt_priority: int | None = RT_PRIORITY,
     ) -> None:
-        """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
-        from services.vf_engine.node import EngineNodeConfig, EngineService
+        """The VF engine (200 Hz): fitting, adaptation, shaping, tank. Restarted by the
+        compose script ($PVF_RESTARTS > 0), its tank starts at ε."""
+        from services.vf_engine.node import EngineNodeConfig, EngineService, restarted_config
 
-        run_guarded(
-            lambda: _serve(
-                EngineService, EngineNodeConfig, connect, namespace, config, lockstep, rt_priority
-            )
-        )
+        def body() -> None:
+            cfg = load_config(EngineNodeConfig, config)
+            restarts = os.environ.get("PVF_RESTARTS", "0")
+            if restarts not in ("", "0"):
+                cfg = restarted_config(cfg)
+                typer.echo(
+                    f"vf_engine: restart {restarts}: the tank starts at ε = "
+                    f"{cfg.engine.tank_lower_j * 1e3:g} mJ (the last one's energy is unknown)"
+                )
+            _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)
+
+        run_guarded(body)
 
     @app.command()
     def router(

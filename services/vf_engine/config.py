@@ -65,6 +65,9 @@ class EngineConfig(BaseModel):
     tank_law: TankLaw = TankLaw.PORT
     tank_upper_j: float = Field(0.01, gt=0.0, le=1.0, description="T̄ [J]")
     tank_lower_j: float = Field(0.002, gt=0.0, le=1.0, description="ε [J]")
+    tank_initial_j: float | None = Field(
+        None, description="T_0 [J], within [tank_lower_j, tank_upper_j]; None: T̄ (SPEC §3.5)"
+    )
     max_spring_force_n: float = Field(8.0, gt=0.0, le=30.0)
     max_damping_force_n: float = Field(4.0, gt=0.0, le=30.0)
     dt_master_s: float = Field(0.001, gt=0.0, le=0.01, description="master tick [s]")
@@ -87,12 +90,20 @@ class EngineConfig(BaseModel):
                 f"tank_lower_j ({self.tank_lower_j}) must be below tank_upper_j "
                 f"({self.tank_upper_j})"
             )
+        t0 = self.tank_initial_j
+        if t0 is not None and not self.tank_lower_j <= t0 <= self.tank_upper_j:
+            raise ValueError(
+                f"tank_initial_j = {t0} is out of range; valid: [tank_lower_j, tank_upper_j]"
+                f" = [{self.tank_lower_j}, {self.tank_upper_j}]"
+            )
         return self
 
     @property
     def tank(self) -> TankParams:
         """The tank thresholds as the tank takes them."""
-        return TankParams(upper_j=self.tank_upper_j, lower_j=self.tank_lower_j)
+        return TankParams(
+            upper_j=self.tank_upper_j, lower_j=self.tank_lower_j, initial_j=self.tank_initial_j
+        )
 
     @property
     def limits(self) -> SpringLimits:

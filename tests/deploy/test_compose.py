@@ -144,11 +144,15 @@ def test_the_readme_example_is_a_valid_compose_file() -> None:
 
 def test_on_failure_restarts_with_backoff_then_fails_the_run() -> None:
     restart = {"policy": "on-failure", "max_restarts": 2, "backoff_s": 0.01}
-    cfg = parse_compose(tree(a=prog("import sys; sys.exit(3)", restart=restart)), {})
+    # Each run prints how many times it was restarted (a restarted VF engine starts its
+    # tank at ε from it).
+    body = "import os, sys; print('restarts', os.environ['PVF_RESTARTS'], flush=True); sys.exit(3)"
+    cfg = parse_compose(tree(a=prog(body, restart=restart)), {})
     out = io.StringIO()
     assert run_compose(cfg, out=out, colour=False) == 1
     text = out.getvalue()
     assert "restart 1/2 in 0.01 s" in text and "restart 2/2 in 0.02 s" in text, text
+    assert all(f"restarts {n}" in text for n in (0, 1, 2)), text
     assert "required service a failed (exit code 3, after 2 restart(s))" in text, text
 
 
