@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import multiprocessing as mp
 import platform
 import queue
@@ -78,7 +80,10 @@ def summarise(
         if r.mcap is None:
             raise ValueError(f"{spec.name}/{v.value}: run without a log; nothing to summarise")
         log = read_run(r.mcap)
-        metrics[v.value] = run_metrics(log, scenario, paths, spec.switch_window_s)
+        m = run_metrics(log, scenario, paths, spec.switch_window_s)
+        if v is Variant.NO_TANK:  # no tank: its logged energy (0) is no measurement
+            m = dataclasses.replace(m, tank_min_j=math.nan, tank_max_j=math.nan)
+        metrics[v.value] = m
         if v is Variant.OURS:
             draw = pose_figure if spec.mode is Mode.POSE else geometry_figure
             draw(log, scenario, paths, limits, out / "figure.png")

@@ -84,6 +84,11 @@ def test_pose_tank_bounds_and_passivity(pose):
     # The baseline creates energy (tens of µJ here: the line engages only once converged,
     # so little is at stake; 1e-5 J is still seven orders above round-off).
     assert _m(summary, "no_tank")["passivity_margin_min_j"] < -1e-5
+    # The bound that needs no tank: what the fixture delivered never exceeds S_0; the
+    # baseline (S_0 = 0) delivers energy it never had.
+    assert ours["work_delivered_max_j"] <= ours["storage_initial_j"] + ROUND_OFF_J
+    no_tank = _m(summary, "no_tank")
+    assert no_tank["work_delivered_max_j"] > no_tank["storage_initial_j"] + 1e-5
 
 
 def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
@@ -115,6 +120,8 @@ def test_plot_redraws_the_figure_from_the_log_and_compare_writes_the_table(pose,
     res = CliRunner().invoke(app, ["experiment", "compare", "--out", str(out.parent)])
     assert res.exit_code == 0, res.output
     assert "| passivity margin min [mJ] |" in res.output
+    assert "| tank underflows (T < ε) | 0 |" in res.output
+    assert "| tank min / max [mJ] |" in res.output and "– / –" in res.output  # no tank
     assert (out.parent / "compare.md").is_file()
 
 
