@@ -27,6 +27,7 @@ from pvf.node import (
     pedal_window_s,
 )
 from pvf.state_pacer import StatePacer
+from services.config_types import IDENTITY_ROW_MAJOR, JointSpeedLimit, RotationRowMajor
 from services.slave.ik import PsmIK, ToolFK
 from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, TeleopState
 from services.slave.teleop_map import TeleopMap
@@ -40,15 +41,16 @@ class SlaveConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     teleop: TeleopConfig = TeleopConfig(relative_orientation=True)
-    rotation_slave_from_master: tuple[float, ...] = Field(
-        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
-        min_length=9,
-        max_length=9,
+    rotation_slave_from_master: RotationRowMajor = Field(
+        IDENTITY_ROW_MAJOR,
         description="R_sm row-major: MTM-base directions into PSM-base directions",
     )
     master_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="MTM pose watchdog [s]")
-    max_joint_speed: tuple[float, ...] = Field(
-        (2.0, 2.0, 0.3, 4.0, 4.0, 4.0), min_length=6, max_length=6, description="[rad/s], [m/s]"
+    max_joint_speed: tuple[JointSpeedLimit, ...] = Field(
+        (2.0, 2.0, 0.3, 4.0, 4.0, 4.0),
+        min_length=6,
+        max_length=6,
+        description="per PSM joint, in (0, 20] [rad/s], [m/s]",
     )
 
 

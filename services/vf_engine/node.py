@@ -8,10 +8,9 @@ command (no force from a stale teleoperation map); a stale trocar state means no
 from __future__ import annotations
 
 import math
-from typing import Annotated
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import decode_joy, pedal_pressed
 from pvf.messages import (
@@ -29,6 +28,7 @@ from pvf.messages import (
 )
 from pvf.node import Node, crtk_stamp_s, is_fresh, msg_stamp_s, pedal_window_s
 from pvf.state_pacer import StatePacer
+from services.config_types import IDENTITY_ROW_MAJOR, Position3, RotationRowMajor
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
@@ -43,13 +43,6 @@ SERVICE = "vf_engine"
 MOVED_FIXTURE_PERIOD_S = 0.5
 
 
-def _check_rotation(values: tuple[float, ...]) -> tuple[float, ...]:
-    R = np.array(values).reshape(3, 3)
-    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0.0):
-        raise ValueError("initial_line_rotation must be a rotation matrix (row-major, det +1)")
-    return values
-
-
 class EngineNodeConfig(BaseModel):
     """VF engine service parameters."""
 
@@ -57,12 +50,10 @@ class EngineNodeConfig(BaseModel):
 
     engine: EngineConfig = EngineConfig()
     initial_mode: Mode = Mode.OFF
-    initial_line_origin_m: tuple[float, float, float] | None = Field(
+    initial_line_origin_m: Position3 | None = Field(
         None, description="pose mode's predefined line centre, slave frame [m]"
     )
-    initial_line_rotation: Annotated[tuple[float, ...], AfterValidator(_check_rotation)] = Field(
-        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), min_length=9, max_length=9
-    )
+    initial_line_rotation: RotationRowMajor = IDENTITY_ROW_MAJOR
     input_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="slave/trocar watchdog")
     geometry_samples: int = Field(100, ge=2, le=2000, description="points sent per fixture")
 
