@@ -12,6 +12,7 @@ per wall-clock period (`RealTimeClock`). No Zenoh here: a sim server wraps this.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -96,14 +97,20 @@ class SimRunner(Lifecycle):
         n_ticks: int,
         controller: Controller | None = None,
         clock: RealTimeClock | None = None,
+        stop: threading.Event | None = None,
+        on_tick: Callable[[SimRunner], None] | None = None,
     ) -> TimingStats:
-        """n_ticks ticks, one per period of the wall clock (default dt_s); returns the
-        loop's timing."""
+        """n_ticks ticks (or until ``stop`` is set), one per period of the wall clock
+        (default dt_s), ``on_tick`` after each; returns the loop's timing."""
         clock = clock if clock is not None else RealTimeClock(self.world.dt_s)
         clock.start()
         for _ in range(n_ticks):
+            if stop is not None and stop.is_set():
+                break
             clock.wait_next()
             self.tick(controller)
+            if on_tick is not None:
+                on_tick(self)
         return clock.stats()
 
     def reset(self) -> None:

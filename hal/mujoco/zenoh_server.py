@@ -148,7 +148,9 @@ class SimServer(Lifecycle):
         ``on_tick`` is called after each tick (progress bars, probes).
         """
         stop = stop or threading.Event()
-        missing = self.wait_for_services(require, require_timeout_s) if require else []
+        missing = self.wait_for_services(require, require_timeout_s, stop) if require else []
+        if stop.is_set():
+            return self.stats  # stopped while waiting: no tick served, no error
         if missing:
             raise SimError(f"services not alive after {require_timeout_s} s: {missing}")
         r = self.runner
@@ -161,7 +163,7 @@ class SimServer(Lifecycle):
                 if on_tick is not None:
                     on_tick(r)
         else:
-            self.timing = r.run_realtime(n_ticks, self._controller)
+            self.timing = r.run_realtime(n_ticks, self._controller, stop=stop, on_tick=on_tick)
         self.stats.wall_s = time.perf_counter() - t0
         return self.stats
 
@@ -239,11 +241,16 @@ class SimServer(Lifecycle):
             cmd.holding = True
             arm.hold()  # type: ignore[attr-defined]
 
-    def wait_for_services(self, services: Sequence[str], timeout_s: float) -> list[str]:
-        """Block until the liveliness tokens of ``services`` are seen; return the missing."""
+    def wait_for_services(
+        self, services: Sequence[str], timeout_s: float, stop: threading.Event | None = None
+    ) -> list[str]:
+        """Block until the liveliness tokens of ``services`` are seen (or ``stop`` is
+        set); return the missing."""
         deadline = time.monotonic() + timeout_s
         missing = list(services)
         while missing and time.monotonic() < deadline:
+            if stop is not None and stop.is_set():
+                break
             seen = set()
             for reply in self.node.session.liveliness().get(self.keys.alive_all, timeout=0.2):
                 if reply.ok is not None:

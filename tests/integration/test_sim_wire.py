@@ -271,3 +271,26 @@ def test_a_direct_recorder_whose_writer_stops_reading_still_closes_and_says_so(t
         with pytest.raises(McapLogError):
             rec.close()
     assert log._proc.poll() is not None  # the stopped writer was killed, not left behind
+
+
+def test_a_real_time_sim_stops_when_asked_while_waiting_and_while_ticking():
+    # Review finding: `pvf sim --realtime` ran all its ticks after Ctrl-C, and the wait for
+    # --require ignored it until its timeout.
+    port = free_loopback_port()
+    runner = SimRunner(load_scenario("default"))
+    server = SimServer(runner, loopback_router_settings(port), Keys(), lockstep=False)
+    with server:
+        stop = threading.Event()
+        stop.set()
+        stats = server.run(60_000, stop, require=("master",), require_timeout_s=60.0)
+        assert stats.ticks == 0  # returned at once, without the 60 s timeout's error
+        stop.clear()
+        seen: list[int] = []
+
+        def on_tick(r: SimRunner) -> None:
+            seen.append(r.world.tick)
+            if len(seen) == 50:
+                stop.set()
+
+        stats = server.run(60_000, stop, on_tick=on_tick)  # 60 s of real time, unless stopped
+    assert stats.ticks == 50 and len(seen) == 50
