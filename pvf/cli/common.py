@@ -77,7 +77,8 @@ def keys_for(namespace: str) -> Keys:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event set by Ctrl-C or SIGTERM, for loops that stop cleanly between ticks."""
+    """An event set by Ctrl-C, SIGTERM or SIGHUP (a closed terminal), for loops that stop
+    cleanly between ticks."""
     import signal
 
     stop = threading.Event()
@@ -85,8 +86,8 @@ def stop_on_signals() -> threading.Event:
     def _stop(signum: int, frame: object) -> None:
         stop.set()
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, _stop)
     return stop
 
 

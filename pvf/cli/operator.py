@@ -12,7 +12,13 @@ import typer
 import zenoh
 
 from hal.interfaces import PEDAL_BUTTON, PedalState
-from pvf.cli.common import client_settings, endpoint_default, keys_for, namespace_default
+from pvf.cli.common import (
+    client_settings,
+    endpoint_default,
+    keys_for,
+    namespace_default,
+    stop_on_signals,
+)
 from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
 from pvf.zenoh_session import build_config, declare_event_publisher
@@ -217,20 +223,21 @@ def register(app: typer.Typer) -> None:
         ),
         connect: str = CONNECT,
         namespace: str = NAMESPACE,
+        force: bool = typer.Option(False, "--force", help="overwrite FILE if it exists"),
     ) -> None:
-        """Record every message under the namespace to MCAP (ROS 2 schemas; Foxglove reads it)."""
+        """Record every message under the namespace to MCAP (ROS 2 schemas; Foxglove reads
+        it), until Ctrl-C, SIGTERM or SIGHUP (the file is then closed readable) or the
+        duration."""
         from pvf.recorder import McapRecorder
 
         def body() -> None:
+            if file.exists() and not force:
+                raise CLIError(f"{file} exists; give --force to overwrite it")
+            stop = stop_on_signals()  # before the file opens: a signal must close it
             session, keys, _ = open_system(connect, namespace)
             with session, McapRecorder(session, keys, file) as rec:
                 typer.echo(f"recording to {file}" + ("" if duration else "; Ctrl-C to stop"))
-                try:
-                    end = time.monotonic() + duration if duration else float("inf")
-                    while time.monotonic() < end:
-                        time.sleep(min(0.1, max(0.0, end - time.monotonic())))
-                except KeyboardInterrupt:
-                    pass
+                stop.wait(duration)  # None: until a signal
             typer.echo(f"recorded {rec.count} messages ({rec.unknown} on unknown keys) to {file}")
 
         run_guarded(body)

@@ -98,7 +98,8 @@ def _run(
         else:
             stats = server.run(n_ticks, stop, wanted, require_timeout)
     typer.echo(
-        f"sim: {'stopped' if stop.is_set() else 'done'}, {stats.ticks} ticks, {stats.lockstep_timeouts} lockstep timeouts, "
+        f"sim: {'stopped' if stop.is_set() else 'done'}, {stats.ticks} ticks, "
+        f"{stats.lockstep_timeouts} lockstep timeouts, "
         f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
         f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
         + (f"; last error: {stats.last_error}" if stats.last_error else "")

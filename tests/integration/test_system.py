@@ -210,3 +210,70 @@ def test_the_slave_does_not_follow_without_the_operator():
     (h0, p0), (h1, p1) = trace[5], trace[-1]
     assert np.linalg.norm(h1 - h0) > 0.05  # the hand moved the MTM
     assert np.linalg.norm(p1 - p0) < 1e-3  # the PSM held (PID settling only)
+
+
+def test_pvf_record_writes_a_readable_log_refuses_to_overwrite_and_survives_sigterm(tmp_path):
+    # Review finding: a SIGTERM or SIGHUP left an MCAP file no reader could open (only
+    # Ctrl-C was handled), and an existing recording was overwritten without a word.
+    import os
+    import selectors
+    import signal
+    import subprocess
+    import sys
+
+    from mcap.reader import make_reader
+
+    def messages(path) -> int:
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()  # needs the footer: a closed file
+        assert summary is not None and summary.statistics is not None
+        return summary.statistics.message_count
+
+    scenario = load_scenario("default")
+    cfg = SystemConfig(transport="shared_session")
+    with loopback_system(scenario, cfg) as (server, settings, _keys):
+        endpoint = settings.connect[0]
+        stop = threading.Event()
+        th = threading.Thread(target=server.run, args=(60_000, stop, cfg.services), daemon=True)
+        th.start()
+        try:
+            log = tmp_path / "session.mcap"
+            cli = CliRunner()
+            res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
+            assert res.exit_code == 0, res.output
+            assert messages(log) > 0
+            res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
+            assert res.exit_code != 0 and "exists; give --force" in res.output
+            res = cli.invoke(
+                app, ["record", str(log), "--duration", "0.2", "--force", "--connect", endpoint]
+            )
+            assert res.exit_code == 0, res.output
+            # A separate process, stopped by SIGTERM once it records: the file is closed.
+            term = tmp_path / "term.mcap"
+            cmd = [sys.executable, "-m", "pvf.cli.main", "record", str(term), "--connect", endpoint]
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            try:
+                sel = selectors.DefaultSelector()
+                sel.register(proc.stdout, selectors.EVENT_READ)
+                assert sel.select(timeout=60.0), "pvf record printed nothing"
+                assert b"recording to" in proc.stdout.readline()
+                # Its subscription has reached us (a probe key nobody else takes), and the
+                # sim has served 200 ticks since: there is something to record.
+                import zenoh
+
+                from pvf.zenoh_session import build_config, has_matching_subscribers
+
+                with zenoh.open(build_config(settings)) as probe_session:
+                    pub = probe_session.declare_publisher("pvf/test/record_probe")
+                    assert wait_until(lambda: has_matching_subscribers(pub), 30.0)
+                    ticks = server.stats.ticks
+                    assert wait_until(lambda: server.stats.ticks > ticks + 200, 30.0)
+                os.kill(proc.pid, signal.SIGTERM)
+                out, _ = proc.communicate(timeout=60.0)
+            finally:
+                proc.kill()
+            assert proc.returncode == 0, out
+            assert b"recorded" in out and messages(term) > 0
+        finally:
+            stop.set()
+            th.join(30.0)
