@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from deploy.substitute import SubstitutionError, resolve_vars, substitute_tree
 from pvf.keys import Keys, validate_chunk, validate_namespace
-from pvf.zenoh_session import parse_endpoint
+from pvf.zenoh_session import ZenohSettings, parse_endpoint
 
 DEFAULT_COMPOSE = Path(__file__).with_name("compose.yaml")
 
@@ -152,6 +152,10 @@ class ZenohWatch(_Strict):
     def _endpoints(cls, value: tuple[str, ...]) -> tuple[str, ...]:
         for text in value:
             parse_endpoint(text)
+        try:  # what the watch's client session will be given (e.g. no 0.0.0.0 to connect to)
+            ZenohSettings(mode="client", connect=value)
+        except ValidationError as exc:
+            raise ValueError("; ".join(e["msg"] for e in exc.errors())) from None
         return value
 
 
@@ -246,7 +250,7 @@ def load_compose(
     path = DEFAULT_COMPOSE if path is None else path
     try:
         raw = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ComposeError(f"cannot read compose file {path}: {exc}") from None
     if not isinstance(raw, dict):
         raise ComposeError(f"{path}: expected a mapping at the top, got {type(raw).__name__}")

@@ -94,6 +94,8 @@ def test_rt_priority_variables_reach_every_command_and_are_off_by_default() -> N
         (lambda t: t["services"]["a"].update(stop_grace_s=0), "services.a.stop_grace_s"),
         (lambda t: t.update(zenoh={"connect": ["tcp/127.0.0.1:notaport"]}), "zenoh.connect"),
         (lambda t: t.update(zenoh={"connect": []}), "zenoh.connect"),
+        # Valid syntax, but no address to connect to (it was a traceback, after the banner):
+        (lambda t: t.update(zenoh={"connect": ["tcp/0.0.0.0:7447"]}), "zenoh.connect"),
         (lambda t: t.update(namespace="a/*"), "namespace"),
         (lambda t: t["services"]["a"]["program"].append("${NOPE}"), "services.a.program.3"),
         (lambda t: t["services"]["a"]["program"].append("${PORT"), "services.a.program.3"),
@@ -105,6 +107,13 @@ def test_errors_name_the_field(change, field: str) -> None:
     with pytest.raises(ComposeError) as err:
         parse_compose(t, {}, source="x.yaml")
     assert f"x.yaml: {field}" in str(err.value), str(err.value)
+
+
+def test_a_compose_file_that_is_not_utf8_is_one_error_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(b"\xff\xfe\x00services: {}")
+    with pytest.raises(ComposeError, match=r"cannot read compose file .*bad\.yaml: 'utf-8'"):
+        load_compose(bad)
 
 
 def test_a_cycle_and_an_unknown_variable_are_named() -> None:
