@@ -7,6 +7,7 @@ forwards ``(name, alive)`` to a queue: no zenoh calls and no waiting on zenoh's 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import zenoh
@@ -57,6 +58,23 @@ class LivelinessWatch:
         )
         self._session = session
         return True
+
+    def live_now(self, within_s: float = 0.5) -> set[str]:
+        """The service names whose tokens are live (queries for up to ``within_s`` [s]
+        until one answers: right after the session opens, a query may find nothing yet;
+        the watch must be open)."""
+        if self._session is None:
+            return set()
+        prefix = self.keys.alive_all.removesuffix("*")
+        deadline = time.monotonic() + within_s
+        while True:
+            names = set()
+            for reply in self._session.liveliness().get(self.keys.alive_all, timeout=0.1):
+                if reply.ok is not None:
+                    names.add(str(reply.ok.key_expr).removeprefix(prefix))
+            if names or time.monotonic() >= deadline:
+                return names
+            time.sleep(0.05)  # poll interval of a start-up check, not synchronisation
 
     def close(self) -> None:
         """Undeclare and close (idempotent)."""

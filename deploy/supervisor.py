@@ -68,13 +68,32 @@ class Supervisor:
         """Start everything, supervise until done, stop everything; the exit code."""
         old = install_signals(self._events)
         try:
-            code = self._loop()
+            code = self._preflight()
+            if code is None:
+                code = self._loop()
         finally:
             self._watch.close()
             stop_all(self.services, self.config.stop_levels(), self._events, self.log)
             restore_signals(old)
         self.log.say(f"all stopped; exit code {code}")
         return code
+
+    def _preflight(self) -> int | None:
+        """Refuse to start beside a running system: if a router already answers where
+        the services will connect and any of their tokens is live there, our router could
+        not bind (its port is taken) and the others would join that system (two masters
+        on one MTM). Nothing answering is the usual case: our own router starts first."""
+        if not self._watch.try_open():
+            return None
+        ours = {s.token for s in self.services.values() if s.token is not None}
+        clash = sorted(ours & self._watch.live_now())
+        if not clash:
+            return None
+        where = ", ".join(self.config.zenoh.connect)
+        return self._fail(
+            f"{', '.join(clash)} already live at {where}: another passive-vf system runs "
+            "there; stop it or choose another port (--port, --set PORT=...)"
+        )
 
     # ------------------------------------------------------------------ main loop
     def _loop(self) -> int:

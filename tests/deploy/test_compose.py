@@ -181,6 +181,26 @@ def test_readiness_timeout_names_who_is_missing_and_stops_the_rest() -> None:
     assert re.search(r"ghost stopped \((exit code 0|killed by SIGTERM)\)", text), text
 
 
+def test_it_refuses_to_start_beside_a_system_already_running_there() -> None:
+    # Review finding: on a busy port our router failed to bind while the other services
+    # came up live on the other system (two masters on one MTM for a moment).
+    from pvf.keys import Keys
+    from pvf.zenoh_session import declare_alive_token, loopback_router_settings, open_session
+
+    t = tree(
+        sim=prog("import time; time.sleep(60)", ready={"liveliness": "sim", "timeout_s": 5}),
+    )
+    port = int(t["vars"]["PORT"])
+    with open_session(loopback_router_settings(port)) as other:
+        token = declare_alive_token(other, Keys(), "sim")  # another system's simulator
+        out = io.StringIO()
+        assert run_compose(parse_compose(t, {}), out=out, colour=False) == 1
+        token.undeclare()
+    text = out.getvalue()
+    assert f"sim already live at tcp/127.0.0.1:{port}: another passive-vf system" in text, text
+    assert "started sim" not in text, text  # nothing of ours was started
+
+
 # ---------------------------------------------------------------- the whole system
 
 
