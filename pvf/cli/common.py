@@ -36,19 +36,33 @@ def namespace_default() -> str:
 ENV_ZENOH_CONFIG = "PVF_ZENOH_CONFIG"  # a YAML file of ZenohSettings (TLS, mode, endpoints)
 
 
-def client_settings(connect: str) -> ZenohSettings:
-    """A client session connecting to the comma-separated endpoints in ``connect``.
+def client_settings(connect: str | None) -> ZenohSettings:
+    """A client session connecting to the comma-separated endpoints in ``connect``
+    (``None``: ``$PVF_ZENOH`` or the default).
 
     If ``$PVF_ZENOH_CONFIG`` names a YAML file, it is validated as :class:`ZenohSettings`
-    (mode, endpoints, TLS/mTLS certificates) and used instead; that is how a multi-host
-    deployment gives every service its certificates (deploy/README.md).
+    (mode, endpoints, TLS/mTLS certificates) and used; that is how a multi-host deployment
+    gives every service its certificates (deploy/README.md). An explicit ``connect`` still
+    names the endpoints then (the file's TLS settings stay).
     """
     path = os.environ.get(ENV_ZENOH_CONFIG)
     if path:
-        return load_config(ZenohSettings, Path(path))
-    return ZenohSettings(
-        mode="client", connect=tuple(e.strip() for e in connect.split(",") if e.strip())
-    )
+        settings = load_config(ZenohSettings, Path(path))
+        if connect is None:
+            return settings
+        return ZenohSettings.model_validate(
+            {**settings.model_dump(), "connect": _endpoints(connect)}
+        )
+    return ZenohSettings(mode="client", connect=_endpoints(connect or endpoint_default()))
+
+
+def _endpoints(text: str) -> tuple[str, ...]:
+    return tuple(e.strip() for e in text.split(",") if e.strip())
+
+
+def zenoh_reason(exc: BaseException) -> str:
+    """Zenoh's error message without the Rust source location it ends with."""
+    return " ".join(str(exc).split(" at /")[0].split()).rstrip("!")
 
 
 def router_settings(listen: str) -> ZenohSettings:

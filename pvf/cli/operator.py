@@ -14,10 +14,10 @@ import zenoh
 from hal.interfaces import PEDAL_BUTTON, PedalState
 from pvf.cli.common import (
     client_settings,
-    endpoint_default,
     keys_for,
     namespace_default,
     stop_on_signals,
+    zenoh_reason,
 )
 from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
@@ -54,16 +54,20 @@ _STATE = {
 
 def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Session, Keys, str]:
     """A client session to the system; raises a clear error if no service answers."""
-    endpoint = connect or endpoint_default()
+    settings = client_settings(connect)
+    endpoint = ", ".join(settings.connect)
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:
-        session = zenoh.open(build_config(client_settings(endpoint)))
+        session = zenoh.open(build_config(settings))
     except zenoh.ZError as exc:
-        reason = str(exc).split("!")[0]
         raise CLIError(
-            f"no Zenoh router answers at {endpoint}; is the system up? ({reason})"
+            f"no Zenoh router answers at {endpoint}; is the system up? ({zenoh_reason(exc)})"
         ) from None
-    alive = alive_services(session, keys)
+    try:
+        alive = alive_services(session, keys)
+    except BaseException:
+        session.close()
+        raise
     if not alive:
         session.close()
         raise CLIError(
@@ -219,7 +223,7 @@ def register(app: typer.Typer) -> None:
     def record(
         file: Path = typer.Argument(..., help="output .mcap file"),
         duration: float | None = typer.Option(
-            None, "--duration", min=0.01, help="[s]; default: until Ctrl-C"
+            None, "--duration", min=0.01, max=86400.0, help="[s]; default: until Ctrl-C"
         ),
         connect: str = CONNECT,
         namespace: str = NAMESPACE,

@@ -11,12 +11,12 @@ from pvf.cli.common import (
     RT_PRIORITY,
     apply_rt_priority,
     client_settings,
-    endpoint_default,
     keys_for,
     load_config,
     namespace_default,
     router_settings,
     serve_until_interrupted,
+    zenoh_reason,
 )
 from pvf.cli.errors import CLIError, run_guarded
 
@@ -146,13 +146,13 @@ def _serve_with(service, cfg, connect, namespace, lockstep, rt_priority) -> None
 
     apply_rt_priority(rt_priority)  # before the session: its threads inherit it
 
-    settings = client_settings(connect or endpoint_default())
+    settings = client_settings(connect)
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:
         serve_until_interrupted(run_service, service, settings, keys, config=cfg, lockstep=lockstep)
     except Exception as exc:  # zenoh raises its own error type on a failed open
         if type(exc).__name__ == "ZError":
             raise CLIError(
-                f"cannot reach Zenoh at {connect or endpoint_default()}: {exc}"
+                f"cannot reach Zenoh at {', '.join(settings.connect)}: {zenoh_reason(exc)}"
             ) from None
         raise

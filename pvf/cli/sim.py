@@ -30,7 +30,11 @@ def register(app: typer.Typer) -> None:
             help="step with the controllers, or on the 1 kHz wall clock",
         ),
         duration: float | None = typer.Option(
-            None, "--duration", min=0.001, help="[s]; default: the scenario's"
+            None,
+            "--duration",
+            min=0.001,
+            max=3600.0,
+            help="[s] (as a scenario's duration_s); default: the scenario's",
         ),
         listen: str = typer.Option(
             "tcp/127.0.0.1:7447", help="endpoint(s) the simulator's router listens on"

@@ -26,7 +26,11 @@ def register(app: typer.Typer) -> None:
             help="step with the controllers, or on the wall clock (default: the file's, lockstep)",
         ),
         duration: float | None = typer.Option(
-            None, "--duration", min=0.001, help="simulated time in s (default: the scenario's)"
+            None,
+            "--duration",
+            min=0.001,
+            max=3600.0,
+            help="simulated time in s (default: the scenario's)",
         ),
         port: int | None = typer.Option(
             None, "--port", min=1, max=65535, help="router port (default: the file's, 7447)"

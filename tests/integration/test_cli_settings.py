@@ -1,0 +1,33 @@
+"""Where the CLI's client sessions connect: --connect, $PVF_ZENOH, $PVF_ZENOH_CONFIG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pvf.cli.common import client_settings, zenoh_reason
+
+
+def test_an_explicit_connect_names_the_endpoints_even_with_a_config_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    # Review finding: $PVF_ZENOH_CONFIG silently replaced --connect, and the error then
+    # named an endpoint that was not the one tried.
+    cfg = tmp_path / "zenoh.yaml"
+    cfg.write_text("mode: client\nconnect: [tcp/127.0.0.1:17111]\nscouting_delay_ms: 0\n")
+    monkeypatch.setenv("PVF_ZENOH_CONFIG", str(cfg))
+    assert client_settings(None).connect == ("tcp/127.0.0.1:17111",)
+    s = client_settings("tcp/127.0.0.1:17222")
+    assert s.connect == ("tcp/127.0.0.1:17222",) and s.scouting_delay_ms == 0
+    monkeypatch.delenv("PVF_ZENOH_CONFIG")
+    monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:17333")
+    assert client_settings(None).connect == ("tcp/127.0.0.1:17333",)
+
+
+def test_zenoh_errors_lose_their_rust_source_location():
+    exc = RuntimeError(
+        "Unable to connect to any of [Single(tcp/127.0.0.1:17999)]! at "
+        "/root/.cargo/git/checkouts/zenoh/src/net/runtime/orchestrator.rs:447."
+    )
+    assert zenoh_reason(exc) == "Unable to connect to any of [Single(tcp/127.0.0.1:17999)]"
