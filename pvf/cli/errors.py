@@ -23,6 +23,9 @@ def run_guarded(fn: Callable[[], T]) -> T:
     """
     try:
         return fn()
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        raise typer.Exit(code=130) from None
     except Exception as exc:  # every failure becomes one line; PVF_DEBUG=1 shows the trace
         if os.environ.get("PVF_DEBUG"):
             raise

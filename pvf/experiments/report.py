@@ -8,9 +8,12 @@ import math
 import multiprocessing as mp
 import platform
 import queue
+import signal
+import sys
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from importlib.metadata import version as _metadata_version
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -23,6 +26,20 @@ from pvf.experiments.runner import RunResult, run_variant
 from pvf.experiments.spec import ALL_VARIANTS, ExperimentSpec, Variant
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.io_types import Mode
+
+
+def _die_with_parent() -> None:
+    """Worker initializer: on Linux, end this worker when the experiment's process dies
+    (however it dies), so that no orphan system keeps running and holding its pipes."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _interrupt_on_sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # stopped like Ctrl-C: the workers are then ended
 
 
 def _child(args: tuple[ExperimentSpec, Variant, Path, float | None, object]) -> RunResult:
@@ -44,27 +61,66 @@ def run_experiment(
     """Run ``variants`` (``jobs`` at a time, each a whole system in its own process)."""
     out.mkdir(parents=True, exist_ok=True)
     ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager, ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-        q = manager.Queue()
-        futures = {v: pool.submit(_child, (spec, v, out / "logs", duration_s, q)) for v in variants}
-        columns = (
-            TextColumn("{task.description:<12}"),
-            BarColumn(),
-            TextColumn("{task.percentage:>5.1f}%"),
-            TimeRemainingColumn(),
-        )
-        with Progress(*columns) as bar:
-            tasks = {v.value: bar.add_task(v.value, total=1.0) for v in variants}
-            while not all(f.done() for f in futures.values()):
-                try:
-                    name, done, total = q.get(timeout=0.2)
-                except queue.Empty:
-                    continue
-                bar.update(tasks[name], completed=done / total)
-            for v in variants:
-                bar.update(tasks[v.value], completed=1.0)
-        results = {v: f.result() for v, f in futures.items()}
+    old = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
+    try:
+        results = _run_all(ctx, spec, out, duration_s, variants, jobs)
+    finally:
+        signal.signal(signal.SIGTERM, old)
     return summarise(spec, out, results)
+
+
+def _run_all(
+    ctx: mp.context.SpawnContext,
+    spec: ExperimentSpec,
+    out: Path,
+    duration_s: float | None,
+    variants: Sequence[Variant],
+    jobs: int,
+) -> dict[Variant, RunResult]:
+    manager = SyncManager(ctx=ctx)
+    manager.start(_die_with_parent)  # the progress queue's server: no orphan either
+    with (
+        manager,
+        ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_die_with_parent) as pool,
+    ):
+        try:
+            return _follow(pool, manager.Queue(), spec, out, duration_s, variants)
+        except KeyboardInterrupt:
+            # Ctrl-C or SIGTERM: do not wait for the running variants (a minute each):
+            # end them (and the manager), then let the interruption through.
+            pool.shutdown(wait=False, cancel_futures=True)
+            for child in mp.active_children():
+                child.terminate()
+            raise
+
+
+def _follow(
+    pool: ProcessPoolExecutor,
+    q: queue.Queue[tuple[str, int, int]],
+    spec: ExperimentSpec,
+    out: Path,
+    duration_s: float | None,
+    variants: Sequence[Variant],
+) -> dict[Variant, RunResult]:
+    """Submit every variant, show their progress, return their results."""
+    futures = {v: pool.submit(_child, (spec, v, out / "logs", duration_s, q)) for v in variants}
+    columns = (
+        TextColumn("{task.description:<12}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>5.1f}%"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns) as bar:
+        tasks = {v.value: bar.add_task(v.value, total=1.0) for v in variants}
+        while not all(f.done() for f in futures.values()):
+            try:
+                name, done, total = q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            bar.update(tasks[name], completed=done / total)
+        for v in variants:
+            bar.update(tasks[v.value], completed=1.0)
+    return {v: f.result() for v, f in futures.items()}
 
 
 def summarise(

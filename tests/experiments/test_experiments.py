@@ -9,6 +9,11 @@ features and the passivity inequality of SPEC §3.5 with a round-off tolerance o
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,3 +140,41 @@ def test_plot_rejects_a_log_that_is_not_an_experiment(tmp_path):
     res = CliRunner().invoke(app, ["plot", str(bogus)])
     assert res.exit_code == 2
     assert "error:" in res.output
+
+
+def _children(pid: int) -> set[int]:
+    """Direct children of ``pid`` (Linux /proc)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out.update(int(c) for c in text)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"  # a zombie is gone too
+
+
+def test_sigterm_ends_an_experiment_and_every_process_it_started(tmp_path):
+    # Review finding: a SIGTERM left the manager, the two workers and the resource tracker
+    # running (10 minutes later), holding the caller's pipe.
+    from pvf.zenoh_session import wait_until
+
+    cmd = [sys.executable, "-m", "pvf.cli.main", "experiment", "pose-adaptation",
+           "--duration", "30", "--out", str(tmp_path)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        # The manager, the resource tracker and both workers (one variant each) started:
+        assert wait_until(lambda: len(_children(proc.pid)) >= 4, 120.0)
+        children = _children(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60.0)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and b"interrupted" in err, err
+    assert wait_until(lambda: not any(_alive(c) for c in children), 30.0)
