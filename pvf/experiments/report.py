@@ -173,8 +173,24 @@ def summarise(
         summary["path_error_rms_reduction_whole"] = (
             1.0 - ours.lateral_error_rms_whole_m / off.lateral_error_rms_whole_m
         )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    (out / "summary.json").write_text(json_text(summary))
     return summary
+
+
+def json_text(obj: object) -> str:
+    """Strict JSON of ``obj``: a number that is not finite (a metric with nothing to
+    measure) is written as null, which every JSON reader takes (NaN is not JSON)."""
+
+    def clean(v: object) -> object:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(obj), indent=2, allow_nan=False)
 
 
 def _versions() -> dict[str, str]:

@@ -8,7 +8,6 @@ with other hands. Each seed is a whole :func:`pvf.experiments.report.run_experim
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import statistics
@@ -16,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from pvf.experiments.metrics import ROUND_OFF_J, margin_mj_text
-from pvf.experiments.report import run_experiment
+from pvf.experiments.report import json_text, run_experiment
 from pvf.experiments.spec import ExperimentSpec, Variant
 
 SWEEP_VARIANTS = (Variant.OURS, Variant.NO_FIXTURE)
@@ -68,7 +67,7 @@ def run_seeds(
     ]
     sweep = sweep_summary(spec.name, summaries)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "seeds.json").write_text(json.dumps(sweep, indent=2, allow_nan=True))
+    (out / "seeds.json").write_text(json_text(sweep))
     (out / "seeds.md").write_text(seeds_table(sweep) + "\n")
     return sweep
 

@@ -52,7 +52,14 @@ def _m(summary, variant):
 def test_pose_outputs_exist_and_parse(pose):
     _, out, summary = pose
     assert (out / "figure.png").stat().st_size > 10_000
-    assert json.loads((out / "summary.json").read_text())["experiment"] == "pose-adaptation"
+
+    def no_nan(token: str) -> None:  # strict JSON: NaN and Infinity are not JSON
+        raise AssertionError(f"summary.json holds {token}")
+
+    text = (out / "summary.json").read_text()
+    summary = json.loads(text, parse_constant=no_nan)
+    assert summary["experiment"] == "pose-adaptation"
+    assert summary["runs"]["no_tank"]["metrics"]["tank_min_j"] is None  # no tank: nothing
     assert summary["runs"]["ours"]["lockstep_timeouts"] == 0
 
 
