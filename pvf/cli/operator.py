@@ -21,7 +21,12 @@ from pvf.cli.common import (
 )
 from pvf.cli.errors import CLIError, run_guarded
 from pvf.keys import Keys
-from pvf.zenoh_session import build_config, declare_event_publisher
+from pvf.zenoh_session import (
+    build_config,
+    declare_event_publisher,
+    has_matching_subscribers,
+    wait_until,
+)
 from services.vf_engine.io_types import Mode
 
 if TYPE_CHECKING:
@@ -31,6 +36,7 @@ CONNECT = typer.Option(
     None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
 )
 NAMESPACE = typer.Option(None, "--namespace", help="key namespace [default: $PVF_NAMESPACE]")
+MATCH_TIMEOUT_S = 2.0  # how long a one-shot event waits for its subscribers to match [s]
 
 
 class PedalName(StrEnum):
@@ -103,6 +109,14 @@ def register(app: typer.Typer) -> None:
             with session:
                 key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
                 pub = declare_event_publisher(session, key)  # an event: never dropped
+                # Sent once, so only once a subscriber has matched this new session: a put
+                # before that reaches nobody, and the press would be lost in silence.
+                if not wait_until(lambda: has_matching_subscribers(pub), MATCH_TIMEOUT_S):
+                    pub.undeclare()
+                    raise CLIError(
+                        f"nothing subscribes to {key} (no slave or VF engine takes the "
+                        f"{name.value} pedal); the event was not sent"
+                    )
                 pub.put(encode_joy(time.time_ns(), [PEDAL_BUTTON[_STATE[action]]]))
                 pub.undeclare()
             typer.echo(f"pedal {name.value}: {action.value}")

@@ -294,3 +294,18 @@ def test_a_real_time_sim_stops_when_asked_while_waiting_and_while_ticking():
 
         stats = server.run(60_000, stop, on_tick=on_tick)  # 60 s of real time, unless stopped
     assert stats.ticks == 50 and len(seen) == 50
+
+
+def test_pvf_pedal_says_so_when_nothing_takes_the_pedal():
+    # Review finding: with only the simulator up, `pvf pedal coag press` printed success
+    # and exited 0, the event sent to nobody.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    server, settings, _ = _sim_alone()
+    with server:
+        res = CliRunner().invoke(app, ["pedal", "coag", "press", "--connect", settings.connect[0]])
+    assert res.exit_code != 0
+    assert "nothing subscribes to footpedals/coag" in res.output, res.output
+    assert "the event was not sent" in res.output
