@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import TextIO
 
 from deploy.config import DEFAULT_COMPOSE, ComposeConfig, ComposeError, load_compose
+from deploy.preflight import problems
 from deploy.supervisor import Supervisor
 
 __all__ = [
@@ -109,6 +110,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         config = load_compose(args.file, parse_assignments(args.values))
+        found = problems(config)
+        if found:
+            for line in found:
+                print(f"error: {line}", file=sys.stderr)
+            return 2
         if args.check:
             print("\n".join(describe(config)))
             return 0

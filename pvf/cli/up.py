@@ -72,6 +72,9 @@ def register(app: typer.Typer) -> None:
                 raise CLIError(
                     f"--until {target!r}: no such service; valid: {', '.join(config.services)}"
                 )
+            found = c.problems(config)  # before anything starts: each command parses
+            if found:
+                raise CLIError("; ".join(found))
             if check:
                 typer.echo("\n".join(c.describe(config)))
                 return 0

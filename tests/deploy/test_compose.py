@@ -148,6 +148,25 @@ def test_the_readme_example_is_a_valid_compose_file() -> None:
     assert cfg.services["sim"].command[-2:] == ("--duration", "2")
 
 
+def test_check_parses_every_command_as_its_service_would_and_finds_every_program() -> None:
+    # Review finding: --set MODE=turbo, --scenario nosuch, --duration inf and a program
+    # not installed all passed --check (exit 0) and failed only once started.
+    from deploy.preflight import problems
+
+    assert problems(load_compose()) == []
+    turbo = problems(load_compose(values={"MODE": "turbo"}))
+    assert len(turbo) == 5 and all("No such option: --turbo" in p for p in turbo), turbo
+    nosuch = problems(load_compose(values={"SCENARIO": "nosuch"}))
+    assert {p.split(":")[0] for p in nosuch} == {"sim", "slave"}  # both load the scenario
+    assert all("--scenario 'nosuch': no scenario file" in p for p in nosuch), nosuch
+    (inf,) = problems(load_compose(values={"DURATION": "inf"}))
+    assert inf.startswith("sim: ") and "'--duration'" in inf
+    t = tree(a={"program": ["no-such-program-here"]})
+    assert problems(parse_compose(t, {})) == [
+        "a: no-such-program-here: not found (not a file, not on the PATH)"
+    ]
+
+
 # ---------------------------------------------------------------- the supervisor
 
 
