@@ -74,7 +74,8 @@ def run_seeds(
 
 def sweep_summary(name: str, summaries: Sequence[dict[str, object]]) -> dict[str, object]:
     """Per seed: path error RMS of ours and of no fixture [m], the cut, the cut over the
-    whole dissections, and every variant's passivity margin [J]; then the cut's spread."""
+    whole dissections, every variant's passivity margin [J] and our tank's minimum [J];
+    then the cut's spread."""
     rows = []
     for s in summaries:
         runs: dict[str, dict[str, dict[str, float]]] = s["runs"]  # type: ignore[assignment]
@@ -85,6 +86,8 @@ def sweep_summary(name: str, summaries: Sequence[dict[str, object]]) -> dict[str
         row["cut"] = s.get("path_error_rms_reduction")
         row["cut_whole"] = s.get("path_error_rms_reduction_whole")
         row["margin_min_j"] = {v: r["metrics"]["passivity_margin_min_j"] for v, r in runs.items()}
+        if "ours" in runs:  # the evidence the gate works: the margin alone is an identity
+            row["tank_min_ours_j"] = runs["ours"]["metrics"].get("tank_min_j")
         rows.append(row)
     cuts = [float(r["cut"]) for r in rows if isinstance(r["cut"], float)]
     stats: dict[str, object] = {}
@@ -114,6 +117,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
 
     head = ["seed", "path error RMS ours [mm]", "no fixture [mm]", "change", "whole dissections"]
     head += [f"margin min {v} [mJ]" for v in variants]
+    head.append("tank min ours [mJ]")
     out = [f"### {sweep['experiment']}: {len(rows)} seeds\n"]
     out += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for r in rows:
@@ -121,6 +125,7 @@ def seeds_table(sweep: dict[str, object]) -> str:
         cells = [str(r["seed"]), mm(r, "path_error_rms_ours_m")]
         cells += [mm(r, "path_error_rms_no_fixture_m"), pct(r["cut"]), pct(r["cut_whole"])]
         cells += [margin_mj_text(margins[v]) if v in margins else "–" for v in variants]
+        cells.append(mm(r, "tank_min_ours_j"))  # [J] → [mJ], as mm() scales [m] → [mm]
         out.append("| " + " | ".join(cells) + " |")
     if "cut_mean" in sweep:
         sd = float(sweep["cut_sd"])  # type: ignore[arg-type]
@@ -130,6 +135,6 @@ def seeds_table(sweep: dict[str, object]) -> str:
             f"from {pct(sweep['cut_min'])} to {pct(sweep['cut_max'])}; "
             f"{sweep['seeds_meeting_target']} of {len(rows)} seeds meet the "
             f"{pct(sweep['target_cut'])} target. Margins within {ROUND_OFF_J:g} J of zero "
-            "are round-off, shown as 0."
+            "are round-off, shown as 0; our tank's minimum is to be read against ε."
         )
     return "\n".join(out)

@@ -39,7 +39,8 @@ def test_parse_seeds_rejects_anything_else_naming_the_valid_form(bad):
 
 def _summary(seed: int, ours_m: float, off_m: float, margin_j: float) -> dict[str, object]:
     def metrics(rms: float, margin: float) -> dict[str, object]:
-        return {"metrics": {"lateral_error_rms_m": rms, "passivity_margin_min_j": margin}}
+        m = {"lateral_error_rms_m": rms, "passivity_margin_min_j": margin, "tank_min_j": 0.002}
+        return {"metrics": m}
 
     return {
         "seed": seed,
@@ -64,7 +65,7 @@ def test_sweep_statistics_and_table_from_known_summaries():
     assert (sweep["cut_min"], sweep["cut_max"]) == pytest.approx((cuts[2], 2 / 3), abs=1e-12)
     assert sweep["seeds_meeting_target"] == 2
     table = seeds_table(sweep)
-    assert "| 1 | 0.100 | 0.300 | -66.7 % | -30.0 % | +0.0000 | +0.0000 |" in table
+    assert "| 1 | 0.100 | 0.300 | -66.7 % | -30.0 % | +0.0000 | +0.0000 | 2.000 |" in table
     assert "| 2 | 0.200 | 0.400 | -50.0 % | -30.0 % | -1.0000 | +0.0000 |" in table
     # one decimal, so that a seed shown at the target is one that meets it
     assert "| 3 | 0.172 | 0.341 | -49.6 % |" in table
