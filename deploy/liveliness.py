@@ -7,13 +7,12 @@ forwards ``(name, alive)`` to a queue: no zenoh calls and no waiting on zenoh's 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import zenoh
 
 from pvf.keys import Keys
-from pvf.zenoh_session import ZenohSettings, build_config
+from pvf.zenoh_session import ZenohSettings, build_config, live_services
 
 
 class LivelinessWatch:
@@ -60,21 +59,10 @@ class LivelinessWatch:
         return True
 
     def live_now(self, within_s: float = 0.5) -> set[str]:
-        """The service names whose tokens are live (queries for up to ``within_s`` [s]
-        until one answers: right after the session opens, a query may find nothing yet;
-        the watch must be open)."""
+        """The service names whose tokens are live (the watch must be open)."""
         if self._session is None:
             return set()
-        prefix = self.keys.alive_all.removesuffix("*")
-        deadline = time.monotonic() + within_s
-        while True:
-            names = set()
-            for reply in self._session.liveliness().get(self.keys.alive_all, timeout=0.1):
-                if reply.ok is not None:
-                    names.add(str(reply.ok.key_expr).removeprefix(prefix))
-            if names or time.monotonic() >= deadline:
-                return names
-            time.sleep(0.05)  # poll interval of a start-up check, not synchronisation
+        return live_services(self._session, self.keys, within_s)
 
     def close(self) -> None:
         """Undeclare and close (idempotent)."""

@@ -317,6 +317,22 @@ def has_matching_subscribers(publisher: zenoh.Publisher) -> bool:
     return bool(status.matching)
 
 
+def live_services(session: zenoh.Session, keys: Keys, within_s: float = 0.5) -> set[str]:
+    """Names of the services whose liveliness tokens answer, querying for up to
+    ``within_s`` [s] until some do: right after a session opens, a query can come back
+    empty before the router has the session's routes (seen on loopback)."""
+    prefix = keys.alive_all.removesuffix("*")
+    deadline = time.monotonic() + within_s
+    while True:
+        names = set()
+        for reply in session.liveliness().get(keys.alive_all, timeout=0.1):
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr).removeprefix(prefix))
+        if names or time.monotonic() >= deadline:
+            return names
+        time.sleep(0.05)  # poll interval of a start-up query, not synchronisation
+
+
 def declare_alive_token(session: zenoh.Session, keys: Keys, service: str) -> zenoh.LivelinessToken:
     """Declare the liveliness token ``<ns>/pvf/alive/<service>`` (undeclared on session close)."""
     return session.liveliness().declare_token(keys.alive(service))

@@ -178,6 +178,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _plot(log: Path, out: Path | None) -> None:
+    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
     from pvf.experiments.figures import geometry_figure, pose_figure
@@ -188,8 +189,15 @@ def _plot(log: Path, out: Path | None) -> None:
 
     if not log.is_file():
         raise CLIError(f"no such log: {log}")
-    with log.open("rb") as f:
-        meta = {k: v for rec in make_reader(f).iter_metadata() for k, v in rec.metadata.items()}
+    try:
+        with log.open("rb") as f:
+            records = make_reader(f).iter_metadata()
+            meta = {k: v for rec in records for k, v in rec.metadata.items()}
+    except McapError as exc:
+        raise CLIError(
+            f"{log} is not a readable MCAP file ({type(exc).__name__}: truncated, or another "
+            "format); `mcap recover` may rescue a log cut off by a crash"
+        ) from None
     name = meta.get("experiment")
     if name not in EXPERIMENTS:
         raise CLIError(

@@ -25,6 +25,7 @@ from pvf.zenoh_session import (
     build_config,
     declare_event_publisher,
     has_matching_subscribers,
+    live_services,
     wait_until,
 )
 from services.vf_engine.io_types import Mode
@@ -58,8 +59,11 @@ _STATE = {
 }
 
 
-def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Session, Keys, str]:
-    """A client session to the system; raises a clear error if no service answers."""
+def open_system(
+    connect: str | None, namespace: str | None, need: str | None = None
+) -> tuple[zenoh.Session, Keys, str]:
+    """A client session to the system; raises a clear error if no service answers, or
+    if ``need`` (a service name) is not among those that do."""
     settings = client_settings(connect)
     endpoint = ", ".join(settings.connect)
     keys = keys_for(namespace if namespace is not None else namespace_default())
@@ -79,16 +83,15 @@ def open_system(connect: str | None, namespace: str | None) -> tuple[zenoh.Sessi
         raise CLIError(
             f"no passive-vf service answers at {endpoint} (namespace {keys.namespace!r})"
         )
+    if need is not None and need not in alive:
+        session.close()
+        raise CLIError(f"no {need} service runs at {endpoint}; alive: {', '.join(alive)}")
     return session, keys, endpoint
 
 
-def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 0.5) -> list[str]:
-    """Names of the services whose liveliness tokens are visible."""
-    names = []
-    for reply in session.liveliness().get(keys.alive_all, timeout=timeout_s):
-        if reply.ok is not None:
-            names.append(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-    return sorted(set(names))
+def alive_services(session: zenoh.Session, keys: Keys, within_s: float = 0.5) -> list[str]:
+    """Names of the services whose liveliness tokens are visible, sorted."""
+    return sorted(live_services(session, keys, within_s))
 
 
 def register(app: typer.Typer) -> None:
@@ -136,7 +139,7 @@ def register(app: typer.Typer) -> None:
         from pvf.messages import ModeCommand, VFState, encode
 
         def body() -> None:
-            session, keys, _ = open_system(connect, namespace)
+            session, keys, _ = open_system(connect, namespace, need="vf_engine")
             with session:
                 state, _ = _send_until(
                     session,
@@ -168,7 +171,7 @@ def register(app: typer.Typer) -> None:
         from pvf.messages import TareCommand, TrocarState, encode
 
         def body() -> None:
-            session, keys, _ = open_system(connect, namespace)
+            session, keys, _ = open_system(connect, namespace, need="trocar_sensor")
             with session:
                 # A repeat only restarts the tare: harmless until the service reports it.
                 started, last = _send_until(

@@ -146,7 +146,7 @@ def test_plot_rejects_a_log_that_is_not_an_experiment(tmp_path):
     bogus.write_bytes(b"not an mcap")
     res = CliRunner().invoke(app, ["plot", str(bogus)])
     assert res.exit_code == 2
-    assert "error:" in res.output
+    assert f"error: {bogus} is not a readable MCAP file" in res.output, res.output
 
 
 def _children(pid: int) -> set[int]:

@@ -309,3 +309,20 @@ def test_pvf_pedal_says_so_when_nothing_takes_the_pedal():
     assert res.exit_code != 0
     assert "nothing subscribes to footpedals/coag" in res.output, res.output
     assert "the event was not sent" in res.output
+
+
+def test_pvf_mode_and_tare_name_the_missing_service_at_once():
+    # Review finding: with the engine (or the trocar service) down, `mode` and `tare`
+    # waited out their timeout and then said the service "did not report".
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    server, settings, _ = _sim_alone()
+    endpoint = settings.connect[0]
+    with server:
+        mode = CliRunner().invoke(app, ["mode", "pose", "--connect", endpoint, "--timeout", "30"])
+        tare = CliRunner().invoke(app, ["tare", "--connect", endpoint, "--timeout", "30"])
+    assert mode.exit_code == 2 and "no vf_engine service runs at" in mode.output, mode.output
+    assert "alive: sim" in mode.output
+    assert tare.exit_code == 2 and "no trocar_sensor service runs at" in tare.output
