@@ -59,8 +59,8 @@ class ServiceRun:
             **config.env,
             **self.spec.env,
             "PVF_NAMESPACE": config.namespace,
-            # How many times this service was restarted: a restarted VF engine does not
-            # start with a full tank (services/vf_engine/node.py, restarted_config).
+            # How many times this service was restarted (a restarted VF engine says what
+            # that means for its tank: pvf/cli/services.py).
             "PVF_RESTARTS": str(self.restarts),
         }
         popen = spawn(argv, env)

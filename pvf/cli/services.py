@@ -103,18 +103,24 @@ def register(app: typer.Typer) -> None:
         lockstep: bool = LOCKSTEP,
         rt_priority: int | None = RT_PRIORITY,
     ) -> None:
-        """The VF engine (200 Hz): fitting, adaptation, shaping, tank. Restarted by the
-        compose script ($PVF_RESTARTS > 0), its tank starts at ε."""
-        from services.vf_engine.node import EngineNodeConfig, EngineService, restarted_config
+        """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
+        from services.vf_engine.node import EngineNodeConfig, EngineService
 
         def body() -> None:
             cfg = load_config(EngineNodeConfig, config)
             restarts = os.environ.get("PVF_RESTARTS", "0")
             if restarts not in ("", "0"):
-                cfg = restarted_config(cfg)
+                # Said, not hidden: what the last engine's tank held is unknown, so the new
+                # tank starts full again. Starting it at ε instead disables the fixture for
+                # good (the port law fills the tank only through a rendered spring).
+                e = cfg.engine
+                t0 = e.tank_upper_j if e.tank_initial_j is None else e.tank_initial_j
                 typer.echo(
-                    f"vf_engine: restart {restarts}: the tank starts at ε = "
-                    f"{cfg.engine.tank_lower_j * 1e3:g} mJ (the last one's energy is unknown)"
+                    f"vf_engine: restart {restarts}: the tank starts again at {t0 * 1e3:g} mJ; "
+                    "what the last engine's tank held is unknown: if it had run down, this "
+                    f"restart gives the fixture up to {(t0 - e.tank_lower_j) * 1e3:g} mJ "
+                    "it never took in",
+                    err=True,
                 )
             _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)
 

@@ -58,15 +58,6 @@ class EngineNodeConfig(BaseModel):
     geometry_samples: int = Field(100, ge=2, le=2000, description="points sent per fixture")
 
 
-def restarted_config(cfg: EngineNodeConfig) -> EngineNodeConfig:
-    """The configuration of an engine that replaces one that ran before (a supervisor's
-    restart): its tank starts at ε. What the previous engine's tank held is unknown, and
-    starting full again would give the fixture up to T̄ − ε of energy per restart that no
-    port ever paid in."""
-    engine = cfg.engine.model_copy(update={"tank_initial_j": cfg.engine.tank_lower_j})
-    return cfg.model_copy(update={"engine": engine})
-
-
 def _initial_line(cfg: EngineNodeConfig) -> LineFixture | None:
     if cfg.initial_line_origin_m is None:
         return None

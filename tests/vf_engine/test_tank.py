@@ -187,17 +187,6 @@ def test_the_damper_energy_is_metered_over_the_interval_it_acted():
     assert r.dissipated_j == pytest.approx(0.003, abs=1e-15)
 
 
-def test_a_restarted_engine_starts_its_tank_at_epsilon():
-    # Review finding: every supervisor restart of the engine started a full tank again,
-    # up to T̄ − ε = 8 mJ per restart that no port paid in.
-    from services.vf_engine.core import VFEngineCore
-    from services.vf_engine.node import EngineNodeConfig, restarted_config
-
-    cfg = restarted_config(EngineNodeConfig())
-    assert VFEngineCore(cfg.engine).tank.energy_j == cfg.engine.tank_lower_j
-    assert VFEngineCore(EngineNodeConfig().engine).tank.energy_j == cfg.engine.tank_upper_j
-
-
 def test_an_initial_tank_energy_outside_its_bounds_is_rejected_naming_the_fields():
     from pydantic import ValidationError
 
