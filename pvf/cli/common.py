@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
@@ -90,9 +92,11 @@ def keys_for(namespace: str) -> Keys:
     return Keys(namespace=namespace)
 
 
-def stop_on_signals() -> threading.Event:
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
     """An event set by Ctrl-C, SIGTERM or SIGHUP (a closed terminal), for loops that stop
-    cleanly between ticks."""
+    cleanly between ticks; the previous handlers come back when the block ends (a verb
+    run inside another program, e.g. a test, must not leave it deaf to signals)."""
     import signal
 
     stop = threading.Event()
@@ -100,23 +104,19 @@ def stop_on_signals() -> threading.Event:
     def _stop(signum: int, frame: object) -> None:
         stop.set()
 
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, _stop)
-    return stop
+    signals = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    old = {sig: signal.signal(sig, _stop) for sig in signals}
+    try:
+        yield stop
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def serve_until_interrupted(target: object, *args: object, **kwargs: object) -> None:
-    """Run a service loop in this thread; Ctrl-C or SIGTERM stops it cleanly."""
-    import signal
-
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
-    target(*args, stop=stop, **kwargs)  # type: ignore[operator]
+    """Run a service loop in this thread; Ctrl-C, SIGTERM or SIGHUP stops it cleanly."""
+    with stop_on_signals() as stop:
+        target(*args, stop=stop, **kwargs)  # type: ignore[operator]
 
 
 RT_PRIORITY = typer.Option(

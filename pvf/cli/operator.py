@@ -254,11 +254,12 @@ def register(app: typer.Typer) -> None:
         def body() -> None:
             if file.exists() and not force:
                 raise CLIError(f"{file} exists; give --force to overwrite it")
-            stop = stop_on_signals()  # before the file opens: a signal must close it
-            session, keys, _ = open_system(connect, namespace)
-            with session, McapRecorder(session, keys, file) as rec:
-                typer.echo(f"recording to {file}" + ("" if duration else "; Ctrl-C to stop"))
-                stop.wait(duration)  # None: until a signal
+            # The handlers before the file opens: a signal must close it.
+            with stop_on_signals() as stop:
+                session, keys, _ = open_system(connect, namespace)
+                with session, McapRecorder(session, keys, file) as rec:
+                    typer.echo(f"recording to {file}" + ("" if duration else "; Ctrl-C to stop"))
+                    stop.wait(duration)  # None: until a signal
             typer.echo(f"recorded {rec.count} messages ({rec.unknown} on unknown keys) to {file}")
 
         run_guarded(body)

@@ -82,11 +82,13 @@ def _run(
     runner = SimRunner(sc)
     keys = keys_for(namespace if namespace is not None else namespace_default())
     wanted = tuple(s for s in require.split(",") if s)
-    stop = stop_on_signals()
     # With no controllers to wait for, a lockstep sim runs free (as fast as it steps).
-    with SimServer(
-        runner, router_settings(listen), keys, lockstep=lockstep, wait_for_commands=bool(wanted)
-    ) as server:
+    with (
+        stop_on_signals() as stop,
+        SimServer(
+            runner, router_settings(listen), keys, lockstep=lockstep, wait_for_commands=bool(wanted)
+        ) as server,
+    ):
         typer.echo(
             f"sim: scenario {sc.name!r}, {'lockstep' if lockstep else 'real time'}, "
             f"{n_ticks} ticks, listening on {listen}; waiting for {', '.join(wanted) or 'nobody'}"

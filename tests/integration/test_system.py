@@ -239,9 +239,13 @@ def test_pvf_record_writes_a_readable_log_refuses_to_overwrite_and_survives_sigt
         try:
             log = tmp_path / "session.mcap"
             cli = CliRunner()
+            handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
             res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
             assert res.exit_code == 0, res.output
             assert messages(log) > 0
+            # Its signal handlers went with it (review finding: left installed, they made
+            # the test process deaf to Ctrl-C and SIGTERM).
+            assert {sig: signal.getsignal(sig) for sig in handlers} == handlers
             res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
             assert res.exit_code != 0 and "exists; give --force" in res.output
             res = cli.invoke(
