@@ -6,8 +6,8 @@ A tare must never learn a tissue force as the sensor's bias: contact would then 
 missed while the tool presses, and a false contact (recording interaction points in free
 air) would appear on lift-off. So a tare is refused while contact is detected, pending
 or near (the filtered force at the release threshold), and one whose samples did not stay
-steady (a touch during the tare window) is aborted: a commanded tare keeps the old bias,
-the start-up tare, which has none, tries again.
+steady within ``tare_tolerance_n`` (a touch during the tare window) is aborted: a
+commanded tare keeps the old bias, the start-up tare, which has none, tries again.
 
 The sample clock may step (a robot's clock corrected, a simulator reset): a gap longer
 than ``restart_gap_s`` either way restarts the filter and the detector instead of
@@ -26,8 +26,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Vec3 = NDArray[np.float64]
 
 # A tare's window is checked for steadiness in this many blocks: each block's mean must
-# stay within contact_off_n of the window's mean (at the simulator's 0.02 N noise a block
-# of 10 samples wanders by ~0.01 N; a touch moves a block by δ or more).
+# stay within tare_tolerance_n of the window's mean. A touch of F over a share p of the
+# window moves the blocks by max(p, 1 − p) F ≥ F / 2 from the mean and the bias by p F, so
+# an accepted tare has learnt at most tare_tolerance_n of a touch (at the simulator's
+# 0.02 N noise a block of 10 samples wanders by ~0.01 N).
 TARE_BLOCKS = 20
 
 
@@ -39,17 +41,21 @@ class TrocarConfig(BaseModel):
     cutoff_hz: float = Field(30.0, gt=0.0, le=500.0, description="first-order low-pass [Hz]")
     contact_on_n: float = Field(0.5, gt=0.0, le=20.0, description="δ: contact above [N]")
     # > 0: at 0 the release test (norm ≥ 0) always holds and contact would never end.
-    contact_off_n: float = Field(
-        0.35,
-        gt=0.0,
-        le=20.0,
-        description="contact ends below [N]; also how far a tare's samples may wander",
-    )
+    contact_off_n: float = Field(0.35, gt=0.0, le=20.0, description="contact ends below [N]")
     debounce_s: float = Field(0.01, ge=0.0, le=1.0, description="state must hold this long [s]")
     tare_samples: int = Field(
         200, ge=TARE_BLOCKS, le=100000, description="samples averaged by a tare"
     )
-    max_force_n: float = Field(50.0, gt=0.0, le=1000.0, description="reject beyond [N]")
+    tare_tolerance_n: float = Field(
+        0.1,
+        gt=0.0,
+        le=5.0,
+        description="how far a block of a tare's window may wander from its mean [N]: the "
+        "most of a touch an accepted tare can learn; above the sensor's noise, below δ",
+    )
+    max_force_n: float = Field(
+        50.0, gt=0.0, le=1000.0, description="raw readings (bias included) beyond: rejected [N]"
+    )
     restart_gap_s: float = Field(
         0.5,
         gt=0.0,
@@ -183,7 +189,7 @@ class TrocarCore:
         mean = samples.mean(axis=0)  # (3,)
         blocks = np.array([b.mean(axis=0) for b in np.array_split(samples, TARE_BLOCKS)])
         wander = float(np.sqrt(((blocks - mean) ** 2).sum(axis=1)).max())
-        if wander <= self.config.contact_off_n:
+        if wander <= self.config.tare_tolerance_n:
             self._bias, self._tared = mean, True
             self.tares_taken += 1
             self._tare_buf = None

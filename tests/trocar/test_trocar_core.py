@@ -165,3 +165,22 @@ def test_settings_that_break_detection_are_rejected_naming_the_field():
         TrocarConfig(contact_off_n=0.0)  # contact would never end
     with pytest.raises(ValidationError, match="tare_samples"):
         TrocarConfig(tare_samples=1)  # a bias from one noisy sample
+
+
+def test_a_touch_over_half_the_tare_window_is_not_learnt():
+    # Review of the first steadiness check (block means within contact_off_n = 0.35 N of
+    # the mean): a 0.6 N touch over half the window passed and learnt 0.30 N of bias, and
+    # a 0.75 N press then read 0.45 N: missed. Now a window is steady only within
+    # tare_tolerance_n (0.1 N): an accepted tare learns at most that of a touch.
+    bias = np.array([0.3, -0.2, 1.1])
+    core = tared(bias)
+    learnt = core.bias_n
+    touch = bias + np.array([0.0, 0.0, 0.6])
+    assert core.tare() is True
+    feed(core, 0.2, [bias] * 100 + [touch] * 100)
+    assert core.tares_aborted == 1 and np.array_equal(core.bias_n, learnt)
+    # The worst accepted touch: just under 2 × tolerance over half the window.
+    assert core.tare() is True
+    feed(core, 0.4, [bias] * 100 + [bias + np.array([0.0, 0.0, 0.19])] * 100)
+    assert core.tares_taken == 2
+    assert np.linalg.norm(core.bias_n - bias) <= core.config.tare_tolerance_n
