@@ -56,7 +56,10 @@ class MasterState(_Msg):
     command_fresh: bool = Field(description="False while the fixture command is stale")
     meter_id: int = Field(0, ge=0, description="the port meter's id: new after a restart")
     fixture_share: float = Field(
-        1.0, ge=0.0, le=1.0, description="share of the fixture the joint limits let through"
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="least share of the fixture the joint limits let through since the last state",
     )
 
 

@@ -105,6 +105,7 @@ class MasterService:
         self.names = list(desc.joint_names)
         self.last_t, self.seq = -1.0, 0
         self.cmd: FixtureCommand | None = None
+        self._share_min = 1.0  # least fixture share since the last state (1 kHz → 200 Hz)
         self.cmd_seq = -1
 
     def step(self, wait_s: float) -> bool:
@@ -129,8 +130,11 @@ class MasterService:
         # Within the joints' limits already: the core saturates, so that the fixture force
         # it reports (and the tank accounts) is the one this torque renders.
         self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], out.tau))
+        # A cut on any tick, not only on the state ticks, must reach the engine.
+        self._share_min = min(self._share_min, out.fixture_share)
         if self.pacer.due(t):
             self._publish_state(t, out)
+            self._share_min = 1.0
         return True
 
     def _publish_state(self, t: float, out: MasterTick) -> None:
@@ -154,7 +158,7 @@ class MasterService:
                     command_seq=self.cmd_seq,
                     command_fresh=out.command_fresh,
                     meter_id=r.meter_id,
-                    fixture_share=out.fixture_share,
+                    fixture_share=self._share_min,
                 )
             )
         )

@@ -28,6 +28,7 @@ from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain
+from services.vf_engine.saturation_cap import SaturationCap
 from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.tank import EnergyTank, Report, TankLaw
 
@@ -64,6 +65,7 @@ class VFEngineCore:
         self._origin_cache: tuple[Fixture, Vec3] | None = None
         self.pose = PoseTracking(c)
         self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
+        self._cap = SaturationCap()  # while the master's joints cut the fixture
 
     # ------------------------------------------------------------------ public
     @property
@@ -109,8 +111,8 @@ class VFEngineCore:
             beta_t *= self._engagement.beta(inp.t_s, self._may_render(fx, cand, inp))
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
-        if inp.master_saturated_k_n_per_m is not None:
-            k_cand = min(k_cand, inp.master_saturated_k_n_per_m)  # lowering: passive
+        if self.tank.law is TankLaw.PORT:  # ours; the baselines are the laws as published
+            k_cand = self._cap.limit(inp.t_s, inp.master_fixture_share, self._k, k_cand)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
         if cand is not None:
             self._near_prev = cand.near
@@ -340,5 +342,4 @@ def _finite_inputs(inp: EngineInputs) -> bool:
         + sum(inp.slave_tip_m.tolist())
         + sum(inp.contact_force_n.tolist())
     )
-    sat = inp.master_saturated_k_n_per_m
-    return math.isfinite(total) and (sat is None or math.isfinite(sat))
+    return math.isfinite(total + inp.master_fixture_share)

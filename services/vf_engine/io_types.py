@@ -54,10 +54,10 @@ class EngineInputs:
             master again the fixture fades back in instead of stepping to the stiffness
             the engine last asked for (the master faded, the tank may have discarded
             the energy that released).
-        master_saturated_k_n_per_m: The stiffness in [N/m] the master renders while its
-            joints' limits cut the fixture (α k), or ``None`` when they do not. The engine
-            then asks no more than that, so that the cut ending is a stiffness increase
-            its tank gates rather than a step of α it could not see coming.
+        master_fixture_share: α ∈ [0, 1], the least share of the fixture the master's
+            joints let through since its last report (1: no cut). The engine then asks no
+            more than α k for a while (``saturation_cap.py``), so that the cut ending is a
+            stiffness increase its tank gates rather than a step of α it cannot see.
     """
 
     t_s: float
@@ -71,7 +71,7 @@ class EngineInputs:
     teleop: TeleopMap
     inputs_fresh: bool = True
     master_rendering: bool = True
-    master_saturated_k_n_per_m: float | None = None
+    master_fixture_share: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -221,7 +221,7 @@ def _inputs(
         teleop=teleop,
         inputs_fresh=slave_fresh and sl is not None and sl.teleop_state == "following",
         master_rendering=ms.command_fresh,
-        master_saturated_k_n_per_m=ms.stiffness_n_per_m if ms.fixture_share < 1.0 else None,
+        master_fixture_share=ms.fixture_share,
     )
 
 

@@ -186,28 +186,39 @@ def test_a_master_restart_gives_a_zero_command_and_rebaselines_the_tank():
 
 def test_a_master_whose_joints_cut_the_fixture_caps_the_engine_at_what_it_renders():
     # Review finding: when the master's joint limits let only α of the fixture through,
-    # α recovering was a stiffness step no tank saw. Told the rendered α k, the engine asks
-    # no more, and raises k again afterwards through its own (gated) law.
+    # α recovering was a stiffness step no tank saw. Told α once, the engine asks exactly
+    # α k, holds that ceiling for 0.1 s (20 VF ticks; it chattered without), then raises k
+    # through its own (gated) tracking law. Exact to 1e-9 N/m.
     import dataclasses
+
+    from services.vf_engine.saturation_cap import SaturationCap
 
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
-    core = VFEngineCore(STIFF_AT_ONCE, initial_line=line)
-    meter = PortMeter()
-    x = np.array([0.0, 0.0, -0.004])  # in contact, on the line
-    f = np.array([0.0, 0.0, 2.0])
-    ks = []
-    for k in range(2000):
-        report = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
-        inp = EngineInputs(
-            k * 0.005, Mode.POSE, False, report, np.zeros(3), tm.to_slave(x), True, f, tm
-        )
-        if 1000 <= k < 1010:  # 5 s in: faded in, at K_max
-            inp = dataclasses.replace(inp, master_saturated_k_n_per_m=0.25 * ks[-1])
-        ks.append(core.step(inp).command.stiffness_n_per_m)
-    k_full = ks[999]
-    assert k_full == STIFF_AT_ONCE.k_max_n_per_m
-    assert ks[1000] <= 0.25 * k_full + 1e-9  # capped at once
-    assert max(ks[1000:1010]) <= 0.25 * k_full + 1e-9
-    assert ks[1010] < 0.5 * k_full  # then rises again through the tracking law, not a step
-    assert abs(ks[-1] - k_full) < 1e-9
+
+    def run(law: TankLaw) -> list[float]:
+        core = VFEngineCore(STIFF_AT_ONCE.model_copy(update={"tank_law": law}), initial_line=line)
+        meter, ks = PortMeter(), []
+        x = np.array([0.0, 0.0, -0.004])  # in contact, on the line
+        f = np.array([0.0, 0.0, 2.0])
+        for k in range(2000):
+            report = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
+            inp = EngineInputs(
+                k * 0.005, Mode.POSE, False, report, np.zeros(3), tm.to_slave(x), True, f, tm
+            )
+            if k == 1000:  # 5 s in: faded in, at K_max; one report of a cut to α = 0.25
+                inp = dataclasses.replace(inp, master_fixture_share=0.25)
+            ks.append(core.step(inp).command.stiffness_n_per_m)
+        return ks
+
+    ks = run(TankLaw.PORT)
+    k_full = STIFF_AT_ONCE.k_max_n_per_m
+    hold = round(SaturationCap().hold_s / 0.005)  # VF ticks
+    assert abs(ks[999] - k_full) < 1e-9
+    assert abs(ks[1000] - 0.25 * k_full) < 1e-9  # exactly α k, at once
+    assert all(abs(k - 0.25 * k_full) < 1e-9 for k in ks[1000 : 1000 + hold])  # held
+    rise = np.diff(ks[1000 + hold - 1 : 1000 + hold + 40])
+    assert ks[1000 + hold] > 0.25 * k_full and np.all(rise >= 0.0)  # then rises, gradually
+    assert ks[1000 + hold] < 0.5 * k_full and abs(ks[-1] - k_full) < 1e-9
+    # The baselines keep the laws as published: no cap.
+    assert abs(run(TankLaw.NONE)[1000] - k_full) < 1e-9
