@@ -45,6 +45,8 @@ def _command_problem(argv: list[str]) -> str:
         ctx = command.make_context(verb, rest, parent=root)
     except typer.TyperException as exc:
         return str(exc.format_message())
+    except typer.Exit:  # an eager option (--help) ends the command before it runs
+        return "it would print and exit (--help?) instead of running a service"
     scenario = ctx.params.get("scenario")
     if isinstance(scenario, str):
         try:

@@ -31,7 +31,7 @@ from pvf.zenoh_session import (
 from services.vf_engine.io_types import Mode
 
 if TYPE_CHECKING:
-    from pvf.messages import TrocarState, _Msg
+    from pvf.messages import _Msg
 
 CONNECT = typer.Option(
     None, "--connect", help="router endpoint(s) [default: $PVF_ZENOH or tcp/127.0.0.1:7447]"
@@ -173,18 +173,29 @@ def register(app: typer.Typer) -> None:
         def body() -> None:
             session, keys, _ = open_system(connect, namespace, need="trocar_sensor")
             with session:
+                key = keys.pvf.trocar_state
+                # The service's counters before we ask: a refusal is one more than these.
+                base, _ = _send_until(session, None, bytes, key, TrocarState, _any, timeout)
+                if base is None:
+                    raise CLIError(f"no trocar state on {key} within {timeout} s")
                 # A repeat only restarts the tare: harmless until the service reports it.
-                started, last = _send_until(
+                started, _ = _send_until(
                     session,
                     keys.pvf.trocar_tare,
                     lambda: encode(TareCommand(t_s=time.time(), seq=0)),
-                    keys.pvf.trocar_state,
+                    key,
                     TrocarState,
-                    lambda s: s.taring,
+                    lambda s: s.taring or s.tares_refused > base.tares_refused,
                     timeout,
                 )
                 if started is None:
-                    raise _tare_not_started(last, keys.pvf.trocar_state, timeout)
+                    raise CLIError(f"the trocar service did not start a tare within {timeout} s")
+                if not started.taring:
+                    raise CLIError(
+                        "the trocar service refused the tare: the tool is in or near contact "
+                        f"({started.norm_n:.2f} N; the bias would absorb the tissue force); "
+                        "lift the tool and retry"
+                    )
                 # Now only wait (another put would start the tare again).
                 ended, _ = _send_until(
                     session,
@@ -268,17 +279,8 @@ def register(app: typer.Typer) -> None:
 M = TypeVar("M", bound="_Msg")
 
 
-def _tare_not_started(last: TrocarState | None, state_key: str, timeout_s: float) -> CLIError:
-    """Why a tare did not start, from the newest trocar state seen (or None)."""
-    if last is None:
-        return CLIError(f"no trocar state on {state_key} within {timeout_s} s")
-    if last.contact or last.tares_refused > 0:
-        return CLIError(
-            "the trocar service refused the tare: the tool is in or near contact "
-            f"({last.norm_n:.2f} N; the bias would absorb the tissue force); lift the tool "
-            "and retry"
-        )
-    return CLIError(f"the trocar service did not start a tare within {timeout_s} s")
+def _any(state: object) -> bool:
+    return True
 
 
 def _send_until(

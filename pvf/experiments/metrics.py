@@ -27,12 +27,12 @@ class RunMetrics:
 
     tank_min_j: float
     tank_max_j: float
-    tank_underflows: int
+    tank_underflows: int | None  # None: no tank
     passivity_margin_min_j: float  # min over the run of S_0 − S_n − Σ f_vfᵀ Δx, T⁺
     energy_created_j: float  # max(0, −margin): what a non-passive law injected
     work_delivered_max_j: float  # max over n of Σ f_vfᵀ Δx (passive: ≤ S_0)
     storage_initial_j: float  # S_0 = V_0 + T_0
-    stiffness_holds: int  # stiffness held (or lowered) by an empty tank
+    stiffness_holds: int | None  # stiffness held (or lowered) by an empty tank; None: no tank
     stiffness_hold_s: tuple[float, ...]
     k_max_n_per_m: float
     master_force_peak_switch_n: float  # |f̂_h| peak in the task-switching window

@@ -138,7 +138,10 @@ def summarise(
         log = read_run(r.mcap)
         m = run_metrics(log, scenario, paths, spec.switch_window_s)
         if v is Variant.NO_TANK:  # no tank: its logged energy (0) is no measurement
-            m = dataclasses.replace(m, tank_min_j=math.nan, tank_max_j=math.nan)
+            m = dataclasses.replace(
+                m, tank_min_j=math.nan, tank_max_j=math.nan, tank_underflows=None,
+                stiffness_holds=None, stiffness_hold_s=(),
+            )  # fmt: skip
         metrics[v.value] = m
         if v is Variant.OURS:
             draw = pose_figure if spec.mode is Mode.POSE else geometry_figure

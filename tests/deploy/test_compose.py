@@ -161,6 +161,9 @@ def test_check_parses_every_command_as_its_service_would_and_finds_every_program
     assert all("--scenario 'nosuch': no scenario file" in p for p in nosuch), nosuch
     (inf,) = problems(load_compose(values={"DURATION": "inf"}))
     assert inf.startswith("sim: ") and "'--duration'" in inf
+    t = tree(a={"command": ["master", "--help"]})  # review finding: a traceback
+    (helped,) = problems(parse_compose(t, {}))
+    assert helped.startswith("a: pvf master --help: it would print and exit"), helped
     t = tree(a={"program": ["no-such-program-here"]})
     assert problems(parse_compose(t, {})) == [
         "a: no-such-program-here: not found (not a file, not on the PATH)"
