@@ -11,6 +11,8 @@ along 10 cm between t = 1 s and 7 s, the tool pressing the phantom (≈ 0.9 N) f
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -26,6 +28,21 @@ from services.vf_engine.io_types import Mode
 from services.vf_engine.node import EngineNodeConfig
 
 WIRE = SystemConfig(transport="sessions")
+
+
+@contextmanager
+def running_system(scenario, cfg: SystemConfig) -> Iterator[tuple]:
+    """The in-process system on loopback, its simulator serving (up to 60 s simulated) on a
+    thread until the block ends."""
+    with loopback_system(scenario, cfg) as (server, settings, keys):
+        stop = threading.Event()
+        th = threading.Thread(target=server.run, args=(60_000, stop, cfg.services), daemon=True)
+        th.start()
+        try:
+            yield server, settings, keys
+        finally:
+            stop.set()
+            th.join(30.0)
 
 
 class Probe:
@@ -127,53 +144,42 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
     scenario = load_scenario("default")
     cfg = SystemConfig(transport=transport)
     cli = CliRunner()
-    with loopback_system(scenario, cfg) as (server, settings, keys):
+    with running_system(scenario, cfg) as (_server, settings, keys):
         import zenoh
 
         from pvf.zenoh_session import build_config
 
         endpoint = settings.connect[0]
-        stop = threading.Event()
-        th = threading.Thread(target=server.run, args=(60_000, stop, cfg.services), daemon=True)
-        th.start()
-        try:
-            with zenoh.open(build_config(settings)) as session:
-                probe = Probe(session, keys)
-                assert wait_until(lambda: len(probe.vf) > 10, 30.0)
-                # The start-up tare is over; a payload that is not a TareCommand is
-                # rejected and counted, and starts no tare; `pvf tare` starts one.
-                assert wait_until(lambda: probe.trocar and not probe.trocar[-1].taring, 30.0)
-                n, rejected = len(probe.trocar), probe.trocar[-1].rejected
-                session.put(keys.pvf.trocar_tare, b"tare!")
-                assert wait_until(lambda: probe.trocar[-1].rejected > rejected, 20.0)
-                assert not any(s.taring for s in probe.trocar[n:])
-                n = len(probe.trocar)
-                res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "20"])
-                assert res.exit_code == 0, res.output
-                assert "trocar: tared" in res.output
-                assert any(s.taring for s in probe.trocar[n:])
-                # The start-up tare and this one:
-                assert wait_until(lambda: probe.trocar[-1].tares_taken == 2, 20.0)
-                res = cli.invoke(
-                    app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"]
-                )
-                assert res.exit_code == 0, res.output
-                assert "mode: geometry" in res.output
-                res = cli.invoke(app, ["pedal", "coag", "press", "--connect", endpoint])
-                assert res.exit_code == 0, res.output
-                assert wait_until(lambda: probe.vf[-1].phase == "recording", 20.0)
-                res = cli.invoke(app, ["status", "--connect", endpoint, "--window", "0.5"])
-                assert (
-                    res.exit_code == 0
-                    and "vf_engine" in res.output
-                    and "mode geometry" in res.output
-                )
-                # The master's torque stream is timed after the joint state it answers.
-                jf = next(ln for ln in res.output.splitlines() if keys.mtm.servo_jf in ln)
-                assert jf.rstrip().endswith("ms"), res.output
-        finally:
-            stop.set()
-            th.join(30.0)
+        with zenoh.open(build_config(settings)) as session:
+            probe = Probe(session, keys)
+            assert wait_until(lambda: len(probe.vf) > 10, 30.0)
+            # The start-up tare is over; a payload that is not a TareCommand is
+            # rejected and counted, and starts no tare; `pvf tare` starts one.
+            assert wait_until(lambda: probe.trocar and not probe.trocar[-1].taring, 30.0)
+            n, rejected = len(probe.trocar), probe.trocar[-1].rejected
+            session.put(keys.pvf.trocar_tare, b"tare!")
+            assert wait_until(lambda: probe.trocar[-1].rejected > rejected, 20.0)
+            assert not any(s.taring for s in probe.trocar[n:])
+            n = len(probe.trocar)
+            res = cli.invoke(app, ["tare", "--connect", endpoint, "--timeout", "20"])
+            assert res.exit_code == 0, res.output
+            assert "trocar: tared" in res.output
+            assert any(s.taring for s in probe.trocar[n:])
+            # The start-up tare and this one:
+            assert wait_until(lambda: probe.trocar[-1].tares_taken == 2, 20.0)
+            res = cli.invoke(app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"])
+            assert res.exit_code == 0, res.output
+            assert "mode: geometry" in res.output
+            res = cli.invoke(app, ["pedal", "coag", "press", "--connect", endpoint])
+            assert res.exit_code == 0, res.output
+            assert wait_until(lambda: probe.vf[-1].phase == "recording", 20.0)
+            res = cli.invoke(app, ["status", "--connect", endpoint, "--window", "0.5"])
+            assert (
+                res.exit_code == 0 and "vf_engine" in res.output and "mode geometry" in res.output
+            )
+            # The master's torque stream is timed after the joint state it answers.
+            jf = next(ln for ln in res.output.splitlines() if keys.mtm.servo_jf in ln)
+            assert jf.rstrip().endswith("ms"), res.output
 
 
 def test_cli_says_clearly_when_nothing_answers():
@@ -231,53 +237,46 @@ def test_pvf_record_writes_a_readable_log_refuses_to_overwrite_and_survives_sigt
 
     scenario = load_scenario("default")
     cfg = SystemConfig(transport="shared_session")
-    with loopback_system(scenario, cfg) as (server, settings, _keys):
+    with running_system(scenario, cfg) as (server, settings, _keys):
         endpoint = settings.connect[0]
-        stop = threading.Event()
-        th = threading.Thread(target=server.run, args=(60_000, stop, cfg.services), daemon=True)
-        th.start()
+        log = tmp_path / "session.mcap"
+        cli = CliRunner()
+        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
+        assert res.exit_code == 0, res.output
+        assert messages(log) > 0
+        # Its signal handlers went with it (review finding: left installed, they made
+        # the test process deaf to Ctrl-C and SIGTERM).
+        assert {sig: signal.getsignal(sig) for sig in handlers} == handlers
+        res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
+        assert res.exit_code != 0 and "exists; give --force" in res.output
+        res = cli.invoke(
+            app, ["record", str(log), "--duration", "0.2", "--force", "--connect", endpoint]
+        )
+        assert res.exit_code == 0, res.output
+        # A separate process, stopped by SIGTERM once it records: the file is closed.
+        term = tmp_path / "term.mcap"
+        cmd = [sys.executable, "-m", "pvf.cli.main", "record", str(term), "--connect", endpoint]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
-            log = tmp_path / "session.mcap"
-            cli = CliRunner()
-            handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-            res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
-            assert res.exit_code == 0, res.output
-            assert messages(log) > 0
-            # Its signal handlers went with it (review finding: left installed, they made
-            # the test process deaf to Ctrl-C and SIGTERM).
-            assert {sig: signal.getsignal(sig) for sig in handlers} == handlers
-            res = cli.invoke(app, ["record", str(log), "--duration", "0.5", "--connect", endpoint])
-            assert res.exit_code != 0 and "exists; give --force" in res.output
-            res = cli.invoke(
-                app, ["record", str(log), "--duration", "0.2", "--force", "--connect", endpoint]
-            )
-            assert res.exit_code == 0, res.output
-            # A separate process, stopped by SIGTERM once it records: the file is closed.
-            term = tmp_path / "term.mcap"
-            cmd = [sys.executable, "-m", "pvf.cli.main", "record", str(term), "--connect", endpoint]
-            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-            try:
-                sel = selectors.DefaultSelector()
-                sel.register(proc.stdout, selectors.EVENT_READ)
-                assert sel.select(timeout=60.0), "pvf record printed nothing"
-                assert b"recording to" in proc.stdout.readline()
-                # Its subscription has reached us (a probe key nobody else takes), and the
-                # sim has served 200 ticks since: there is something to record.
-                import zenoh
+            sel = selectors.DefaultSelector()
+            sel.register(proc.stdout, selectors.EVENT_READ)
+            assert sel.select(timeout=60.0), "pvf record printed nothing"
+            assert b"recording to" in proc.stdout.readline()
+            # Its subscription has reached us (a probe key nobody else takes), and the
+            # sim has served 200 ticks since: there is something to record.
+            import zenoh
 
-                from pvf.zenoh_session import build_config, has_matching_subscribers
+            from pvf.zenoh_session import build_config, has_matching_subscribers
 
-                with zenoh.open(build_config(settings)) as probe_session:
-                    pub = probe_session.declare_publisher("pvf/test/record_probe")
-                    assert wait_until(lambda: has_matching_subscribers(pub), 30.0)
-                    ticks = server.stats.ticks
-                    assert wait_until(lambda: server.stats.ticks > ticks + 200, 30.0)
-                os.kill(proc.pid, signal.SIGTERM)
-                out, _ = proc.communicate(timeout=60.0)
-            finally:
-                proc.kill()
-            assert proc.returncode == 0, out
-            assert b"recorded" in out and messages(term) > 0
+            with zenoh.open(build_config(settings)) as probe_session:
+                pub = probe_session.declare_publisher("pvf/test/record_probe")
+                assert wait_until(lambda: has_matching_subscribers(pub), 30.0)
+                ticks = server.stats.ticks
+                assert wait_until(lambda: server.stats.ticks > ticks + 200, 30.0)
+            os.kill(proc.pid, signal.SIGTERM)
+            out, _ = proc.communicate(timeout=60.0)
         finally:
-            stop.set()
-            th.join(30.0)
+            proc.kill()
+        assert proc.returncode == 0, out
+        assert b"recorded" in out and messages(term) > 0
