@@ -61,6 +61,11 @@ class MasterState(_Msg):
         le=1.0,
         description="least share of the fixture the joint limits let through since the last state",
     )
+    engine_tank_j: float | None = Field(
+        None,
+        description="tank energy of the last fixture command received [J] (None: none yet): "
+        "what a restarted engine goes on from",
+    )
 
 
 class FixtureCommandMsg(_Msg):
@@ -70,6 +75,11 @@ class FixtureCommandMsg(_Msg):
     projector: Mat3
     stiffness_n_per_m: float = Field(ge=0.0)
     damping_n_s_per_m: float = Field(ge=0.0)
+    tank_energy_j: float | None = Field(
+        None,
+        description="the engine's tank when it sent this [J]: the master keeps it for a "
+        "restarted engine",
+    )
 
 
 class TrocarState(_Msg):

@@ -110,16 +110,16 @@ def register(app: typer.Typer) -> None:
             cfg = load_config(EngineNodeConfig, config)
             restarts = os.environ.get("PVF_RESTARTS", "0")
             if restarts not in ("", "0"):
-                # Said, not hidden: what the last engine's tank held is unknown, so the new
-                # tank starts full again. Starting it at ε instead disables the fixture for
-                # good (the port law fills the tank only through a rendered spring).
+                # Said, not hidden: the new engine goes on from its predecessor's tank as
+                # the master kept it (MasterState.engine_tank_j); only if the master
+                # restarted too does it start full again.
                 e = cfg.engine
                 t0 = e.tank_upper_j if e.tank_initial_j is None else e.tank_initial_j
                 typer.echo(
-                    f"vf_engine: restart {restarts}: the tank starts again at {t0 * 1e3:g} mJ; "
-                    "what the last engine's tank held is unknown: if it had run down, this "
-                    f"restart gives the fixture up to {(t0 - e.tank_lower_j) * 1e3:g} mJ "
-                    "it never took in",
+                    f"vf_engine: restart {restarts}: the tank goes on from the last engine's, "
+                    "as the master kept it; if the master restarted too, it starts again at "
+                    f"{t0 * 1e3:g} mJ, up to {(t0 - e.tank_lower_j) * 1e3:g} mJ the fixture "
+                    "never took in",
                     err=True,
                 )
             _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)

@@ -106,6 +106,9 @@ class MasterService:
         self.last_t, self.seq = -1.0, 0
         self.cmd: FixtureCommand | None = None
         self._share_min = 1.0  # least fixture share since the last state (1 kHz → 200 Hz)
+        # The engine's tank as of its last command: kept here, where it outlives an engine
+        # restart, so that a new engine does not start with a full tank again.
+        self._engine_tank_j: float | None = None
         self.cmd_seq = -1
 
     def step(self, wait_s: float) -> bool:
@@ -125,6 +128,7 @@ class MasterService:
             msg = None  # no command is scheduled yet
         if msg is not None and msg.seq != self.cmd_seq:
             self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
+            self._engine_tank_j = msg.tank_energy_j
         core = self.core
         out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), self.cmd)
         # Within the joints' limits already: the core saturates, so that the fixture force
@@ -159,6 +163,7 @@ class MasterService:
                     command_fresh=out.command_fresh,
                     meter_id=r.meter_id,
                     fixture_share=self._share_min,
+                    engine_tank_j=self._engine_tank_j,
                 )
             )
         )

@@ -86,6 +86,8 @@ class VFEngineCore:
             # tank NaN for good, and a NaN budget gates nothing.
             return self._zero_output(inp, "non-finite input")
         report = self.tank.account(inp.master)
+        if report is Report.FIRST and inp.predecessor_tank_j is not None:
+            self.tank.inherit(inp.predecessor_tank_j)  # a restart: not a full tank again
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt
@@ -342,4 +344,5 @@ def _finite_inputs(inp: EngineInputs) -> bool:
         + sum(inp.slave_tip_m.tolist())
         + sum(inp.contact_force_n.tolist())
     )
-    return math.isfinite(total + inp.master_fixture_share)
+    inherited = 0.0 if inp.predecessor_tank_j is None else inp.predecessor_tank_j
+    return math.isfinite(total + inp.master_fixture_share + inherited)

@@ -58,6 +58,10 @@ class EngineInputs:
             joints let through since its last report (1: no cut). The engine then asks no
             more than α k for a while (``saturation_cap.py``), so that the cut ending is a
             stiffness increase its tank gates rather than a step of α it cannot see.
+        predecessor_tank_j: The tank energy in [J] of the engine that ran before this one,
+            as the master kept it from its last command (``None``: no engine ran before).
+            Taken once, at the first report: a restarted engine goes on from it rather
+            than from a full tank.
     """
 
     t_s: float
@@ -72,6 +76,7 @@ class EngineInputs:
     inputs_fresh: bool = True
     master_rendering: bool = True
     master_fixture_share: float = 1.0
+    predecessor_tank_j: float | None = None
 
 
 @dataclass(frozen=True)

@@ -222,6 +222,7 @@ def _inputs(
         inputs_fresh=slave_fresh and sl is not None and sl.teleop_state == "following",
         master_rendering=ms.command_fresh,
         master_fixture_share=ms.fixture_share,
+        predecessor_tank_j=ms.engine_tank_j,
     )
 
 
@@ -234,6 +235,7 @@ def _command_msg(out: EngineOutput, seq: int) -> FixtureCommandMsg:
         projector=mat3(c.projector),
         stiffness_n_per_m=c.stiffness_n_per_m,
         damping_n_s_per_m=c.damping_n_s_per_m,
+        tank_energy_j=out.state.tank_energy_j,
     )
 
 

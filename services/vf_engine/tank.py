@@ -88,6 +88,12 @@ class TankStats:
     max_energy_j: float = -math.inf
 
 
+# Above ε, what an inherited tank keeps at least [J]: enough for the gate to render a small
+# stiffness again (a tank within its reserve of ε at zero stiffness stays there for good),
+# and two orders below T̄ − ε.
+BOOTSTRAP_J = 5e-5
+
+
 @dataclass
 class EnergyTank:
     """Discrete-time energy tank; see the module docstring for the laws.
@@ -148,6 +154,18 @@ class EnergyTank:
             self._add(report.dissipated_j - prev.dissipated_j)  # φ: harvest, capped at T̄
         self._observe()
         return Report.NEW
+
+    def inherit(self, predecessor_j: float) -> None:
+        """Go on from the tank of the engine this one replaces, ``predecessor_j`` [J]: never
+        above what this tank holds, and at least ε + :data:`BOOTSTRAP_J` (below that, at
+        zero stiffness, nothing could ever refill it: the port law fills the tank only
+        through a rendered spring). A restart then gives the fixture at most
+        BOOTSTRAP_J it never took in, where a full tank gave up to T̄ − ε."""
+        if self.law is TankLaw.NONE:
+            return
+        floor = self.params.lower_j + BOOTSTRAP_J
+        self.energy_j = min(self.energy_j, max(predecessor_j, floor))
+        self._observe()
 
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:
         """Paper's law only: pay γ ½ x̃ᵀ ΔK x̃ for a stiffness change ΔK = Δk P.

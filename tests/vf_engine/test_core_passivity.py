@@ -5,6 +5,8 @@ is the adversarial case: the operator does not yield to the fixture, so every jo
 controller injects has to come out of the tank.
 """
 
+import dataclasses
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -222,3 +224,31 @@ def test_a_master_whose_joints_cut_the_fixture_caps_the_engine_at_what_it_render
     assert ks[1000 + hold] < 0.5 * k_full and abs(ks[-1] - k_full) < 1e-9
     # The baselines keep the laws as published: no cap.
     assert abs(run(TankLaw.NONE)[1000] - k_full) < 1e-9
+
+
+def test_an_engine_restarted_on_an_empty_tank_renders_again():
+    # The predecessor's tank (kept by the master) was at ε: the new engine goes on from
+    # ε + 0.05 mJ, not from a full tank, and still renders (a small stiffness that its
+    # tank can pay), where a tank left at ε with zero stiffness never could.
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=line)
+    meter, ks = PortMeter(), []
+    x = np.array([0.0, 0.0, -0.004])  # in contact, 1 mm beside the line
+    f = np.array([0.0, 0.0, 2.0])
+    for k in range(1000):
+        report = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
+        inp = EngineInputs(
+            k * 0.005, Mode.POSE, False, report, np.zeros(3), tm.to_slave(x), True, f, tm
+        )
+        if k == 0:
+            inp = dataclasses.replace(inp, predecessor_tank_j=STIFF_AT_ONCE.tank_lower_j)
+            ks.append(core.step(inp).command.stiffness_n_per_m)
+            assert core.tank.energy_j < STIFF_AT_ONCE.tank_lower_j + 1e-4  # not full again
+            continue
+        ks.append(core.step(inp).command.stiffness_n_per_m)
+    # It renders again: a stiffness whose spring (5 mm off in master space) the 0.05 mJ
+    # pays, ½ k ρ² ≤ 5e-5 J → k ≤ 4 N/m while the hand rests; it grows once the hand moves
+    # and the damper's work refills the tank (a tank left at ε stayed at 0 N/m for good).
+    assert max(ks) > 1.0  # [N/m]
+    assert core.tank.energy_j >= STIFF_AT_ONCE.tank_lower_j - 1e-12

@@ -81,3 +81,10 @@ def test_a_held_trocar_state_is_as_old_as_its_raw_sample(sample_age_s: float, co
     inp = _inputs(_master(), _slave(T), held, Mode.POSE, False, CFG)
     assert inp.contact is contact
     assert bool(inp.contact_force_n[2] == 1.0) is contact
+
+
+def test_the_tank_a_restarted_engine_goes_on_from_comes_from_the_master():
+    inp = _inputs(_master(), _slave(T), _trocar(T), Mode.POSE, False, CFG)
+    assert inp.predecessor_tank_j is None  # no command seen by the master: a first start
+    ms = _master().model_copy(update={"engine_tank_j": 0.004})
+    assert _inputs(ms, _slave(T), _trocar(T), Mode.POSE, False, CFG).predecessor_tank_j == 0.004
