@@ -73,7 +73,7 @@ def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
     count; :func:`delivered_work` is a bound that needs no tank at all.
     """
     t, S, W = _storage_and_work(log)
-    return t, (S[0] - S) - W
+    return t, _margin(S, W)
 
 
 def delivered_work(log: RunLog) -> tuple[float, float]:
@@ -81,6 +81,14 @@ def delivered_work(log: RunLog) -> tuple[float, float]:
     [J]. Passivity with S ≥ 0 implies the first never exceeds the second, whatever the
     tank's bookkeeping."""
     _, S, W = _storage_and_work(log)
+    return _delivered(S, W)
+
+
+def _margin(S: np.ndarray, W: np.ndarray) -> np.ndarray:
+    return (S[0] - S) - W
+
+
+def _delivered(S: np.ndarray, W: np.ndarray) -> tuple[float, float]:
     if not len(W):
         return math.nan, math.nan
     return float(max(W.max(), 0.0)), float(S[0])
@@ -134,8 +142,9 @@ def run_metrics(
     switch_window_s: tuple[float, float],
 ) -> RunMetrics:
     """Every metric of one run."""
-    _, margin = passivity_margin(log)
-    delivered, s0 = delivered_work(log)
+    _, S, W = _storage_and_work(log)  # once: both energy rows come from it
+    margin = _margin(S, W)
+    delivered, s0 = _delivered(S, W)
     err = lateral_error(log, scenario, paths)
     err_whole = lateral_error(log, scenario, paths, whole=True)
     ms = log.master
