@@ -109,7 +109,6 @@ class TrocarCore:
     _contact: bool = field(default=False, init=False, repr=False)
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
-    _tared: bool = field(default=False, init=False, repr=False)  # a bias was ever taken
     _norm: float = field(default=0.0, init=False, repr=False)  # last filtered ‖f‖ [N]
 
     @property
@@ -190,12 +189,12 @@ class TrocarCore:
         blocks = np.array([b.mean(axis=0) for b in np.array_split(samples, TARE_BLOCKS)])
         wander = float(np.sqrt(((blocks - mean) ** 2).sum(axis=1)).max())
         if wander <= self.config.tare_tolerance_n:
-            self._bias, self._tared = mean, True
+            self._bias = mean
             self.tares_taken += 1
             self._tare_buf = None
         else:
             self.tares_aborted += 1
-            self._tare_buf = None if self._tared else []
+            self._tare_buf = None if self.tares_taken else []  # no bias yet: again
         self._filtered = None  # the filter restarts on the new (or old) bias
         self._since = -math.inf
 
