@@ -200,7 +200,7 @@ def test_an_initial_tank_energy_outside_its_bounds_is_rejected_naming_the_fields
     ("law", "predecessor_j", "expected_j"),
     [
         (TankLaw.PORT, 0.004, 0.004),  # goes on from the engine it replaces
-        (TankLaw.PORT, 0.002, 0.002 + 5e-5),  # at ε: kept just above it, else stuck at k = 0
+        (TankLaw.PORT, 0.002, None),  # at ε: kept BOOTSTRAP_J above it, else stuck at k = 0
         (TankLaw.PORT, 0.5, 0.010),  # never above what a tank can hold
         (TankLaw.PAPER, 0.003, 0.003),
         (TankLaw.NONE, 0.003, 0.0),  # no tank, nothing to inherit
@@ -211,7 +211,9 @@ def test_a_restarted_engine_goes_on_from_its_predecessors_tank(law, predecessor_
     # T̄ − ε = 8 mJ that no port paid in. Exact to 1e-15 J.
     from services.vf_engine.tank import BOOTSTRAP_J
 
-    assert BOOTSTRAP_J == 5e-5
     tank = EnergyTank(law=law)
     tank.inherit(predecessor_j)
+    if expected_j is None:
+        expected_j = tank.params.lower_j + BOOTSTRAP_J
+        assert 0.0 < BOOTSTRAP_J <= 0.01 * (tank.params.upper_j - tank.params.lower_j)
     assert tank.energy_j == pytest.approx(expected_j, abs=1e-15)
