@@ -141,7 +141,7 @@ def register(app: typer.Typer) -> None:
         def body() -> None:
             session, keys, _ = open_system(connect, namespace, need="vf_engine")
             with session:
-                state, _ = _send_until(
+                state = _send_until(
                     session,
                     keys.pvf.mode,
                     lambda: encode(ModeCommand(t_s=time.time(), seq=0, mode=name.value)),
@@ -175,11 +175,11 @@ def register(app: typer.Typer) -> None:
             with session:
                 key = keys.pvf.trocar_state
                 # The service's counters before we ask: a refusal is one more than these.
-                base, _ = _send_until(session, None, bytes, key, TrocarState, _any, timeout)
+                base = _wait_state(session, key, TrocarState, lambda s: True, timeout)
                 if base is None:
                     raise CLIError(f"no trocar state on {key} within {timeout} s")
                 # A repeat only restarts the tare: harmless until the service reports it.
-                started, _ = _send_until(
+                started = _send_until(
                     session,
                     keys.pvf.trocar_tare,
                     lambda: encode(TareCommand(t_s=time.time(), seq=0)),
@@ -197,15 +197,7 @@ def register(app: typer.Typer) -> None:
                         "lift the tool and retry"
                     )
                 # Now only wait (another put would start the tare again).
-                ended, _ = _send_until(
-                    session,
-                    None,
-                    bytes,
-                    keys.pvf.trocar_state,
-                    TrocarState,
-                    lambda s: not s.taring,
-                    timeout,
-                )
+                ended = _wait_state(session, key, TrocarState, lambda s: not s.taring, timeout)
             if ended is None:
                 raise CLIError(f"the trocar service did not finish the tare within {timeout} s")
             if ended.tares_taken > started.tares_taken:
@@ -279,8 +271,16 @@ def register(app: typer.Typer) -> None:
 M = TypeVar("M", bound="_Msg")
 
 
-def _any(state: object) -> bool:
-    return True
+def _wait_state(
+    session: zenoh.Session,
+    state_key: str,
+    state_type: type[M],
+    done: Callable[[M], bool],
+    timeout_s: float,
+) -> M | None:
+    """The first ``state_type`` state on ``state_key`` satisfying ``done`` within
+    ``timeout_s`` [s], or None; nothing is sent."""
+    return _send_until(session, None, bytes, state_key, state_type, done, timeout_s)
 
 
 def _send_until(
@@ -291,10 +291,10 @@ def _send_until(
     state_type: type[M],
     done: Callable[[M], bool],
     timeout_s: float,
-) -> tuple[M | None, M | None]:
-    """Put ``payload()`` on ``key`` every 0.2 s until a ``state_type`` state on
-    ``state_key`` satisfies ``done`` or ``timeout_s`` [s] passes; return (that state or
-    None, the newest state seen or None). ``key`` None: only wait.
+) -> M | None:
+    """Put ``payload()`` on ``key`` (``None``: nothing) every 0.2 s until a ``state_type``
+    state on ``state_key`` satisfies ``done`` (returned) or ``timeout_s`` [s] passes
+    (None).
 
     Again and again because a put before the service's subscriber has matched this new
     session is lost; the commands sent this way are idempotent.
@@ -313,7 +313,7 @@ def _send_until(
                 session.put(key, payload())
             state = box.wait(done, timeout_s=0.2)
             if state is not None:
-                return state, state
-        return None, box.value
+                return state
+        return None
     finally:
         sub.undeclare()
