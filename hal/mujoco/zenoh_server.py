@@ -30,7 +30,7 @@ from hal.mujoco.runner import SimRunner
 from hal.mujoco.sim_measurements import Measurements
 from pvf.keys import Keys
 from pvf.node import Inbox, Node, crtk_stamp_s
-from pvf.zenoh_session import ZenohSettings
+from pvf.zenoh_session import ZenohSettings, live_services
 
 SERVICE = "sim"
 NS_PER_S = 1_000_000_000
@@ -251,10 +251,7 @@ class SimServer(Lifecycle):
         while missing and time.monotonic() < deadline:
             if stop is not None and stop.is_set():
                 break
-            seen = set()
-            for reply in self.node.session.liveliness().get(self.keys.alive_all, timeout=0.2):
-                if reply.ok is not None:
-                    seen.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+            seen = live_services(self.node.session, self.keys, within_s=0.0)  # one query
             missing = [s for s in services if s not in seen]
             if missing:
                 time.sleep(0.01)  # poll interval of a start-up wait, not synchronisation
