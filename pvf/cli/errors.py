@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable
 from typing import TypeVar
 
 import typer
 from pydantic import ValidationError
+
+from pvf.interrupt import Terminated
 
 T = TypeVar("T")
 
@@ -23,9 +26,10 @@ def run_guarded(fn: Callable[[], T]) -> T:
     """
     try:
         return fn()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         typer.echo("interrupted", err=True)
-        raise typer.Exit(code=130) from None
+        signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+        raise typer.Exit(code=128 + signum) from None
     except Exception as exc:  # every failure becomes one line; PVF_DEBUG=1 shows the trace
         if os.environ.get("PVF_DEBUG"):
             raise

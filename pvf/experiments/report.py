@@ -24,6 +24,7 @@ from pvf.experiments.log import read_run
 from pvf.experiments.metrics import RunMetrics, run_metrics
 from pvf.experiments.runner import RunResult, run_variant
 from pvf.experiments.spec import ALL_VARIANTS, ExperimentSpec, Variant
+from pvf.interrupt import Terminated
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.io_types import Mode
 
@@ -39,7 +40,7 @@ def _die_with_parent() -> None:
 
 
 def _interrupt_on_sigterm(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt  # stopped like Ctrl-C: the workers are then ended
+    raise Terminated(signum)  # unwinds like Ctrl-C: the workers are then ended
 
 
 def _child(args: tuple[ExperimentSpec, Variant, Path, float | None, object]) -> RunResult:

@@ -183,5 +183,5 @@ def test_sigterm_ends_an_experiment_and_every_process_it_started(tmp_path):
         _, err = proc.communicate(timeout=60.0)
     finally:
         proc.kill()
-    assert proc.returncode == 130 and b"interrupted" in err, err
+    assert proc.returncode == 128 + signal.SIGTERM and b"interrupted" in err, err
     assert wait_until(lambda: not any(_alive(c) for c in children), 30.0)
