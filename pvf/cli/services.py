@@ -105,21 +105,22 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
         from services.vf_engine.node import EngineNodeConfig, EngineService
+        from services.vf_engine.tank import BOOTSTRAP_J
 
         def body() -> None:
             cfg = load_config(EngineNodeConfig, config)
             restarts = os.environ.get("PVF_RESTARTS", "0")
             if restarts not in ("", "0"):
                 # Said, not hidden: the new engine goes on from its predecessor's tank as
-                # the master kept it (MasterState.engine_tank_j); only if the master
-                # restarted too does it start full again.
+                # the master kept it (MasterState.engine_tank_j); if the master restarted
+                # too, that tank is lost and it starts at the floor, not full.
+                cfg = cfg.model_copy(update={"restarted": True})
                 e = cfg.engine
-                t0 = e.tank_upper_j if e.tank_initial_j is None else e.tank_initial_j
+                floor_mj = (e.tank_lower_j + BOOTSTRAP_J) * 1e3
                 typer.echo(
                     f"vf_engine: restart {restarts}: the tank goes on from the last engine's, "
-                    "as the master kept it; if the master restarted too, it starts again at "
-                    f"{t0 * 1e3:g} mJ, up to {(t0 - e.tank_lower_j) * 1e3:g} mJ the fixture "
-                    "never took in",
+                    "as the master kept it; if the master restarted too, it starts at "
+                    f"{floor_mj:g} mJ (ε + {BOOTSTRAP_J * 1e3:g}), not full",
                     err=True,
                 )
             _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)

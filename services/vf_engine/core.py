@@ -47,10 +47,21 @@ class VFEngineCore:
         config: Engine parameters.
         initial_line: Predefined line for pose mode (slave frame); ``None`` waits for
             the first pose fit.
+        restarted: This engine replaces one that ran (a supervisor restart). Its tank
+            goes on from the predecessor's as the master kept it; if the master has none
+            (it restarted too), the tank starts at ε + BOOTSTRAP_J, not full: energy a
+            full tank would give the fixture was never taken in.
     """
 
-    def __init__(self, config: EngineConfig | None = None, initial_line: LineFixture | None = None):
+    def __init__(
+        self,
+        config: EngineConfig | None = None,
+        initial_line: LineFixture | None = None,
+        *,
+        restarted: bool = False,
+    ):
         self.config = config or EngineConfig()
+        self.restarted = restarted
         c = self.config
         self.tank = EnergyTank(params=c.tank, law=c.tank_law)
         self.life = FixtureLifecycle(c, initial_line)
@@ -86,8 +97,12 @@ class VFEngineCore:
             # tank NaN for good, and a NaN budget gates nothing.
             return self._zero_output(inp, "non-finite input")
         report = self.tank.account(inp.master)
-        if report is Report.FIRST and inp.predecessor_tank_j is not None:
-            self.tank.inherit(inp.predecessor_tank_j)  # a restart: not a full tank again
+        if report is Report.FIRST:
+            inherited = inp.predecessor_tank_j
+            if inherited is None and self.restarted:
+                inherited = 0.0  # a predecessor whose tank is lost: start at the floor
+            if inherited is not None:
+                self.tank.inherit(inherited)  # a restart: not a full tank again
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt

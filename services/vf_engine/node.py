@@ -56,6 +56,11 @@ class EngineNodeConfig(BaseModel):
     initial_line_rotation: RotationRowMajor = IDENTITY_ROW_MAJOR
     input_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="slave/trocar watchdog")
     geometry_samples: int = Field(100, ge=2, le=2000, description="points sent per fixture")
+    restarted: bool = Field(
+        False,
+        description="replaces an engine that ran (set by `pvf vf` from $PVF_RESTARTS): "
+        "with no tank kept by the master, start at ε + BOOTSTRAP_J, not full",
+    )
 
 
 def _initial_line(cfg: EngineNodeConfig) -> LineFixture | None:
@@ -86,7 +91,7 @@ class EngineService:
     ) -> None:
         keys = node.keys
         self.cfg = cfg = config or EngineNodeConfig()
-        self.core = VFEngineCore(cfg.engine, _initial_line(cfg))
+        self.core = VFEngineCore(cfg.engine, _initial_line(cfg), restarted=cfg.restarted)
         self.lockstep = lockstep
         self.pedal_window_s = pedal_window_s(lockstep)
         self.wait_s = wait_s

@@ -8,6 +8,7 @@ controller injects has to come out of the tank.
 import dataclasses
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -252,3 +253,34 @@ def test_an_engine_restarted_on_an_empty_tank_renders_again():
     # and the damper's work refills the tank (a tank left at ε stayed at 0 N/m for good).
     assert max(ks) > 1.0  # [N/m]
     assert core.tank.energy_j >= STIFF_AT_ONCE.tank_lower_j - 1e-12
+
+
+@pytest.mark.parametrize(
+    ("restarted", "predecessor_j", "expected"),
+    [
+        (False, None, "full"),  # a first start: the tank of the configuration, full
+        (True, None, "floor"),  # master restarted too: the predecessor's tank is lost
+        (True, 0.006, 0.006),  # the master kept it: go on from it
+        (False, 0.006, 0.006),  # (a restart not told by the supervisor: the echo says it)
+    ],
+)
+def test_a_restarted_engine_whose_predecessors_tank_is_lost_starts_at_the_floor(
+    restarted, predecessor_j, expected
+):
+    # Review finding: an engine restarted together with the master started full, giving
+    # the fixture up to T̄ − ε = 8 mJ it never took in.
+    from services.vf_engine.tank import BOOTSTRAP_J
+
+    tm = TeleopMap(scale=0.2)
+    core = VFEngineCore(STIFF_AT_ONCE, restarted=restarted)
+    report = PortMeter().add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.005))
+    inp = EngineInputs(
+        0.0, Mode.OFF, False, report, np.zeros(3), tm.to_slave(np.zeros(3)), False,
+        np.zeros(3), tm, predecessor_tank_j=predecessor_j,
+    )  # fmt: skip
+    core.step(inp)
+    want = {
+        "full": STIFF_AT_ONCE.tank_upper_j,
+        "floor": STIFF_AT_ONCE.tank_lower_j + BOOTSTRAP_J,
+    }.get(expected, expected)
+    assert abs(core.tank.energy_j - want) < 1e-15  # [J]
