@@ -13,9 +13,11 @@ from numpy.typing import NDArray
 
 from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
+from services.vf_engine.energy_budget import reserve_j, stiffness_for_energy
 from services.vf_engine.engagement import Engagement
 from services.vf_engine.errors import InvalidInputError
 from services.vf_engine.fixture import Fixture, FixtureKind
+from services.vf_engine.input_checks import finite_inputs, withheld_because
 from services.vf_engine.io_types import (
     EngineInputs,
     EngineOutput,
@@ -92,7 +94,7 @@ class VFEngineCore:
         """Advance one VF tick and return the command the master should render."""
         if not math.isfinite(inp.t_s):
             raise InvalidInputError(f"t_s = {inp.t_s!r} is out of range; valid: a finite time [s]")
-        if not _finite_inputs(inp):
+        if not finite_inputs(inp):
             # Checked before the tank sees the report: one NaN in its sums would leave the
             # tank NaN for good, and a NaN budget gates nothing.
             return self._zero_output(inp, "non-finite input")
@@ -107,7 +109,7 @@ class VFEngineCore:
         self._t_prev = inp.t_s
         self._dt = dt
         last = self.tank.last_report
-        withheld = _withheld_because(report, inp)
+        withheld = withheld_because(report, inp)
         if last is None or withheld:
             return self._zero_output(inp, withheld)
         self._withheld = ""
@@ -217,26 +219,13 @@ class VFEngineCore:
         for scale in scales:
             if scale != 1.0:
                 cand = self._candidate(fx, x_m, inp, scale)
-            budget = self.tank.budget_j(self._reserve_j(cand, k_cand, speed))
-            k_afford = _stiffness_for_energy(v_now + budget, cand.rho_m, f_max)
+            f_now = 0.0 if self._command is None else self._command.stiffness_n_per_m * cand.rho_m
+            reserve = reserve_j(self.config, self._dt, speed, k_cand, cand.rho_m, f_now)
+            budget = self.tank.budget_j(reserve)
+            k_afford = stiffness_for_energy(v_now + budget, cand.rho_m, f_max)
             if k_afford >= k_keep:
                 return min(k_cand, k_afford), cand, scale
         return min(k_cand, k_afford), cand, 0.0
-
-    def _reserve_j(self, cand: Candidate, k_cand: float, speed_m_per_s: float) -> float:
-        """Energy in [J] set aside for what the next ticks may drain before they are seen.
-
-        Two terms: the zero-order-hold leak ½ k ‖Δx‖² of each master tick until the
-        next command, and the change of spring force times the distance travelled while
-        the command is in flight.
-        """
-        c = self.config
-        horizon_s = self._dt + c.command_lag_s
-        ticks = horizon_s / c.dt_master_s
-        step = speed_m_per_s * c.dt_master_s
-        f_now = 0.0 if self._command is None else self._command.stiffness_n_per_m * cand.rho_m
-        df = abs(k_cand * cand.rho_m - f_now)
-        return ticks * 0.5 * k_cand * step * step + df * speed_m_per_s * horizon_s + 1e-6
 
     # ------------------------------------------------------------- outputs
     def _make_command(
@@ -318,46 +307,3 @@ def _origin_of(fixture: Fixture) -> Vec3:
         # evaluation (it only differs in the sign of a zero: O + 0·s).
         return np.array(g.origin_xyz)
     return np.asarray(g.position(0.5), dtype=np.float64).reshape(3)
-
-
-def _stiffness_for_energy(energy_j: float, rho_m: float, max_force_n: float) -> float:
-    """Largest k whose saturated spring stretched by ρ stores at most ``energy_j`` [J]."""
-    if energy_j <= 0.0:
-        return 0.0
-    if rho_m <= 1e-12:
-        return math.inf
-    if energy_j <= 0.5 * max_force_n * rho_m:  # below saturation: V = ½ k ρ²
-        return 2.0 * energy_j / (rho_m * rho_m)
-    denom = max_force_n * rho_m - energy_j  # saturated: V = F ρ − F²/(2k)
-    return math.inf if denom <= 0.0 else max_force_n**2 / (2.0 * denom)
-
-
-def _withheld_because(report: Report, inp: EngineInputs) -> str:
-    """Why no fixture force may be computed this tick ("" if it may)."""
-    if report is Report.RESTART:
-        return "master restarted"  # a new master starts from nothing: so does the engine
-    if report is Report.STALE:
-        return "master report not newer"
-    if not inp.inputs_fresh:
-        return "inputs stale"
-    if not inp.master_rendering:
-        return "master not rendering a fresh command"
-    return ""
-
-
-def _finite_inputs(inp: EngineInputs) -> bool:
-    """Whether every number of ``inp`` the engine computes with is finite (one sum:
-    NaN and inf propagate through it). The node's decoders already reject non-finite
-    messages; this guards the core on its own."""
-    r = inp.master
-    total = (
-        r.spring_energy_j
-        + r.work_j
-        + r.dissipated_j
-        + sum(r.x_m.tolist())
-        + sum(inp.master_velocity_m_per_s.tolist())
-        + sum(inp.slave_tip_m.tolist())
-        + sum(inp.contact_force_n.tolist())
-    )
-    inherited = 0.0 if inp.predecessor_tank_j is None else inp.predecessor_tank_j
-    return math.isfinite(total + inp.master_fixture_share + inherited)
