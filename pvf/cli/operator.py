@@ -108,7 +108,10 @@ def register(app: typer.Typer) -> None:
         from hal.crtk.codec import encode_joy
 
         def body() -> None:
-            session, keys, _ = open_system(connect, namespace)
+            # The service that acts on the pedal must be up: a recorder (or any other
+            # subscriber) would match the publisher too, and the event would be lost.
+            consumer = "vf_engine" if name is PedalName.COAG else "slave"
+            session, keys, _ = open_system(connect, namespace, need=consumer)
             with session:
                 key = keys.footpedals.coag if name is PedalName.COAG else keys.footpedals.clutch
                 pub = declare_event_publisher(session, key)  # an event: never dropped

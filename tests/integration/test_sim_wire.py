@@ -297,18 +297,25 @@ def test_a_real_time_sim_stops_when_asked_while_waiting_and_while_ticking():
 
 
 def test_pvf_pedal_says_so_when_nothing_takes_the_pedal():
-    # Review finding: with only the simulator up, `pvf pedal coag press` printed success
-    # and exited 0, the event sent to nobody.
+    # Review findings: with only the simulator up, `pvf pedal coag press` printed success
+    # and exited 0, the event sent to nobody; and any subscriber (a recorder) counted as
+    # the pedal's consumer.
     from typer.testing import CliRunner
 
     from pvf.cli.main import app
 
-    server, settings, _ = _sim_alone()
+    server, settings, keys = _sim_alone()
     with server:
-        res = CliRunner().invoke(app, ["pedal", "coag", "press", "--connect", settings.connect[0]])
-    assert res.exit_code != 0
-    assert "nothing subscribes to footpedals/coag" in res.output, res.output
-    assert "the event was not sent" in res.output
+        stray = server.node.session.declare_subscriber(keys.footpedals.coag, lambda _: None)
+        try:
+            endpoint = settings.connect[0]
+            coag = CliRunner().invoke(app, ["pedal", "coag", "press", "--connect", endpoint])
+            clutch = CliRunner().invoke(app, ["pedal", "clutch", "tap", "--connect", endpoint])
+        finally:
+            stray.undeclare()
+    assert coag.exit_code != 0 and "no vf_engine service runs" in coag.output, coag.output
+    assert clutch.exit_code != 0 and "no slave service runs" in clutch.output, clutch.output
+    assert "pedal coag: press" not in coag.output
 
 
 def test_pvf_mode_and_tare_name_the_missing_service_at_once():
