@@ -8,6 +8,8 @@ MODE=turbo`` or ``--scenario nosuch`` passed the check and failed only once star
 
 from __future__ import annotations
 
+import contextlib
+import io
 import shlex
 import shutil
 from pathlib import Path
@@ -42,7 +44,9 @@ def _command_problem(argv: list[str]) -> str:
         verb, command, rest = group.resolve_command(root, argv)  # type: ignore[attr-defined]
         if command is None:
             return f"no such verb {verb!r}"
-        ctx = command.make_context(verb, rest, parent=root)
+        # An eager option (--help) prints as it parses: kept off the check's output.
+        with contextlib.redirect_stdout(io.StringIO()):
+            ctx = command.make_context(verb, rest, parent=root)
     except typer.TyperException as exc:
         return str(exc.format_message())
     except typer.Exit:  # an eager option (--help) ends the command before it runs

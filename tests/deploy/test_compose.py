@@ -148,7 +148,9 @@ def test_the_readme_example_is_a_valid_compose_file() -> None:
     assert cfg.services["sim"].command[-2:] == ("--duration", "2")
 
 
-def test_check_parses_every_command_as_its_service_would_and_finds_every_program() -> None:
+def test_check_parses_every_command_as_its_service_would_and_finds_every_program(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     # Review finding: --set MODE=turbo, --scenario nosuch, --duration inf and a program
     # not installed all passed --check (exit 0) and failed only once started.
     from deploy.preflight import problems
@@ -164,6 +166,7 @@ def test_check_parses_every_command_as_its_service_would_and_finds_every_program
     t = tree(a={"command": ["master", "--help"]})  # review finding: a traceback
     (helped,) = problems(parse_compose(t, {}))
     assert helped.startswith("a: pvf master --help: it would print and exit"), helped
+    assert "Usage" not in capsys.readouterr().out  # the check says so; it prints no help
     t = tree(a={"program": ["no-such-program-here"]})
     assert problems(parse_compose(t, {})) == [
         "a: no-such-program-here: not found (not a file, not on the PATH)"
