@@ -56,6 +56,13 @@ class TrocarConfig(BaseModel):
     max_force_n: float = Field(
         50.0, gt=0.0, le=1000.0, description="raw readings (bias included) beyond: rejected [N]"
     )
+    frame_id: str | None = Field(
+        "PSM1",
+        max_length=256,
+        description="the frame the raw wrench must be expressed in (the slave's base frame, "
+        "where the engine reads the contact force); a wrench in another frame is rejected "
+        "and counted; None accepts any",
+    )
     restart_gap_s: float = Field(
         0.5,
         gt=0.0,

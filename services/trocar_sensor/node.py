@@ -41,6 +41,8 @@ class TrocarService:
         self.pacer = StatePacer(lockstep)
         self.last_t, self.seq = -1.0, 0
         self._served: WrenchData | None = None
+        self.wrong_frame = 0  # raw wrenches rejected for their frame_id
+        self.last_error = ""
         self._accepted: TrocarOutput | None = None  # the core's last output
 
     def step(self, wait_s: float) -> bool:
@@ -59,7 +61,15 @@ class TrocarService:
         if self.tare.poll() is not None:
             self.tare.value = None
             core.tare()
-        out = core.update(t, np.asarray(w.force))
+        frame = core.config.frame_id
+        if frame is not None and w.frame_id != frame:
+            # Another frame's force would steer the engine's normal estimate and contact
+            # direction wrongly: rejected like an implausible sample (the state is held).
+            self.wrong_frame += 1
+            self.last_error = f"wrench in frame {w.frame_id!r}; expected {frame!r}"
+            out = None
+        else:
+            out = core.update(t, np.asarray(w.force))
         if out is not None:
             self._accepted = out
         if not self.pacer.due(t):
@@ -79,7 +89,7 @@ class TrocarService:
             norm_n=held.norm_n,
             contact=held.contact,
             taring=held.taring,
-            rejected=core.rejected + self.node.rejected_total(),
+            rejected=core.rejected + self.wrong_frame + self.node.rejected_total(),
             tares_taken=core.tares_taken,
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,

@@ -47,7 +47,9 @@ def test_pvf_tare_is_refused_in_contact_taken_after_lift_off_aborted_on_a_touch(
                     taring = taring + 1 if touch_in_tare.is_set() and svc.core.taring else 0
                     if taring > 50:
                         force[2] = 2.0
-                    payload = codec.encode_wrench(k * 1_000_000, force.copy(), np.zeros(3))
+                    payload = codec.encode_wrench(
+                        k * 1_000_000, force.copy(), np.zeros(3), frame_id="PSM1"
+                    )
                     session.put(keys.trocar.measured_cf, payload)
                     svc.step(1.0)
 
@@ -102,9 +104,10 @@ def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_tim
             svc = TrocarService(node)
 
             def put(k: int, fz: float) -> None:
+                f = np.array([0.0, 0.0, fz])
                 session.put(
                     keys.trocar.measured_cf,
-                    codec.encode_wrench(k * 1_000_000, np.array([0.0, 0.0, fz]), np.zeros(3)),
+                    codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="PSM1"),
                 )
                 assert svc.step(TIMEOUT_S)
 
@@ -118,3 +121,32 @@ def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_tim
     assert at.contact and at.norm_n > 1.9  # the last accepted output, held
     assert at.sample_t_s == pytest.approx(0.499, abs=1e-12)  # its own time: watchdogs age it
     assert at.rejected >= 1
+
+
+def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> None:
+    # Review finding: the frame_id of the raw wrench was never looked at; a sensor
+    # publishing in its own frame would have steered the engine's contact direction.
+    from pvf.messages import TrocarState, decode
+
+    port = free_loopback_port()
+    keys = Keys()
+    states: list[TrocarState] = []
+    with open_session(loopback_router_settings(port)) as session:
+        sub = session.declare_subscriber(
+            keys.pvf.trocar_state,
+            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
+        )
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node)
+            for k in range(1, 501):  # the start-up tare (200 ms), then 2 N in a wrong frame
+                frame = "PSM1" if k <= 200 else "ati_sensor"
+                f = np.array([0.0, 0.0, 0.0 if k <= 200 else 2.0])
+                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id=frame)
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)
+            assert wait_until(lambda: any(s.t_s == 0.5 for s in states), TIMEOUT_S)
+        sub.undeclare()
+    assert svc.wrong_frame == 300 and "expected 'PSM1'" in svc.last_error
+    at = next(s for s in states if s.t_s == 0.5)
+    assert not at.contact and at.rejected >= 300  # 2 N never seen; every sample counted
+    assert at.sample_t_s == pytest.approx(0.2, abs=1e-12)  # the last accepted sample's time
