@@ -65,6 +65,14 @@ def register(app: typer.Typer) -> None:
 
         def load() -> SlaveConfig:
             cfg = load_config(SlaveConfig, config)
+            restarts = os.environ.get("PVF_RESTARTS", "0")
+            if restarts not in ("", "0"):
+                cfg = cfg.model_copy(update={"restarted": True})
+                typer.echo(
+                    f"slave: restart {restarts}: the clutch state is unknown; the PSM holds "
+                    "until the clutch pedal is pressed, released or tapped",
+                    err=True,
+                )
             if scenario is None:
                 return cfg
             from hal.mujoco.runner import SimRunner

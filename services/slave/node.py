@@ -52,6 +52,12 @@ class SlaveConfig(BaseModel):
         max_length=6,
         description="per PSM joint, in (0, 20] [rad/s], [m/s]",
     )
+    restarted: bool = Field(
+        False,
+        description="replaces a slave that ran (set by `pvf slave` from $PVF_RESTARTS): the "
+        "clutch may be held, and pedals are events, so the PSM holds as if clutched until "
+        "a clutch event is heard",
+    )
 
 
 class SlaveService:
@@ -128,7 +134,11 @@ class SlaveService:
             self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
         )
         fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
-        clutch = pedal_pressed(self.clutch_in.poll_through(t, self.pedal_window_s))
+        clutch_joy = self.clutch_in.poll_through(t, self.pedal_window_s)
+        # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
+        # sends pedals only on change): following then could drag the PSM along while
+        # the MTM is being repositioned, so it holds until it hears the pedal.
+        clutch = pedal_pressed(clutch_joy) or (clutch_joy is None and cfg.restarted)
         present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
         if mtm is None:
             out = None

@@ -66,3 +66,49 @@ def test_releasing_the_clutch_under_load_does_not_step_the_command() -> None:
             for k in range(31, 40):
                 tick(k)
             assert np.abs(np.array(commands[-10:]) - commands[1]).max() < 1e-12
+
+
+def _moving_mtm_commands(restarted: bool, release_at: int, ticks: int) -> list[np.ndarray]:
+    """servo_jp of a slave (restarted or not) over ``ticks`` ticks, the operator present and
+    the MTM moving 1 mrad per tick on joint 1, a clutch release heard at ``release_at``."""
+    from services.slave.node import SlaveConfig
+
+    keys = Keys(namespace="test_slave_restart")
+    psm, mtm = load_arm("psm"), load_arm("mtm")
+    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    commands: list[np.ndarray] = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("slave", None, keys, session=session, ordered=True) as node:
+            cfg = SlaveConfig(restarted=restarted)
+            slave = SlaveService(node, cfg, lockstep=True, wait_s=TIMEOUT_S)
+            for k in range(1, ticks + 1):
+                ns = k * 1_000_000
+                if k == 1:
+                    joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
+                    session.put(keys.footpedals.operator_present, joy)
+                if k == release_at:
+                    joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.RELEASED]])
+                    session.put(keys.footpedals.clutch, joy)
+                q_mtm = np.array([0.001 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+                session.put(
+                    keys.mtm.measured_js,
+                    codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
+                )
+                held = q_psm if slave.q_hold is None else slave.q_hold
+                session.put(
+                    keys.psm.measured_js,
+                    codec.encode_joint_state(ns, psm.joint_names, held, [0.0] * 6),
+                )
+                assert slave.step(TIMEOUT_S)
+                commands.append(np.array(slave.q_hold))
+    return commands
+
+
+def test_a_restarted_slave_holds_until_it_hears_the_clutch() -> None:
+    # Review finding: a slave restarted while the surgeon held the clutch did not know it
+    # (pedals are events) and followed the MTM being repositioned.
+    first = _moving_mtm_commands(restarted=False, release_at=0, ticks=30)
+    assert np.abs(first[-1] - first[1]).max() > 1e-4  # a first start follows at once [rad]
+    again = _moving_mtm_commands(restarted=True, release_at=20, ticks=40)
+    assert np.abs(np.array(again[:19]) - again[0]).max() < 1e-12  # held, MTM moving
+    assert np.abs(again[-1] - again[19]).max() > 1e-4  # follows once the release is heard
