@@ -99,6 +99,8 @@ class TrocarState(_Msg):
     tares_refused: int = Field(0, ge=0, description="asked for while in or near contact")
     tares_aborted: int = Field(0, ge=0, description="a touch during the tare window")
     clock_restarts: int = Field(0, ge=0, description="jumps of the sample clock")
+    wrong_frame: int = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
+    last_error: str = Field("", max_length=512, description="why the last rejected sample was")
 
 
 class SlaveState(_Msg):

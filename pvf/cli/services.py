@@ -124,11 +124,12 @@ def register(app: typer.Typer) -> None:
                 # too, that tank is lost and it starts at the floor, not full.
                 cfg = cfg.model_copy(update={"restarted": True})
                 e = cfg.engine
-                floor_mj = (e.tank_lower_j + BOOTSTRAP_J) * 1e3
+                t0 = e.tank_upper_j if e.tank_initial_j is None else e.tank_initial_j
+                start_mj = min(t0, e.tank_lower_j + BOOTSTRAP_J) * 1e3
                 typer.echo(
                     f"vf_engine: restart {restarts}: the tank goes on from the last engine's, "
                     "as the master kept it; if the master restarted too, it starts at "
-                    f"{floor_mj:g} mJ (ε + {BOOTSTRAP_J * 1e3:g}), not full",
+                    f"{start_mj:g} mJ, not full",
                     err=True,
                 )
             _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)

@@ -106,6 +106,7 @@ class TrocarCore:
 
     config: TrocarConfig = field(default_factory=TrocarConfig)
     rejected: int = 0
+    last_error: str = ""  # why the last rejected sample was rejected
     tares_taken: int = 0
     tares_refused: int = 0  # asked for while in (or near) contact
     tares_aborted: int = 0  # the window was not steady (the tool touched something)
@@ -162,6 +163,7 @@ class TrocarCore:
             or (prev is not None and prev - self.config.restart_gap_s <= t_s <= prev)
         ):
             self.rejected += 1
+            self.last_error = self._why_rejected(t_s, raw)
             # A debounce spans consecutive valid samples only: a state pending across a
             # gap of rejected ones would be confirmed by time, not by the force.
             self._since = -math.inf
@@ -187,6 +189,17 @@ class TrocarCore:
         norm = self._norm = _vnorm(self._filtered)
         self._detect(t_s, norm)
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
+
+    def _why_rejected(self, t_s: float, raw: Vec3) -> str:
+        """The reason a sample at ``t_s`` [s] reading ``raw`` [N] was rejected, in words."""
+        c = self.config
+        if raw.shape != (3,):
+            return f"force of shape {raw.shape}; expected (3,)"
+        if not (math.isfinite(sum(raw.tolist())) and math.isfinite(t_s)):
+            return "non-finite force or stamp"
+        if _vnorm(raw) > c.max_force_n:
+            return f"|f| = {_vnorm(raw):.1f} N beyond max_force_n = {c.max_force_n:g} N"
+        return f"stamp {t_s:.6f} s not after the last ({self._t_prev:.6f} s)"
 
     def _finish_tare(self) -> None:
         """Take the window's mean as the bias if every block of it stayed near the mean;

@@ -43,6 +43,7 @@ class TrocarService:
         self._served: WrenchData | None = None
         self.wrong_frame = 0  # raw wrenches rejected for their frame_id
         self.last_error = ""
+        self._t_first: float | None = None  # stamp of the first sample served [s]
         self._accepted: TrocarOutput | None = None  # the core's last output
 
     def step(self, wait_s: float) -> bool:
@@ -57,6 +58,8 @@ class TrocarService:
             return False
         self._served = w
         self.last_t = t = crtk_stamp_s(w)
+        if self._t_first is None:
+            self._t_first = t
         core = self.core
         if self.tare.poll() is not None:
             self.tare.value = None
@@ -70,6 +73,8 @@ class TrocarService:
             out = None
         else:
             out = core.update(t, np.asarray(w.force))
+            if out is None:
+                self.last_error = core.last_error
         if out is not None:
             self._accepted = out
         if not self.pacer.due(t):
@@ -80,7 +85,11 @@ class TrocarService:
         # of them ends it, instead of a fresh "no contact" that reads as a lift-off.
         held = self._accepted
         if held is None:
-            held = TrocarOutput(t, np.zeros(3), 0.0, False, core.taring)
+            # Nothing accepted yet (every sample rejected, e.g. all in a wrong frame):
+            # "no force" as of the first sample, which the engine's watchdog ages, not
+            # a fresh "no contact" for as long as the rejections last.
+            t0 = t if self._t_first is None else self._t_first
+            held = TrocarOutput(t0, np.zeros(3), 0.0, False, core.taring)
         msg = TrocarState(
             t_s=t,
             seq=self.seq,
@@ -94,6 +103,8 @@ class TrocarService:
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,
             clock_restarts=core.clock_restarts,
+            wrong_frame=self.wrong_frame,
+            last_error=self.last_error,
         )
         self.pub.put(encode(msg))
         self.seq += 1

@@ -31,3 +31,31 @@ def test_zenoh_errors_lose_their_rust_source_location():
         "/root/.cargo/git/checkouts/zenoh/src/net/runtime/orchestrator.rs:447."
     )
     assert zenoh_reason(exc) == "Unable to connect to any of [Single(tcp/127.0.0.1:17999)]"
+
+
+@pytest.mark.parametrize("restarts", ["0", "2"])
+def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
+    restarts: str, monkeypatch: pytest.MonkeyPatch
+):
+    # Diff review: the wiring from $PVF_RESTARTS (set by the compose script) to the
+    # services' `restarted` flags was tested nowhere.
+    from typer.testing import CliRunner
+
+    import pvf.cli.services as services
+    from pvf.cli.main import app
+
+    served: dict[str, object] = {}
+
+    def capture(service, cfg, *args) -> None:  # type: ignore[no-untyped-def]
+        served[service.NAME] = cfg
+
+    monkeypatch.setattr(services, "_serve_with", capture)
+    monkeypatch.setenv("PVF_RESTARTS", restarts)
+    vf = CliRunner().invoke(app, ["vf"])
+    slave = CliRunner().invoke(app, ["slave"])
+    assert vf.exit_code == 0 and slave.exit_code == 0, vf.output + slave.output
+    again = restarts != "0"
+    assert served["vf_engine"].restarted is again  # type: ignore[attr-defined]
+    assert served["slave"].restarted is again  # type: ignore[attr-defined]
+    assert ("starts at 2.05 mJ, not full" in vf.output) is again
+    assert ("the PSM holds until the clutch pedal" in slave.output) is again

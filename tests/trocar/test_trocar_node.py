@@ -120,7 +120,7 @@ def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_tim
     at = next(s for s in states if s.t_s == 0.5)
     assert at.contact and at.norm_n > 1.9  # the last accepted output, held
     assert at.sample_t_s == pytest.approx(0.499, abs=1e-12)  # its own time: watchdogs age it
-    assert at.rejected >= 1
+    assert at.rejected >= 1 and "beyond max_force_n" in at.last_error
 
 
 def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> None:
@@ -150,3 +150,47 @@ def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> 
     at = next(s for s in states if s.t_s == 0.5)
     assert not at.contact and at.rejected >= 300  # 2 N never seen; every sample counted
     assert at.sample_t_s == pytest.approx(0.2, abs=1e-12)  # the last accepted sample's time
+    assert at.wrong_frame == 300 and "expected 'PSM1'" in at.last_error  # said on the wire
+
+
+def test_a_sensor_never_in_the_right_frame_reads_as_stale_not_as_fresh_no_contact() -> None:
+    # Diff review: with every sample rejected, the held "nothing" was stamped with each
+    # sample's own time, so the engine's watchdog never aged it: fresh "no contact".
+    from pvf.messages import TrocarState, decode
+
+    port = free_loopback_port()
+    keys = Keys()
+    states: list[TrocarState] = []
+    with open_session(loopback_router_settings(port)) as session:
+        sub = session.declare_subscriber(
+            keys.pvf.trocar_state,
+            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
+        )
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node)
+            for k in range(1, 101):  # 5 N, always in the sensor's own frame
+                f = np.array([0.0, 0.0, 5.0])
+                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="ati")
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)
+            assert wait_until(lambda: any(s.t_s == 0.1 for s in states), TIMEOUT_S)
+        sub.undeclare()
+    at = next(s for s in states if s.t_s == 0.1)
+    assert at.sample_t_s == pytest.approx(0.001, abs=1e-12)  # as old as the first sample
+    assert not at.contact and at.wrong_frame == 100
+
+
+def test_a_trocar_configured_without_a_frame_accepts_any() -> None:
+    from services.trocar_sensor.core import TrocarConfig
+
+    port = free_loopback_port()
+    keys = Keys()
+    with open_session(loopback_router_settings(port)) as session:
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node, TrocarConfig(frame_id=None))
+            for k in range(1, 301):  # the start-up tare at 0 N, then 2 N in any frame
+                f = np.array([0.0, 0.0, 0.0 if k <= 200 else 2.0])
+                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="ati")
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)
+    assert svc.wrong_frame == 0 and svc.core.in_contact
