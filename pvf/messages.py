@@ -19,6 +19,11 @@ from hal.crtk import recent
 
 SCHEMA_VERSION = 1
 
+# Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
+# JSON integer would otherwise pass validation and fail far from the wire, in a reader.
+INT64_MAX = 2**63 - 1
+Int64 = Annotated[int, Field(le=INT64_MAX)]
+
 Vec3 = Annotated[tuple[float, float, float], Field(description="(3,)")]
 Mat3 = Annotated[
     tuple[float, float, float, float, float, float, float, float, float],
@@ -35,7 +40,7 @@ class _Msg(BaseModel):
 
     v: Literal[1] = 1  # SCHEMA_VERSION
     t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
-    seq: int = Field(ge=0, description="per-publisher sequence number")
+    seq: Int64 = Field(ge=0, description="per-publisher sequence number")
 
 
 class MasterState(_Msg):
@@ -47,14 +52,14 @@ class MasterState(_Msg):
     f_vf_n: Vec3 = Field(description="fixture force actually applied this tick [N]")
     spring_energy_j: float = Field(ge=0.0, description="V of the rendered spring [J]")
     damping_power_w: float = Field(ge=0.0, description="power dissipated by the damper [W]")
-    ticks: int = Field(ge=1, description="master ticks metered so far")
+    ticks: Int64 = Field(ge=1, description="master ticks metered so far")
     work_j: float = Field(description="running Σ f_vfᵀ Δx: energy given to the master [J]")
     dissipated_j: float = Field(ge=0.0, description="running damper dissipation [J]")
     stiffness_n_per_m: float = Field(ge=0.0, description="stiffness rendered this tick")
     dt_s: float = Field(gt=0.0, description="tick period [s]")
-    command_seq: int = Field(ge=-1, description="seq of the fixture command used (-1: none)")
+    command_seq: Int64 = Field(ge=-1, description="seq of the fixture command used (-1: none)")
     command_fresh: bool = Field(description="False while the fixture command is stale")
-    meter_id: int = Field(0, ge=0, description="the port meter's id: new after a restart")
+    meter_id: Int64 = Field(0, ge=0, description="the port meter's id: new after a restart")
     fixture_share: float = Field(
         1.0,
         ge=0.0,
@@ -94,12 +99,12 @@ class TrocarState(_Msg):
     norm_n: float = Field(ge=0.0)
     contact: bool
     taring: bool
-    rejected: int = Field(ge=0)
-    tares_taken: int = Field(0, ge=0)
-    tares_refused: int = Field(0, ge=0, description="asked for while in or near contact")
-    tares_aborted: int = Field(0, ge=0, description="a touch during the tare window")
-    clock_restarts: int = Field(0, ge=0, description="jumps of the sample clock")
-    wrong_frame: int = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
+    rejected: Int64 = Field(ge=0)
+    tares_taken: Int64 = Field(0, ge=0)
+    tares_refused: Int64 = Field(0, ge=0, description="asked for while in or near contact")
+    tares_aborted: Int64 = Field(0, ge=0, description="a touch during the tare window")
+    clock_restarts: Int64 = Field(0, ge=0, description="jumps of the sample clock")
+    wrong_frame: Int64 = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
     last_error: str = Field("", max_length=512, description="why the last rejected sample was")
 
 
@@ -130,7 +135,7 @@ class VFState(_Msg):
 
     mode: Literal["off", "pose", "geometry"]
     phase: Literal["no_fixture", "recording", "switching", "active"]
-    fixture_version: int = Field(ge=0)
+    fixture_version: Int64 = Field(ge=0)
     beta_space: float = Field(ge=0.0, le=1.0)
     beta_time: float = Field(ge=0.0, le=1.0)
     k_desired_n_per_m: float = Field(ge=0.0)
@@ -138,8 +143,8 @@ class VFState(_Msg):
     stiffness_held: bool
     motion_scale: float = Field(ge=0.0, le=1.0)
     tank_energy_j: float
-    tank_underflows: int = Field(ge=0)
-    n_points: int = Field(ge=0)
+    tank_underflows: Int64 = Field(ge=0)
+    n_points: Int64 = Field(ge=0)
     distance_m: float | None = None
     last_error: str = ""
     fixture_origin_m: Vec3 | None = Field(None, description="fixture centre, slave frame [m]")
@@ -149,7 +154,7 @@ class FixtureGeometry(_Msg):
     """VF engine: a new fixture (on every fit), and a pose line as it tracks its fit
     (same version, every 0.5 s), slave frame, for plots and logs."""
 
-    version: int = Field(ge=0)
+    version: Int64 = Field(ge=0)
     kind: Literal["line", "curve"]
     samples_m: tuple[Vec3, ...] = Field(description="points along Γ(s), s uniform in [0, 1]")
     points_m: tuple[Vec3, ...] = Field(
@@ -160,7 +165,7 @@ class FixtureGeometry(_Msg):
 class SimTick(_Msg):
     """Simulator lockstep clock: the world has been stepped to ``tick``."""
 
-    tick: int = Field(ge=0)
+    tick: Int64 = Field(ge=0)
 
 
 class SimTruth(_Msg):

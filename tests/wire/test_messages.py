@@ -3,6 +3,8 @@
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pvf.messages import (
     ALL_MESSAGES,
@@ -75,3 +77,54 @@ def test_every_schema_has_a_json_schema_for_the_logs():
     for model in ALL_MESSAGES:
         schema = model.model_json_schema()
         assert schema["type"] == "object" and "t_s" in schema["properties"]
+
+
+# Fuzzing: whatever arrives, decode either returns a valid message (which round-trips) or
+# raises MessageError, the one error the inboxes count; never another exception type.
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner),
+    max_leaves=12,
+)
+
+
+def _decoded_or_rejected(model, raw: bytes) -> None:  # type: ignore[no-untyped-def]
+    try:
+        msg = decode(model, raw)
+    except MessageError:
+        return
+    assert type(msg) is model and decode(model, encode(msg)) == msg
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
+@given(model=st.sampled_from(ALL_MESSAGES), data=st.data())
+def test_fuzzed_objects_of_every_schema_decode_or_are_rejected(model, data):
+    names = list(model.model_json_schema()["properties"])
+    keys = st.sampled_from(names) | st.text(max_size=6)
+    obj = data.draw(st.dictionaries(keys, _JSON, max_size=len(names) + 2))
+    _decoded_or_rejected(model, json.dumps(obj).encode())
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
+@given(field=st.sampled_from(sorted(MasterState.model_fields)), value=_JSON)
+def test_one_fuzzed_field_of_a_valid_message_decodes_or_is_rejected(field, value):
+    data = json.loads(encode(MASTER))
+    data[field] = value
+    _decoded_or_rejected(MasterState, json.dumps(data).encode())
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
+@given(cut=st.integers(0, 400), junk=st.binary(max_size=8), at=st.integers(0, 400))
+def test_fuzzed_bytes_of_a_valid_message_decode_or_are_rejected(cut, junk, at):
+    raw = encode(MASTER)
+    _decoded_or_rejected(MasterState, raw[:cut])  # truncated
+    _decoded_or_rejected(MasterState, raw[:at] + junk + raw[at:])  # bytes inserted
+
+
+def test_integers_beyond_int64_are_rejected():
+    # Found probing the decoder by hand: an unbounded JSON integer passed validation, to
+    # fail later in a reader that holds int64 (numpy, the logs).
+    data = json.loads(encode(MASTER))
+    data["ticks"] = 2**63
+    with pytest.raises(MessageError, match="ticks"):
+        decode(MasterState, json.dumps(data).encode())
