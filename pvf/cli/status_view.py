@@ -9,7 +9,7 @@ from collections import defaultdict
 import zenoh
 
 from pvf.keys import Keys
-from pvf.messages import MessageError, VFState, decode
+from pvf.messages import MessageError, TrocarState, VFState, decode
 from pvf.stamp_latency import StampLatency, sample_stamp_ns
 from pvf.topics import topic_types
 
@@ -23,6 +23,7 @@ class StatusProbe:
         self._lock = threading.Lock()
         self._counts: dict[str, int] = defaultdict(int)
         self._vf: bytes | None = None
+        self._trocar: bytes | None = None
         self._types = topic_types(keys)
         self._latency = StampLatency(keys.mtm.measured_js)
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
@@ -40,6 +41,8 @@ class StatusProbe:
                 self._latency.add(key, stamp, arrival_ns)
             if key == self.keys.pvf.vf_state:
                 self._vf = payload
+            elif key == self.keys.pvf.trocar_state:
+                self._trocar = payload
 
     def reset(self) -> None:
         with self._lock:
@@ -53,7 +56,7 @@ class StatusProbe:
         """A plain-text snapshot of the last window."""
         with self._lock:
             counts = dict(self._counts)
-            vf_raw = self._vf
+            vf_raw, trocar_raw = self._vf, self._trocar
             lat = {k: self._latency.percentiles_s(k) for k in counts}
         lines = [
             f"passive-vf at {endpoint}: services alive: {', '.join(alive) or 'none'}",
@@ -78,4 +81,23 @@ class StatusProbe:
                 )
             except MessageError as exc:
                 lines.append(f"  VF state unreadable: {exc}")
+        if trocar_raw is not None:
+            lines.append(_trocar_line(trocar_raw))
         return "\n".join(lines)
+
+
+def _trocar_line(raw: bytes) -> str:
+    """The trocar sensor's contact, force and what it rejected, on one line."""
+    try:
+        s = decode(TrocarState, raw)
+    except MessageError as exc:
+        return f"  trocar state unreadable: {exc}"
+    age_ms = 0.0 if s.sample_t_s is None else (s.t_s - s.sample_t_s) * 1e3
+    return (
+        f"  trocar: contact {s.contact}, |f| {s.norm_n:.2f} N"
+        + (", taring" if s.taring else "")
+        + (f", values {age_ms:.0f} ms old" if age_ms > 0.0 else "")
+        + f", rejected {s.rejected}"
+        + (f" ({s.wrong_frame} in a wrong frame)" if s.wrong_frame else "")
+        + (f", last: {s.last_error}" if s.last_error else "")
+    )

@@ -180,6 +180,9 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
             # The master's torque stream is timed after the joint state it answers.
             jf = next(ln for ln in res.output.splitlines() if keys.mtm.servo_jf in ln)
             assert jf.rstrip().endswith("ms"), res.output
+            trocar = next(ln for ln in res.output.splitlines() if "trocar: contact" in ln)
+            # The one bad tare payload above is the only rejection; no frame mismatch:
+            assert trocar.endswith("rejected 1") and "wrong frame" not in trocar, res.output
 
 
 def test_cli_says_clearly_when_nothing_answers():

@@ -128,3 +128,18 @@ def test_integers_beyond_int64_are_rejected():
     data["ticks"] = 2**63
     with pytest.raises(MessageError, match="ticks"):
         decode(MasterState, json.dumps(data).encode())
+
+
+def test_status_names_what_the_trocar_rejected():
+    from pvf.cli.status_view import _trocar_line
+    from pvf.messages import TrocarState
+
+    state = TrocarState(
+        t_s=1.0, seq=0, sample_t_s=0.25, force_n=(0.0, 0.0, 0.0), norm_n=0.0, contact=False,
+        taring=True, rejected=750, wrong_frame=750,
+        last_error="wrench in frame 'ati'; expected 'PSM1'",
+    )  # fmt: skip
+    line = _trocar_line(encode(state))
+    assert "values 750 ms old" in line and "750 in a wrong frame" in line
+    assert "expected 'PSM1'" in line and "taring" in line
+    assert "unreadable" in _trocar_line(b"{}")
