@@ -33,6 +33,9 @@ Vec3 = NDArray[np.float64]
 TARE_BLOCKS = 20
 
 
+MAX_ERROR_CHARS = 256  # of a rejection's reason: it goes on the wire (TrocarState)
+
+
 class TrocarConfig(BaseModel):
     """Filter and detector parameters."""
 
@@ -162,11 +165,7 @@ class TrocarCore:
             or _vnorm(raw) > self.config.max_force_n
             or (prev is not None and prev - self.config.restart_gap_s <= t_s <= prev)
         ):
-            self.rejected += 1
-            self.last_error = self._why_rejected(t_s, raw)
-            # A debounce spans consecutive valid samples only: a state pending across a
-            # gap of rejected ones would be confirmed by time, not by the force.
-            self._since = -math.inf
+            self.reject(self._why_rejected(t_s, raw))
             return None
         if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
             self._restart()
@@ -190,13 +189,21 @@ class TrocarCore:
         self._detect(t_s, norm)
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
 
+    def reject(self, reason: str) -> None:
+        """Count a sample rejected for ``reason`` (here or by the service, e.g. its frame)."""
+        self.rejected += 1
+        self.last_error = reason[:MAX_ERROR_CHARS]
+        # A debounce spans consecutive valid samples only: a state pending across a gap
+        # of rejected ones would be confirmed by time, not by the force.
+        self._since = -math.inf
+
     def _why_rejected(self, t_s: float, raw: Vec3) -> str:
         """The reason a sample at ``t_s`` [s] reading ``raw`` [N] was rejected, in words."""
         c = self.config
         if raw.shape != (3,):
             return f"force of shape {raw.shape}; expected (3,)"
         if not (math.isfinite(sum(raw.tolist())) and math.isfinite(t_s)):
-            return "non-finite force or stamp"
+            return "non-finite force or stamp (or a force whose sum overflows)"
         if _vnorm(raw) > c.max_force_n:
             return f"|f| = {_vnorm(raw):.1f} N beyond max_force_n = {c.max_force_n:g} N"
         return f"stamp {t_s:.6f} s not after the last ({self._t_prev:.6f} s)"

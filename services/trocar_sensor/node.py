@@ -8,7 +8,7 @@ from hal.crtk.codec import WrenchData, decode_wrench
 from pvf.messages import TareCommand, TrocarState, decode, encode, vec3
 from pvf.node import Node, crtk_stamp_s
 from pvf.state_pacer import StatePacer
-from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
+from services.trocar_sensor.core import MAX_ERROR_CHARS, TrocarConfig, TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
 
@@ -42,7 +42,8 @@ class TrocarService:
         self.last_t, self.seq = -1.0, 0
         self._served: WrenchData | None = None
         self.wrong_frame = 0  # raw wrenches rejected for their frame_id
-        self.last_error = ""
+        self.last_error = ""  # the newest rejection's reason
+        self._inbox_rejected = 0
         self._t_first: float | None = None  # stamp of the first sample served [s]
         self._accepted: TrocarOutput | None = None  # the core's last output
 
@@ -69,12 +70,13 @@ class TrocarService:
             # Another frame's force would steer the engine's normal estimate and contact
             # direction wrongly: rejected like an implausible sample (the state is held).
             self.wrong_frame += 1
-            self.last_error = f"wrench in frame {w.frame_id!r}; expected {frame!r}"
+            core.reject(f"wrench in frame {w.frame_id[:64]!r}; expected {frame!r}")
             out = None
         else:
             out = core.update(t, np.asarray(w.force))
-            if out is None:
-                self.last_error = core.last_error
+        if out is None:
+            self.last_error = core.last_error
+        self._note_inbox_rejections()
         if out is not None:
             self._accepted = out
         if not self.pacer.due(t):
@@ -98,7 +100,7 @@ class TrocarService:
             norm_n=held.norm_n,
             contact=held.contact,
             taring=held.taring,
-            rejected=core.rejected + self.wrong_frame + self.node.rejected_total(),
+            rejected=core.rejected + self.node.rejected_total(),
             tares_taken=core.tares_taken,
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,
@@ -109,3 +111,14 @@ class TrocarService:
         self.pub.put(encode(msg))
         self.seq += 1
         return True
+
+    def _note_inbox_rejections(self) -> None:
+        """Name the newest payload an inbox rejected (a raw wrench or a tare command that
+        did not parse) as the last error, once per new rejection."""
+        total = self.node.rejected_total()
+        if total == self._inbox_rejected:
+            return
+        self._inbox_rejected = total
+        for box in (self.raw, self.tare):
+            if box.last_error:
+                self.last_error = f"{box.key}: {box.last_error}"[:MAX_ERROR_CHARS]

@@ -194,3 +194,73 @@ def test_a_trocar_configured_without_a_frame_accepts_any() -> None:
                 session.put(keys.trocar.measured_cf, payload)
                 assert svc.step(TIMEOUT_S)
     assert svc.wrong_frame == 0 and svc.core.in_contact
+
+
+def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
+    # Diff review: a 600-character frame_id went into last_error, beyond its 512-character
+    # limit, and the state's validation error ended the service; undecodable payloads
+    # were counted but never named.
+    from pvf.messages import TrocarState, decode
+
+    port = free_loopback_port()
+    keys = Keys()
+    states: list[TrocarState] = []
+    with open_session(loopback_router_settings(port)) as session:
+        sub = session.declare_subscriber(
+            keys.pvf.trocar_state,
+            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
+        )
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node)
+            for k in range(1, 11):
+                payload = codec.encode_wrench(
+                    k * 1_000_000, np.zeros(3), np.zeros(3), frame_id="x" * 600
+                )
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)  # served, not raised
+            assert wait_until(lambda: any(s.t_s == 0.005 for s in states), TIMEOUT_S)
+            assert "expected 'PSM1'" in states[-1].last_error
+            session.put(keys.pvf.trocar_tare, b"tare!")
+            k = [10]
+
+            def serve_one() -> bool:  # one valid sample; the tare inbox is read as it serves
+                k[0] += 1
+                f = np.zeros(3)
+                payload = codec.encode_wrench(k[0] * 1_000_000, f, f, frame_id="PSM1")
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)
+                return node.rejected_total() == 1
+
+            assert wait_until(serve_one, TIMEOUT_S)
+        sub.undeclare()
+    assert node.rejected_total() == 1 and svc.last_error.startswith(keys.pvf.trocar_tare)
+
+
+def test_a_wrong_frame_sample_restarts_the_contact_debounce() -> None:
+    # Diff review: rejected by the service, not the core, a wrong-frame sample did not
+    # restart the debounce, so a contact pending across a run of them was confirmed by
+    # time alone (the core's own rule: by consecutive valid samples).
+    from services.trocar_sensor.core import TrocarConfig
+
+    port = free_loopback_port()
+    keys = Keys()
+    with open_session(loopback_router_settings(port)) as session:
+        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+            svc = TrocarService(node, TrocarConfig(debounce_s=0.01, cutoff_hz=500.0))
+
+            def put(k: int, fz: float, frame: str = "PSM1") -> None:
+                f = np.array([0.0, 0.0, fz])
+                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id=frame)
+                session.put(keys.trocar.measured_cf, payload)
+                assert svc.step(TIMEOUT_S)
+
+            for k in range(1, 201):  # the start-up tare at 0 N
+                put(k, 0.0)
+            put(201, 2.0)  # contact pending
+            for k in range(202, 215):  # 13 ms of wrong-frame samples
+                put(k, 2.0, frame="ati")
+            put(215, 2.0)  # one valid sample: 14 ms after the first, but not 10 ms of valid
+            assert not svc.core.in_contact
+            for k in range(216, 228):
+                put(k, 2.0)
+            assert svc.core.in_contact  # confirmed by consecutive valid samples

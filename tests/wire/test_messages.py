@@ -9,9 +9,16 @@ from hypothesis import strategies as st
 from pvf.messages import (
     ALL_MESSAGES,
     FixtureCommandMsg,
+    FixtureGeometry,
     MasterState,
     MessageError,
     ModeCommand,
+    SimTick,
+    SimTruth,
+    SlaveState,
+    TareCommand,
+    TrocarState,
+    VFState,
     decode,
     encode,
 )
@@ -96,21 +103,68 @@ def _decoded_or_rejected(model, raw: bytes) -> None:  # type: ignore[no-untyped-
     assert type(msg) is model and decode(model, encode(msg)) == msg
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
+def _valid_examples() -> dict[type, object]:
+    """One valid message of every schema (the fuzz starts from these)."""
+    z3, eye = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    head = {"t_s": 1.0, "seq": 2}
+    return {
+        MasterState: MASTER,
+        FixtureCommandMsg: FixtureCommandMsg(
+            **head, x_d_m=z3, projector=eye, stiffness_n_per_m=600.0,
+            damping_n_s_per_m=60.0, tank_energy_j=0.01,
+        ),
+        TrocarState: TrocarState(
+            **head, sample_t_s=0.999, force_n=(0.0, 0.0, 1.0), norm_n=1.0, contact=True,
+            taring=False, rejected=3, wrong_frame=1, last_error="stamp not after the last",
+        ),
+        SlaveState: SlaveState(
+            **head, teleop_state="following", tip_m=z3, scale=0.2,
+            rotation_slave_from_master=eye, master_anchor_m=z3, slave_anchor_m=z3,
+        ),
+        ModeCommand: ModeCommand(**head, mode="geometry"),
+        TareCommand: TareCommand(**head),
+        VFState: VFState(
+            **head, mode="pose", phase="active", fixture_version=4, beta_space=1.0,
+            beta_time=0.5, k_desired_n_per_m=600.0, k_n_per_m=300.0, stiffness_held=False,
+            motion_scale=1.0, tank_energy_j=0.008, tank_underflows=0, n_points=50,
+            distance_m=0.001, fixture_origin_m=z3,
+        ),
+        FixtureGeometry: FixtureGeometry(
+            **head, version=4, kind="curve", samples_m=(z3, (0.01, 0.0, 0.0)), points_m=(z3,)
+        ),
+        SimTick: SimTick(**head, tick=1000),
+        SimTruth: SimTruth(
+            **head, hand_force_n=z3, contact_force_n=z3, phantom_position_m=z3,
+            psm_tip_m=z3, mtm_handle_m=z3,
+        ),
+    }  # fmt: skip
+
+
+EXAMPLES = _valid_examples()
+
+
+def test_the_fuzz_starts_from_a_valid_message_of_every_schema():
+    assert set(EXAMPLES) == set(ALL_MESSAGES)
+    for model, msg in EXAMPLES.items():
+        assert decode(model, encode(msg)) == msg  # type: ignore[arg-type]
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)  # reproducible
+@given(model=st.sampled_from(ALL_MESSAGES), data=st.data(), value=_JSON)
+def test_one_fuzzed_field_of_every_schema_decodes_or_is_rejected(model, data, value):
+    obj = json.loads(encode(EXAMPLES[model]))  # type: ignore[arg-type]
+    field = data.draw(st.sampled_from(sorted(obj)) | st.text(max_size=6))
+    obj[field] = value
+    _decoded_or_rejected(model, json.dumps(obj).encode())
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)  # reproducible
 @given(model=st.sampled_from(ALL_MESSAGES), data=st.data())
 def test_fuzzed_objects_of_every_schema_decode_or_are_rejected(model, data):
     names = list(model.model_json_schema()["properties"])
     keys = st.sampled_from(names) | st.text(max_size=6)
     obj = data.draw(st.dictionaries(keys, _JSON, max_size=len(names) + 2))
     _decoded_or_rejected(model, json.dumps(obj).encode())
-
-
-@settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
-@given(field=st.sampled_from(sorted(MasterState.model_fields)), value=_JSON)
-def test_one_fuzzed_field_of_a_valid_message_decodes_or_is_rejected(field, value):
-    data = json.loads(encode(MASTER))
-    data[field] = value
-    _decoded_or_rejected(MasterState, json.dumps(data).encode())
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)  # reproducible
@@ -123,16 +177,25 @@ def test_fuzzed_bytes_of_a_valid_message_decode_or_are_rejected(cut, junk, at):
 
 def test_integers_beyond_int64_are_rejected():
     # Found probing the decoder by hand: an unbounded JSON integer passed validation, to
-    # fail later in a reader that holds int64 (numpy, the logs).
-    data = json.loads(encode(MASTER))
-    data["ticks"] = 2**63
-    with pytest.raises(MessageError, match="ticks"):
-        decode(MasterState, json.dumps(data).encode())
+    # fail later in a reader that holds int64 (numpy, the logs). Every int field of every
+    # schema, at the bound and one past it.
+    checked = 0
+    for model, msg in EXAMPLES.items():
+        for name, value in json.loads(encode(msg)).items():  # type: ignore[arg-type]
+            if type(value) is not int or name == "v":
+                continue
+            checked += 1
+            obj = json.loads(encode(msg))  # type: ignore[arg-type]
+            obj[name] = 2**63 - 1
+            assert getattr(decode(model, json.dumps(obj).encode()), name) == 2**63 - 1
+            obj[name] = 2**63
+            with pytest.raises(MessageError, match=name):
+                decode(model, json.dumps(obj).encode())
+    assert checked >= 20  # seq of every schema, counters, versions, ticks
 
 
 def test_status_names_what_the_trocar_rejected():
     from pvf.cli.status_view import _trocar_line
-    from pvf.messages import TrocarState
 
     state = TrocarState(
         t_s=1.0, seq=0, sample_t_s=0.25, force_n=(0.0, 0.0, 0.0), norm_n=0.0, contact=False,
