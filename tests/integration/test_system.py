@@ -182,7 +182,8 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
             assert jf.rstrip().endswith("ms"), res.output
             trocar = next(ln for ln in res.output.splitlines() if "trocar: contact" in ln)
             # The one bad tare payload above is the only rejection; no frame mismatch:
-            assert trocar.endswith("rejected 1") and "wrong frame" not in trocar, res.output
+            assert f"rejected 1, last: {keys.pvf.trocar_tare}: TareCommand" in trocar, res.output
+            assert "wrong frame" not in trocar
 
 
 def test_cli_says_clearly_when_nothing_answers():
