@@ -129,6 +129,11 @@ class PsmIK:
         # np.clip twice, as minimum/maximum (the same values, without np.clip's overhead)
         q_lim = np.minimum(np.maximum(q, q_current - step), q_current + step)
         q_lim = np.minimum(np.maximum(q_lim, self.qmin), self.qmax)
+        if not math.isfinite(sum(q_lim.tolist())):
+            # Only a non-finite target gets here (the node's inputs are validated): hold,
+            # rather than a NaN setpoint that every later solve would start from.
+            q_hold = np.array(q_current, dtype=np.float64)
+            return IKResult(q_hold, math.inf, math.inf, True)
         limited = bool((np.abs(q_lim - q) > 1e-12).any())
         if converged is not None and np.array_equal(q_lim, q):
             p, log = converged  # the pose at q_lim was just computed (half of a 1 kHz solve)

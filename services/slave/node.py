@@ -140,10 +140,15 @@ class SlaveService:
         # the MTM is being repositioned, so it holds until it hears the pedal.
         clutch = pedal_pressed(clutch_joy) or (clutch_joy is None and cfg.restarted)
         present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
-        if mtm is None:
+        # Without this tick's MTM sample (a lockstep wait that timed out), the teleop still
+        # sees the last one, not fresh: it disables, and re-anchors when the stream comes
+        # back. Skipping the update kept it following, and the PSM then lurched by the
+        # scaled motion of the MTM it had not seen.
+        source = mtm if mtm is not None else self.mtm_in.value
+        if source is None:
             out = None
         else:
-            p_mtm, R_mtm = self.mtm_fk.forward(np.asarray(mtm.position))
+            p_mtm, R_mtm = self.mtm_fk.forward(np.asarray(source.position))
             # The teleoperation anchors and aligns on the commanded pose (the dVRK's
             # setpoint_cp), not the measured one: under a tissue load the two differ, and
             # anchoring on the measured pose would step the command, at engage, by the

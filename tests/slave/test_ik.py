@@ -56,3 +56,15 @@ def test_the_jacobian_call_places_the_tool_frame_the_solver_reads(ik):
         placed = ik.data.oMf[ik.tool_id].homogeneous.copy()
         p, R = ik.forward(q)
         assert np.array_equal(placed[:3, 3], p) and np.array_equal(placed[:3, :3], R)
+
+
+def test_a_non_finite_target_holds_the_joints_instead_of_a_nan_setpoint():
+    # Review finding: np.maximum passes NaN, so a NaN target became a NaN q_hold that
+    # every later solve started from (no real input reaches it: they are validated).
+    from hal.models.description import load_arm
+    from services.slave.ik import PsmIK
+
+    ik = PsmIK(load_arm("psm"))
+    q0 = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    res = ik.solve(q0, np.array([np.nan, 0.0, 0.0]), np.eye(3), 0.001)
+    assert np.array_equal(res.q, q0) and res.limited and res.position_error_m == np.inf

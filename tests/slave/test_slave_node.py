@@ -112,3 +112,41 @@ def test_a_restarted_slave_holds_until_it_hears_the_clutch() -> None:
     again = _moving_mtm_commands(restarted=True, release_at=20, ticks=40)
     assert np.abs(np.array(again[:19]) - again[0]).max() < 1e-12  # held, MTM moving
     assert np.abs(again[-1] - again[19]).max() > 1e-4  # follows once the release is heard
+
+
+def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:
+    # Review finding: in lockstep, an MTM wait that timed out skipped the teleop update;
+    # it stayed "following", and when the stream came back the PSM slewed (16 mm in the
+    # reviewer's run) to where the unseen MTM motion had taken the target.
+    keys = Keys(namespace="test_slave_gap")
+    psm, mtm = load_arm("psm"), load_arm("mtm")
+    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    commands: list[np.ndarray] = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("slave", None, keys, session=session, ordered=True) as node:
+            slave = SlaveService(node, lockstep=True, wait_s=0.002)  # the MTM wait [s]
+            for k in range(1, 61):
+                ns = k * 1_000_000
+                if k == 1:
+                    joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
+                    session.put(keys.footpedals.operator_present, joy)
+                # The MTM turns 2 mrad per tick on joint 1; ticks 21–40 never arrive.
+                q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+                if not 21 <= k <= 40:
+                    session.put(
+                        keys.mtm.measured_js,
+                        codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
+                    )
+                held = q_psm if slave.q_hold is None else slave.q_hold
+                session.put(
+                    keys.psm.measured_js,
+                    codec.encode_joint_state(ns, psm.joint_names, held, [0.0] * 6),
+                )
+                assert slave.step(TIMEOUT_S)
+                commands.append(np.array(slave.q_hold))
+    step = np.abs(np.diff(np.array(commands), axis=0)).max(axis=1)  # per tick [rad, m]
+    assert step[:19].max() > 1e-4  # it followed before the gap
+    assert step[19:40].max() < 1e-12  # held through the gap
+    # Resumed: re-anchored where the MTM is now, so the command moves by the MTM's
+    # 2 mrad per tick (scaled), as before the gap, not by the 40 mrad it turned unseen.
+    assert step[40:].max() <= 1.5 * step[:19].max()
