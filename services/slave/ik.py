@@ -1,9 +1,16 @@
 """PSM inverse kinematics: tool-tip pose → joint positions, with joint and rate limits.
 
-Damped least squares on pinocchio's frame Jacobian, warm-started from the current joints
-(at 1 kHz the target moves little, so one to three iterations converge). The result is
-clamped to the joint limits and to a maximum joint step per tick, so a jump of the
-target never becomes a jump of the arm.
+Newton steps on pinocchio's frame Jacobian, warm-started from the current joints (at
+1 kHz the target moves little, so one to three iterations converge). The tip position comes
+first: each step solves the position error, and the orientation error only within what
+leaves the position unchanged (the null space of the position Jacobian). When a target is
+beyond a joint limit, that joint is frozen at the limit and the others carry on, so an
+unreachable orientation (a wrist at its stop) costs orientation, never tip position; a
+weighted 6-D solve had given up to 15 mm of tip position for it. The orientation task is
+capped and damped (see :data:`ORIENTATION_STEP_RAD`). The step of a tick is
+then scaled as a whole to the joint rate limits (scaling each joint apart bends the path,
+and far targets chattered at 500 Hz), so a jump of the target never becomes a jump of the
+arm.
 """
 
 from __future__ import annotations
@@ -57,21 +64,24 @@ class ToolFK:
         return T.translation.copy(), T.rotation.copy()
 
 
+# The orientation task, second to the position: at most this much of its error is taken
+# per Newton step [rad], and its least squares are damped by this [rad²]. An unreachable
+# orientation (a wrist at its stop, a target past π) otherwise drove large null-space
+# swings that bent the tip path and chattered at the rate limits; at 1 kHz a followed
+# target moves a few mrad per tick, far below the cap.
+ORIENTATION_STEP_RAD = 0.05
+ORIENTATION_DAMPING = 1e-3
+
+
 class PsmIK:
     """Tool-tip IK for one arm description (PSM: 6 joints for a 6-D pose).
 
     Args:
         desc: Arm description (the same the simulator uses).
         max_joint_speed: Joint rate limit (n,) in [rad/s] / [m/s].
-        orientation_weight: Weight in [m/rad] of orientation error against position error.
     """
 
-    def __init__(
-        self,
-        desc: ArmDescription,
-        max_joint_speed: Vec | None = None,
-        orientation_weight: float = 0.05,
-    ):
+    def __init__(self, desc: ArmDescription, max_joint_speed: Vec | None = None):
         self.desc = desc
         self.model = build_model(desc)
         self.data = self.model.createData()
@@ -80,12 +90,10 @@ class PsmIK:
         self.max_speed = (
             np.full(n, 2.0) if max_joint_speed is None else np.asarray(max_joint_speed, float)
         )
-        self.w_rot = orientation_weight
         self.qmin, self.qmax = desc.qmin, desc.qmax
-        w = orientation_weight
-        self._W = np.diag([1.0, 1.0, 1.0, w, w, w])  # task weights, fixed: built once
-        self._I6 = np.eye(6)
-        self._W.flags.writeable = self._I6.flags.writeable = False
+        self._I3 = np.eye(3)
+        self._damped_o = ORIENTATION_DAMPING * self._I3
+        self._I3.flags.writeable = self._damped_o.flags.writeable = False
 
     def forward(self, q: Vec) -> tuple[Vec, Mat3]:
         """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
@@ -104,10 +112,12 @@ class PsmIK:
         tolerance_m: float = 1e-7,
         tolerance_rad: float = 1e-6,
     ) -> IKResult:
-        """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick."""
+        """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick
+        of ``dt_s`` [s]; ``damping`` regularises each least-squares solve (in [m²] for
+        the position, [rad²] for the orientation)."""
         q = np.array(q_current, dtype=np.float64)
-        W = self._W
-        damped = damping * self._I6
+        qmin, qmax = self.qmin, self.qmax
+        free = np.ones(q.shape[0], dtype=bool)  # joints not frozen at a limit
         converged = None  # (p, log3) at q once the errors are within tolerance
         model, data, tool = self.model, self.data, self.tool_id
         for _ in range(iterations):
@@ -118,29 +128,67 @@ class PsmIK:
             T = data.oMf[tool]
             p, R = T.translation, T.rotation
             log = pin.log3(R.T @ R_target)
-            e = np.concatenate([p_target_m - p, R @ log])  # (6,) world
-            if _norm(e[:3]) < tolerance_m and _norm(e[3:]) < tolerance_rad:
+            e_p, e_o = p_target_m - p, R @ log  # (3,), (3,) world
+            if _norm(e_p) < tolerance_m and _norm(e_o) < tolerance_rad:
                 converged = p.copy(), log
                 break
-            J = W @ J
-            dq = J.T @ _solve_spd(J @ J.T + damped, W @ e)
-            q = q + dq
-        step = self.max_speed * dt_s
-        # np.clip twice, as minimum/maximum (the same values, without np.clip's overhead)
-        q_lim = np.minimum(np.maximum(q, q_current - step), q_current + step)
-        q_lim = np.minimum(np.maximum(q_lim, self.qmin), self.qmax)
+            q_next = q + self._step(J, e_p, e_o, free, damping)
+            beyond = (q_next < qmin) | (q_next > qmax)
+            if beyond.any():
+                # Frozen at the limit for the rest of this solve: the next steps solve the
+                # position with the joints that can still move.
+                free &= ~beyond
+                q_next = np.minimum(np.maximum(q_next, qmin), qmax)
+            q = q_next
+        q_lim = q_current + _scaled_to(q - q_current, self.max_speed * dt_s)
+        q_lim = np.minimum(np.maximum(q_lim, qmin), qmax)  # (a start beyond them)
         if not math.isfinite(sum(q_lim.tolist())):
             # Only a non-finite target gets here (the node's inputs are validated): hold,
             # rather than a NaN setpoint that every later solve would start from.
             q_hold = np.array(q_current, dtype=np.float64)
             return IKResult(q_hold, math.inf, math.inf, True)
-        limited = bool((np.abs(q_lim - q) > 1e-12).any())
+        limited = bool(not free.all() or np.abs(q_lim - q).max() > 1e-12)
         if converged is not None and np.array_equal(q_lim, q):
             p, log = converged  # the pose at q_lim was just computed (half of a 1 kHz solve)
         else:
             p, R = self.forward(q_lim)
             log = pin.log3(R.T @ R_target)
         return IKResult(q_lim, _norm(p - p_target_m), _norm(log), limited)
+
+    def _step(self, J: Vec, e_p: Vec, e_o: Vec, free: NDArray[np.bool_], damping: float) -> Vec:
+        """Joint step (n,) for task errors ``e_p`` (3,) [m], ``e_o`` (3,) [rad] with the
+        Jacobian ``J`` (6, n): position first, the orientation (capped, damped) in its null
+        space, moving only the ``free`` joints."""
+        all_free = bool(free.all())
+        Jf = J if all_free else J[:, free]
+        Jp, Jo = Jf[:3], Jf[3:]
+        damped = damping * self._I3
+        Jp_pinv = Jp.T @ _inv_spd(Jp @ Jp.T + damped)  # (m, 3)
+        dq = Jp_pinv @ e_p
+        N = np.eye(Jf.shape[1]) - Jp_pinv @ Jp  # motions that leave the position
+        JoN = Jo @ N
+        r = e_o - Jo @ dq  # what the position step left of the orientation error
+        norm_r = _norm(r)
+        if norm_r > ORIENTATION_STEP_RAD:
+            r = r * (ORIENTATION_STEP_RAD / norm_r)
+        dq = dq + N @ (JoN.T @ _solve_spd(JoN @ JoN.T + self._damped_o, r))
+        if all_free:
+            return dq
+        out = np.zeros(J.shape[1])
+        out[free] = dq
+        return out
+
+
+def _scaled_to(dq: Vec, step_max: Vec) -> Vec:
+    """``dq`` (n,) shortened as a whole (its direction kept) so that no joint moves more
+    than ``step_max`` (n,)."""
+    ratio = float(np.max(np.abs(dq) / step_max))
+    return dq if ratio <= 1.0 else dq / ratio
+
+
+def _inv_spd(A: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A⁻¹ of a symmetric positive-definite ``A`` (3, 3)."""
+    return _solve_spd(A, np.eye(A.shape[0]))
 
 
 def _solve_spd(A: NDArray[np.float64], b: Vec) -> Vec:

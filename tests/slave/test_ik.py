@@ -68,3 +68,56 @@ def test_a_non_finite_target_holds_the_joints_instead_of_a_nan_setpoint():
     q0 = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
     res = ik.solve(q0, np.array([np.nan, 0.0, 0.0]), np.eye(3), 0.001)
     assert np.array_equal(res.q, q0) and res.limited and res.position_error_m == np.inf
+
+
+SPEED = np.array((2.0, 2.0, 0.3, 4.0, 4.0, 4.0))  # SlaveConfig's default rate limits
+
+
+def test_an_unreachable_orientation_costs_orientation_not_tip_position():
+    # Review finding: with the tip target fixed and the hand turning about the tool's y
+    # axis past the wrist's stop (1 rad/s, to 2 rad), the weighted 6-D solve gave up
+    # 6 mm of tip position from this pose (15 mm from others) for orientation.
+    import pinocchio as pin
+
+    from hal.models.description import load_arm
+    from services.slave.ik import PsmIK
+
+    ik = PsmIK(load_arm("psm"), max_joint_speed=SPEED)
+    q = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    p0, R0 = ik.forward(q)
+    worst_m = worst_rad = 0.0
+    for k in range(2000):  # 2 s at 1 kHz
+        res = ik.solve(q, p0, R0 @ pin.exp3(np.array([0.0, 1.0, 0.0]) * min(k * 1e-3, 2.0)), 1e-3)
+        q = res.q
+        worst_m = max(worst_m, res.position_error_m)
+        worst_rad = max(worst_rad, res.rotation_error_rad)
+    assert worst_rad > 0.3  # the orientation was indeed out of reach
+    assert worst_m < 1e-3  # the tip stayed within 1 mm of its target (0.5 mm measured)
+
+
+def test_far_targets_converge_along_rate_scaled_steps_without_chatter():
+    # Review finding: far targets (random pairs within 80 % of the joint ranges, seed 1)
+    # left 41 of 100 in a full-rate limit cycle at 500 Hz: each joint was clipped to its
+    # rate on its own, bending the step. Steps are now scaled as a whole. 30 pairs, 3 s each.
+    from hal.models.description import load_arm
+    from services.slave.ik import PsmIK
+
+    desc = load_arm("psm")
+    ik = PsmIK(desc, max_joint_speed=SPEED)
+    rng = np.random.default_rng(1)
+    lo, hi = desc.qmin * 0.8, desc.qmax * 0.8
+    lo[2], hi[2] = 0.05, 0.22  # insertion [m]
+    converged = chattering = 0
+    for _ in range(30):
+        q, (p, R) = rng.uniform(lo, hi), ik.forward(rng.uniform(lo, hi))
+        steps = []
+        for _ in range(3000):
+            res = ik.solve(q, p, R, 1e-3)
+            steps.append(res.q - q)
+            q = res.q
+            ratio = np.abs(steps[-1]) / (SPEED * 1e-3)
+            assert ratio.max() <= 1.0 + 1e-9  # within the rate limits, every tick
+        converged += res.position_error_m < 1e-6 and res.rotation_error_rad < 1e-5
+        last = np.array(steps[-200:])
+        chattering += np.abs(last).sum(axis=0).max() > 1e-3 and res.position_error_m > 1e-6
+    assert chattering <= 1 and converged >= 24  # (was 41 of 100 chattering, 54 converged)
