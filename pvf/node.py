@@ -81,6 +81,10 @@ def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:
 
 
 MEASURED_LIMIT_MARGIN = 0.1  # of a joint's range: measured joints beyond it are a fault
+# Measured joint speeds beyond this, in [rad/s] or [m/s], are a sensor fault: no hand moves
+# a dVRK joint at a tenth of it, and a velocity of 1e160 (finite, so accepted before) had
+# turned the master's dynamics into NaN.
+MEASURED_SPEED_LIMIT = 100.0
 
 
 def joint_state_decoder(
@@ -90,7 +94,8 @@ def joint_state_decoder(
     positions and velocities, so a wrong-sized sample is rejected and counted in the
     inbox rather than failing inside a core.
 
-    With ``desc``, measured positions must also lie within the arm's joint limits widened
+    Speeds must lie within :data:`MEASURED_SPEED_LIMIT`. With ``desc``, measured
+    positions must also lie within the arm's joint limits widened
     by :data:`MEASURED_LIMIT_MARGIN` of each range: a joint far outside them is an encoder
     or calibration fault, and teleoperating from it would drive the other arm towards an
     absurd target (the consumer then treats the stream as stale and holds).
@@ -107,6 +112,11 @@ def joint_state_decoder(
             raise ValueError(
                 f"JointState needs {n_joints} positions and velocities, got "
                 f"{js.position.shape[0]} and {js.velocity.shape[0]}"
+            )
+        if max(map(abs, js.velocity.tolist()), default=0.0) > MEASURED_SPEED_LIMIT:
+            raise ValueError(
+                f"JointState velocity {max(map(abs, js.velocity.tolist())):.4g} is out of "
+                f"range; valid: |v| <= {MEASURED_SPEED_LIMIT:g} (a sensor fault beyond)"
             )
         if bounds:
             # Plain floats: this runs for every measured joint state at 1 kHz.

@@ -135,6 +135,14 @@ class MasterCore:
             f_vf, v, p = np.zeros(3), 0.0, 0.0
         tau_free, tau_fixture = impedance_torque_split(terms, qd, f_h, f_vf, self.impedance)
         self._tau, share = self._saturate(tau_free, tau_fixture)
+        if not math.isfinite(sum(self._tau.tolist()) + sum(f_h.tolist()) + v + p):
+            # A state the model cannot evaluate (the node's decoders keep such samples
+            # out; this guards the core on its own): gravity only this tick, no fixture
+            # metered, and the observer restarts, else its residual stayed NaN for good.
+            self.observer.reset()
+            g = terms.g if math.isfinite(sum(terms.g.tolist())) else np.zeros_like(terms.g)
+            self._tau = np.minimum(np.maximum(g, self._neg_ftmax), self._ftmax)
+            f_h, f_vf, v, p, k, share = np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0, 1.0
         if share < 1.0:
             # The joints' limits cut the fixture to α of itself: what renders is the
             # spring α k, so its force, damping and energy are metered at α. (Metering the

@@ -259,3 +259,42 @@ def test_a_started_master_renders_no_command_computed_before_it_ran():
     later = FixtureCommand(10.0, x + np.array([0.01, 0, 0]), np.eye(3), 100.0, 0.0)
     out = core.step(10.001, q, qd, later)  # computed once this master ran: rendered
     assert out.command_fresh and out.stiffness_n_per_m == 100.0
+
+
+def test_an_absurd_velocity_renders_gravity_only_and_the_observer_recovers():
+    # Review finding: one sample with q̇₂ = 1e160 (finite, so decoded) made the torque NaN,
+    # reported 1.8 N "applied", and left the observer NaN for good (350 ticks later).
+    from services.master.core import MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+
+    core = MasterCore(load_arm("mtm"))
+    q, qd = Q0.copy(), np.zeros(7)
+    x = core.dynamics.terms(q, qd).x_m
+    cmd = FixtureCommand(0.0, x + np.array([0.004, 0, 0]), np.eye(3), 500.0, 0.0)
+    for k in range(10):
+        core.step(k * 1e-3, q, qd, cmd)
+    bad = qd.copy()
+    bad[1] = 1e160
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflow is the point
+        out = core.step(0.010, q, bad, cmd)
+    g = core.dynamics.terms(q, qd).g
+    assert np.allclose(out.tau, np.clip(g, -core._ftmax, core._ftmax), atol=1e-12)  # [N m]
+    assert np.all(out.f_vf_n == 0.0) and out.report.spring_energy_j == 0.0
+    later = [core.step(0.011 + k * 1e-3, q, qd, cmd) for k in range(20)]
+    assert all(np.isfinite(t.tau).all() and np.isfinite(t.f_h_hat_n).all() for t in later)
+    assert np.abs(later[-1].f_vf_n).max() > 1.0  # the fixture renders again [N]
+
+
+def test_a_measured_speed_beyond_any_real_one_is_rejected_by_the_decoder():
+    import pytest
+
+    from hal.crtk import codec
+    from pvf.node import MEASURED_SPEED_LIMIT, joint_state_decoder
+
+    desc = load_arm("mtm")
+    decode = joint_state_decoder(7, desc)
+    v = np.zeros(7)
+    assert decode(codec.encode_joint_state(1, desc.joint_names, Q0, v)).velocity[1] == 0.0
+    v[1] = 1.01 * MEASURED_SPEED_LIMIT
+    with pytest.raises(ValueError, match="velocity"):
+        decode(codec.encode_joint_state(1, desc.joint_names, Q0, v))
