@@ -10,7 +10,7 @@ the one-thread lockstep (:mod:`pvf.cooperative`) steps them itself, in causal or
 from __future__ import annotations
 
 import threading
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import zenoh
 
@@ -24,6 +24,14 @@ class Stepper(Protocol):
     [s] for its trigger, and says whether it served anything."""
 
     def step(self, wait_s: float) -> bool: ...
+
+
+@runtime_checkable
+class StopsCleanly(Protocol):
+    """A service that leaves its device safe when it stops: :meth:`on_stop` runs once,
+    after its last step (the master: no fixture torque left for the arm to hold)."""
+
+    def on_stop(self) -> None: ...
 
 
 class ServiceClass(Protocol):
@@ -49,8 +57,12 @@ def serve(
     node.announce()
     if ready is not None:
         ready.set()
-    while not stop.is_set():
-        service.step(wait_s)
+    try:
+        while not stop.is_set():
+            service.step(wait_s)
+    finally:
+        if isinstance(service, StopsCleanly):
+            service.on_stop()
 
 
 def run_service(

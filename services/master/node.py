@@ -110,6 +110,7 @@ class MasterService:
         # restart, so that a new engine does not start with a full tank again.
         self._engine_tank_j: float | None = None
         self.cmd_seq = -1
+        self._last_js: JointStateData | None = None
 
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -117,6 +118,7 @@ class MasterService:
         js: JointStateData | None = self.js_in.wait_newer(self.last_t, timeout_s=wait_s)
         if js is None:
             return False
+        self._last_js = js
         t = self.last_t = crtk_stamp_s(js)
         tick = round(t / TICK_S)
         if not self.lockstep:
@@ -140,6 +142,20 @@ class MasterService:
             self._publish_state(t, out)
             self._share_min = 1.0
         return True
+
+    def on_stop(self) -> None:
+        """Leave the MTM with gravity compensation only, as the dVRK does when its teleop
+        stops: the arm holds its last effort until its watchdog (30 ms), and a last torque
+        with the fixture in it would give the hand energy no meter accounts."""
+        js = self._last_js
+        if js is None:
+            return
+        q = np.asarray(js.position)
+        g = self.core.dynamics.terms(q, np.zeros_like(q)).g
+        ftmax = np.asarray(self.core.dynamics.desc.ftmax, dtype=np.float64)
+        tau = np.minimum(np.maximum(g, -ftmax), ftmax)
+        # Stamped just after the last command, so that the arm takes it as the newer one.
+        self.jf_pub.put(encode_joint_state(js.stamp_ns + 1000, self.names, [], [], tau))
 
     def _publish_state(self, t: float, out: MasterTick) -> None:
         r = out.report

@@ -1,0 +1,56 @@
+"""A master that stops leaves the MTM with gravity compensation only.
+
+The arm holds its last effort until its watchdog (30 ms): a last torque with the fixture in
+it would give the hand energy that no meter accounts (review finding). The master service
+is served on a loopback session by ``pvf.service.serve`` in a thread, fed MTM joint states
+by hand; waits are on conditions with timeouts.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from hal.crtk import codec
+from hal.models.description import load_arm
+from pvf.keys import Keys
+from pvf.node import Node
+from pvf.service import serve
+from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session, wait_until
+from services.master.node import MasterService
+
+TIMEOUT_S = 10.0
+Q0 = np.array([0.0, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+
+
+def test_a_stopped_master_sends_gravity_compensation_last() -> None:
+    keys = Keys(namespace="test_master_stop")
+    desc = load_arm("mtm")
+    torques: list[codec.JointStateData] = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        sub = session.declare_subscriber(
+            keys.mtm.servo_jf,
+            lambda s: torques.append(codec.decode_joint_state(s.payload.to_bytes())),
+        )
+        with Node("master", None, keys, session=session) as node:
+            svc = MasterService(node)
+            stop = threading.Event()
+            th = threading.Thread(target=serve, args=(node, svc, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                for k in range(1, 6):
+                    payload = codec.encode_joint_state(
+                        k * 1_000_000, desc.joint_names, Q0, np.zeros(7)
+                    )
+                    session.put(keys.mtm.measured_js, payload)
+                    assert wait_until(lambda k=k: len(torques) >= k, TIMEOUT_S)
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)
+            assert wait_until(lambda: len(torques) == 6, TIMEOUT_S)  # 5 ticks, then the last
+        sub.undeclare()
+    g = svc.core.dynamics.terms(Q0, np.zeros(7)).g
+    last = torques[-1]
+    assert last.stamp_ns > torques[-2].stamp_ns  # newer than the last tick's, so it is taken
+    assert np.allclose(last.effort, np.clip(g, -np.array(desc.ftmax), desc.ftmax), atol=1e-12)
