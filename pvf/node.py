@@ -88,13 +88,14 @@ MEASURED_SPEED_LIMIT = 100.0
 
 
 def joint_state_decoder(
-    n_joints: int, desc: ArmDescription | None = None
+    n_joints: int, desc: ArmDescription | None = None, max_speed: float | None = None
 ) -> Callable[[bytes], JointStateData]:
     """A CDR decoder of ``sensor_msgs/JointState`` that also requires ``n_joints``
     positions and velocities, so a wrong-sized sample is rejected and counted in the
     inbox rather than failing inside a core.
 
-    Speeds must lie within :data:`MEASURED_SPEED_LIMIT`. With ``desc``, measured
+    With ``max_speed`` (for a consumer that computes with the velocities: the master, see
+    :data:`MEASURED_SPEED_LIMIT`), every |q̇| must lie within it. With ``desc``, measured
     positions must also lie within the arm's joint limits widened
     by :data:`MEASURED_LIMIT_MARGIN` of each range: a joint far outside them is an encoder
     or calibration fault, and teleoperating from it would drive the other arm towards an
@@ -113,11 +114,13 @@ def joint_state_decoder(
                 f"JointState needs {n_joints} positions and velocities, got "
                 f"{js.position.shape[0]} and {js.velocity.shape[0]}"
             )
-        if max(map(abs, js.velocity.tolist()), default=0.0) > MEASURED_SPEED_LIMIT:
-            raise ValueError(
-                f"JointState velocity {max(map(abs, js.velocity.tolist())):.4g} is out of "
-                f"range; valid: |v| <= {MEASURED_SPEED_LIMIT:g} (a sensor fault beyond)"
-            )
+        if max_speed is not None:
+            fastest = max(map(abs, js.velocity.tolist()), default=0.0)
+            if fastest > max_speed:
+                raise ValueError(
+                    f"JointState velocity {fastest:.4g} is out of range; valid: "
+                    f"|v| <= {max_speed:g} (a sensor fault beyond)"
+                )
         if bounds:
             # Plain floats: this runs for every measured joint state at 1 kHz.
             for q, (name, lo, hi) in zip(js.position.tolist(), bounds, strict=True):

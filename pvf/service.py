@@ -9,6 +9,7 @@ the one-thread lockstep (:mod:`pvf.cooperative`) steps them itself, in causal or
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from typing import Any, Protocol, runtime_checkable
 
@@ -60,9 +61,13 @@ def serve(
     try:
         while not stop.is_set():
             service.step(wait_s)
-    finally:
+    except BaseException:
         if isinstance(service, StopsCleanly):
-            service.on_stop()
+            with contextlib.suppress(Exception):  # the step's error is the one to report
+                service.on_stop()
+        raise
+    if isinstance(service, StopsCleanly):
+        service.on_stop()
 
 
 def run_service(

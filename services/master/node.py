@@ -14,6 +14,7 @@ from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
+    MEASURED_SPEED_LIMIT,
     STATE_PERIOD_TICKS,
     TICK_S,
     Node,
@@ -94,7 +95,10 @@ class MasterService:
         self.lockstep = lockstep
         self.wait_s = wait_s
         self.js_in = node.inbox(
-            keys.mtm.measured_js, joint_state_decoder(desc.n_joints, desc), crtk_stamp_s
+            keys.mtm.measured_js,
+            # The master computes with q̇ (dynamics, observer): absurd speeds are faults.
+            joint_state_decoder(desc.n_joints, desc, MEASURED_SPEED_LIMIT),
+            crtk_stamp_s,
         )
         # Lockstep: in order, so that each tick gets exactly its scheduled command even
         # when the engine has already sent the next one.

@@ -71,6 +71,10 @@ class ToolFK:
 # target moves a few mrad per tick, far below the cap.
 ORIENTATION_STEP_RAD = 0.05
 ORIENTATION_DAMPING = 1e-3
+# The PSM's positioning joints (outer yaw, outer pitch, insertion); the wrist follows them.
+_POSITIONING = np.array([True, True, True, False, False, False])
+_NONE = np.zeros(6, dtype=bool)
+_POSITIONING.flags.writeable = _NONE.flags.writeable = False
 
 
 class PsmIK:
@@ -132,7 +136,18 @@ class PsmIK:
             if _norm(e_p) < tolerance_m and _norm(e_o) < tolerance_rad:
                 converged = p.copy(), log
                 break
-            q_next = q + self._step(J, e_p, e_o, free, damping)
+            # A positioning joint at its stop: the tip target is out of reach. The wrist
+            # (a lever of millimetres) must then not chase it: swung to its own stops, it
+            # flipped the jaws by up to 2.4 rad for a few mm of tip position. Withdrawn to
+            # its stop, the tip is at the remote centre, where yaw and pitch have no lever
+            # either: nothing chases the position then, and the wrist keeps the orientation.
+            if free[:3].all():
+                position_free = free
+            elif not free[2] and q[2] <= qmin[2]:
+                position_free = _NONE
+            else:
+                position_free = free & _POSITIONING
+            q_next = q + self._step(J, e_p, e_o, free, position_free, damping)
             beyond = (q_next < qmin) | (q_next > qmax)
             if beyond.any():
                 # Frozen at the limit for the rest of this solve: the next steps solve the
@@ -155,13 +170,23 @@ class PsmIK:
             log = pin.log3(R.T @ R_target)
         return IKResult(q_lim, _norm(p - p_target_m), _norm(log), limited)
 
-    def _step(self, J: Vec, e_p: Vec, e_o: Vec, free: NDArray[np.bool_], damping: float) -> Vec:
+    def _step(
+        self,
+        J: Vec,
+        e_p: Vec,
+        e_o: Vec,
+        free: NDArray[np.bool_],
+        position_free: NDArray[np.bool_],
+        damping: float,
+    ) -> Vec:
         """Joint step (n,) for task errors ``e_p`` (3,) [m], ``e_o`` (3,) [rad] with the
-        Jacobian ``J`` (6, n): position first, the orientation (capped, damped) in its null
-        space, moving only the ``free`` joints."""
+        Jacobian ``J`` (6, n): position first (with the ``position_free`` joints), the
+        orientation (capped, damped) in its null space, moving only the ``free`` joints."""
         all_free = bool(free.all())
         Jf = J if all_free else J[:, free]
         Jp, Jo = Jf[:3], Jf[3:]
+        if not position_free.all():
+            Jp = Jp * position_free[free]  # the other joints take no part in the position
         damped = damping * self._I3
         Jp_pinv = Jp.T @ _inv_spd(Jp @ Jp.T + damped)  # (m, 3)
         dq = Jp_pinv @ e_p

@@ -292,9 +292,12 @@ def test_a_measured_speed_beyond_any_real_one_is_rejected_by_the_decoder():
     from pvf.node import MEASURED_SPEED_LIMIT, joint_state_decoder
 
     desc = load_arm("mtm")
-    decode = joint_state_decoder(7, desc)
+    decode = joint_state_decoder(7, desc, MEASURED_SPEED_LIMIT)  # as the master's
     v = np.zeros(7)
     assert decode(codec.encode_joint_state(1, desc.joint_names, Q0, v)).velocity[1] == 0.0
     v[1] = 1.01 * MEASURED_SPEED_LIMIT
     with pytest.raises(ValueError, match="velocity"):
         decode(codec.encode_joint_state(1, desc.joint_names, Q0, v))
+    # The slave's decoders do not bound it (it does not compute with q̇; a rejected PSM
+    # sample would stall a lockstep tick for nothing).
+    assert joint_state_decoder(7, desc)(codec.encode_joint_state(1, desc.joint_names, Q0, v))

@@ -15,6 +15,7 @@ import numpy as np
 from hal.crtk import codec
 from hal.models.description import load_arm
 from pvf.keys import Keys
+from pvf.messages import FixtureCommandMsg, encode, vec3
 from pvf.node import Node
 from pvf.service import serve
 from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session, wait_until
@@ -39,18 +40,36 @@ def test_a_stopped_master_sends_gravity_compensation_last() -> None:
             th = threading.Thread(target=serve, args=(node, svc, stop), kwargs={"wait_s": 0.01})
             th.start()
             try:
-                for k in range(1, 6):
-                    payload = codec.encode_joint_state(
-                        k * 1_000_000, desc.joint_names, Q0, np.zeros(7)
-                    )
-                    session.put(keys.mtm.measured_js, payload)
-                    assert wait_until(lambda k=k: len(torques) >= k, TIMEOUT_S)
+                x = svc.core.dynamics.terms(Q0, np.zeros(7)).x_m
+                k = 0
+
+                def tick() -> bool:  # one MTM sample, once its torque is out
+                    nonlocal k
+                    k += 1
+                    js = codec.encode_joint_state(k * 1_000_000, desc.joint_names, Q0, np.zeros(7))
+                    session.put(keys.mtm.measured_js, js)
+                    assert wait_until(lambda: len(torques) >= k, TIMEOUT_S)
+                    return svc.cmd is not None
+
+                tick()
+                # A fixture 4 mm off the handle, stamped after the master's first tick (it
+                # renders no command computed before it ran): the tick torques carry it.
+                cmd = FixtureCommandMsg(
+                    t_s=0.0015, seq=0, x_d_m=vec3(x + np.array([0.004, 0.0, 0.0])),
+                    projector=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+                    stiffness_n_per_m=500.0, damping_n_s_per_m=0.0,
+                )  # fmt: skip
+                session.put(keys.pvf.vf_command, encode(cmd))
+                assert wait_until(tick, TIMEOUT_S)
+                tick()
             finally:
                 stop.set()
                 th.join(TIMEOUT_S)
-            assert wait_until(lambda: len(torques) == 6, TIMEOUT_S)  # 5 ticks, then the last
+            assert wait_until(lambda: len(torques) == k + 1, TIMEOUT_S)  # k ticks, then the last
         sub.undeclare()
     g = svc.core.dynamics.terms(Q0, np.zeros(7)).g
+    gravity = np.clip(g, -np.array(desc.ftmax), desc.ftmax)
     last = torques[-1]
     assert last.stamp_ns > torques[-2].stamp_ns  # newer than the last tick's, so it is taken
-    assert np.allclose(last.effort, np.clip(g, -np.array(desc.ftmax), desc.ftmax), atol=1e-12)
+    assert np.abs(torques[-2].effort - gravity).max() > 1e-3  # the fixture was in it [N m]
+    assert np.allclose(last.effort, gravity, atol=1e-12)  # and is not in the last one

@@ -121,3 +121,34 @@ def test_far_targets_converge_along_rate_scaled_steps_without_chatter():
         last = np.array(steps[-200:])
         chattering += np.abs(last).sum(axis=0).max() > 1e-3 and res.position_error_m > 1e-6
     assert chattering <= 1 and converged >= 24  # (was 41 of 100 chattering, 54 converged)
+
+
+@pytest.mark.parametrize(
+    ("joint", "q0", "sign"),
+    [
+        (0, [1.55, 0.2, 0.15, 0.3, 0.0, 0.0], +1),  # outer yaw towards its stop
+        (1, [0.1, 0.9, 0.15, 0.3, 0.0, 0.0], +1),  # outer pitch towards its stop
+        (2, [0.1, 0.2, 0.005, 0.3, 0.0, 0.0], -1),  # withdrawn to the remote centre
+    ],
+)
+def test_a_tip_target_beyond_a_positioning_joints_stop_does_not_swing_the_wrist(joint, q0, sign):
+    # Diff review: with yaw or pitch at its stop, the position task fell to the wrist (a
+    # lever of ~9 mm), which swung to its own stops: 0.8–2.4 rad of jaw rotation for a
+    # few mm of tip position. The target here moves 20 mm past the stop at 50 mm/s.
+    from hal.models.description import load_arm
+    from services.slave.ik import PsmIK
+
+    ik = PsmIK(load_arm("psm"), max_joint_speed=SPEED)
+    q = np.array(q0)
+    p0, R0 = ik.forward(q)
+    step = np.zeros(6)
+    step[joint] = 1e-3 * sign
+    direction = ik.forward(q + step)[0] - p0
+    direction /= np.linalg.norm(direction)
+    worst_rad = 0.0
+    for k in range(1500):
+        res = ik.solve(q, p0 + direction * min(k * 5e-5, 0.02), R0, 1e-3)
+        q = res.q
+        worst_rad = max(worst_rad, res.rotation_error_rad)
+    assert res.limited and res.position_error_m > 1e-3  # the stop was reached [m]
+    assert worst_rad < 0.15  # the jaws kept their orientation [rad] (0.000 measured)
