@@ -68,19 +68,28 @@ def test_releasing_the_clutch_under_load_does_not_step_the_command() -> None:
             assert np.abs(np.array(commands[-10:]) - commands[1]).max() < 1e-12
 
 
-def _moving_mtm_commands(restarted: bool, release_at: int, ticks: int) -> list[np.ndarray]:
-    """servo_jp of a slave (restarted or not) over ``ticks`` ticks, the operator present and
-    the MTM moving 1 mrad per tick on joint 1, a clutch release heard at ``release_at``."""
+def _moving_mtm_commands(
+    ticks: int,
+    restarted: bool = False,
+    release_at: int = 0,
+    missing: range = range(0),
+    rate_rad: float = 0.001,
+    wait_s: float = TIMEOUT_S,
+) -> list[np.ndarray]:
+    """servo_jp of a lockstep slave (restarted or not) over ``ticks`` ticks, the operator
+    present and the MTM turning ``rate_rad`` per tick on joint 1; a clutch release heard
+    at ``release_at``; the MTM samples of the ticks in ``missing`` never sent (the slave
+    waits ``wait_s`` [s] for each)."""
     from services.slave.node import SlaveConfig
 
-    keys = Keys(namespace="test_slave_restart")
+    keys = Keys(namespace="test_slave_moving")
     psm, mtm = load_arm("psm"), load_arm("mtm")
     q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
     commands: list[np.ndarray] = []
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         with Node("slave", None, keys, session=session, ordered=True) as node:
             cfg = SlaveConfig(restarted=restarted)
-            slave = SlaveService(node, cfg, lockstep=True, wait_s=TIMEOUT_S)
+            slave = SlaveService(node, cfg, lockstep=True, wait_s=wait_s)
             for k in range(1, ticks + 1):
                 ns = k * 1_000_000
                 if k == 1:
@@ -89,11 +98,12 @@ def _moving_mtm_commands(restarted: bool, release_at: int, ticks: int) -> list[n
                 if k == release_at:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.RELEASED]])
                     session.put(keys.footpedals.clutch, joy)
-                q_mtm = np.array([0.001 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
-                session.put(
-                    keys.mtm.measured_js,
-                    codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
-                )
+                if k not in missing:
+                    q_mtm = np.array([rate_rad * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+                    session.put(
+                        keys.mtm.measured_js,
+                        codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
+                    )
                 held = q_psm if slave.q_hold is None else slave.q_hold
                 session.put(
                     keys.psm.measured_js,
@@ -107,9 +117,9 @@ def _moving_mtm_commands(restarted: bool, release_at: int, ticks: int) -> list[n
 def test_a_restarted_slave_holds_until_it_hears_the_clutch() -> None:
     # Review finding: a slave restarted while the surgeon held the clutch did not know it
     # (pedals are events) and followed the MTM being repositioned.
-    first = _moving_mtm_commands(restarted=False, release_at=0, ticks=30)
+    first = _moving_mtm_commands(30)
     assert np.abs(first[-1] - first[1]).max() > 1e-4  # a first start follows at once [rad]
-    again = _moving_mtm_commands(restarted=True, release_at=20, ticks=40)
+    again = _moving_mtm_commands(40, restarted=True, release_at=20)
     assert np.abs(np.array(again[:19]) - again[0]).max() < 1e-12  # held, MTM moving
     assert np.abs(again[-1] - again[19]).max() > 1e-4  # follows once the release is heard
 
@@ -118,32 +128,7 @@ def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:
     # Review finding: in lockstep, an MTM wait that timed out skipped the teleop update;
     # it stayed "following", and when the stream came back the PSM slewed (16 mm in the
     # reviewer's run) to where the unseen MTM motion had taken the target.
-    keys = Keys(namespace="test_slave_gap")
-    psm, mtm = load_arm("psm"), load_arm("mtm")
-    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
-    commands: list[np.ndarray] = []
-    with open_session(loopback_router_settings(free_loopback_port())) as session:
-        with Node("slave", None, keys, session=session, ordered=True) as node:
-            slave = SlaveService(node, lockstep=True, wait_s=0.002)  # the MTM wait [s]
-            for k in range(1, 61):
-                ns = k * 1_000_000
-                if k == 1:
-                    joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
-                    session.put(keys.footpedals.operator_present, joy)
-                # The MTM turns 2 mrad per tick on joint 1; ticks 21–40 never arrive.
-                q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
-                if not 21 <= k <= 40:
-                    session.put(
-                        keys.mtm.measured_js,
-                        codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
-                    )
-                held = q_psm if slave.q_hold is None else slave.q_hold
-                session.put(
-                    keys.psm.measured_js,
-                    codec.encode_joint_state(ns, psm.joint_names, held, [0.0] * 6),
-                )
-                assert slave.step(TIMEOUT_S)
-                commands.append(np.array(slave.q_hold))
+    commands = _moving_mtm_commands(60, missing=range(21, 41), rate_rad=0.002, wait_s=0.002)
     step = np.abs(np.diff(np.array(commands), axis=0)).max(axis=1)  # per tick [rad, m]
     assert step[:19].max() > 1e-4  # it followed before the gap
     assert step[19:40].max() < 1e-12  # held through the gap

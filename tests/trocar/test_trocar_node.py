@@ -9,9 +9,13 @@ Waits are on conditions with timeouts, never sleeps.
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
+import zenoh
 from typer.testing import CliRunner
 
 from hal.crtk import codec
@@ -24,6 +28,7 @@ from pvf.zenoh_session import (
     open_session,
     wait_until,
 )
+from services.trocar_sensor.core import TrocarConfig
 from services.trocar_sensor.node import TrocarService
 
 TIMEOUT_S = 20.0
@@ -86,38 +91,57 @@ def test_pvf_tare_is_refused_in_contact_taken_after_lift_off_aborted_on_a_touch(
                 th.join(TIMEOUT_S)
 
 
-def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_time() -> None:
-    # The reviewer's case: a 60 N sample (beyond max_force_n) while pressing 2 N was
-    # published as a fresh "no contact", which the engine read as a lift-off (and, in pose
-    # mode, a new contact start that cleared the pose points).
+@dataclass
+class Served:
+    """A trocar service on a loopback router session, fed by hand (see :func:`served`)."""
+
+    session: zenoh.Session
+    node: Node
+    svc: TrocarService
+    keys: Keys
+    states: list  # TrocarState, as published
+
+    def put(self, k: int, fz: float, frame: str = "PSM1") -> None:
+        """One raw wrench of fz [N] along z, stamped k ms, in ``frame``; then served."""
+        f = np.array([0.0, 0.0, fz])
+        payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id=frame)
+        self.session.put(self.keys.trocar.measured_cf, payload)
+        assert self.svc.step(TIMEOUT_S)
+
+    def state_at(self, t_s: float):  # type: ignore[no-untyped-def]
+        """The state published at ``t_s`` [s], once it has arrived."""
+        assert wait_until(lambda: any(s.t_s == t_s for s in self.states), TIMEOUT_S)
+        return next(s for s in self.states if s.t_s == t_s)
+
+
+@contextmanager
+def served(config: TrocarConfig | None = None) -> Iterator[Served]:
     from pvf.messages import TrocarState, decode
 
-    port = free_loopback_port()
     keys = Keys()
-    states: list[TrocarState] = []
-    with open_session(loopback_router_settings(port)) as session:
+    states: list = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
         sub = session.declare_subscriber(
             keys.pvf.trocar_state,
             lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
         )
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node)
+        try:
+            with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
+                yield Served(session, node, TrocarService(node, config), keys, states)
+        finally:
+            sub.undeclare()
 
-            def put(k: int, fz: float) -> None:
-                f = np.array([0.0, 0.0, fz])
-                session.put(
-                    keys.trocar.measured_cf,
-                    codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="PSM1"),
-                )
-                assert svc.step(TIMEOUT_S)
 
-            for k in range(1, 500):  # the start-up tare (200 ms), then pressing 2 N
-                put(k, 0.0 if k <= 200 else 2.0)
-            assert svc.core.in_contact
-            put(500, 60.0)  # a state tick (500 ms), rejected by the core
-            assert wait_until(lambda: any(s.t_s == 0.5 for s in states), TIMEOUT_S)
-        sub.undeclare()
-    at = next(s for s in states if s.t_s == 0.5)
+def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_time() -> None:
+    # The reviewer's case: a 60 N sample (beyond max_force_n) while pressing 2 N was
+    # published as a fresh "no contact", which the engine read as a lift-off (and, in pose
+    # mode, a new contact start that cleared the pose points).
+    with served() as t:
+        for k in range(1, 500):  # the start-up tare (200 ms), then pressing 2 N
+            t.put(k, 0.0 if k <= 200 else 2.0)
+        assert t.svc.core.in_contact
+        t.put(500, 60.0)  # a state tick (500 ms), rejected by the core
+        at = t.state_at(0.5)
     assert at.contact and at.norm_n > 1.9  # the last accepted output, held
     assert at.sample_t_s == pytest.approx(0.499, abs=1e-12)  # its own time: watchdogs age it
     assert at.rejected >= 1 and "beyond max_force_n" in at.last_error
@@ -126,28 +150,12 @@ def test_a_rejected_sample_on_a_state_tick_holds_the_last_state_with_its_own_tim
 def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> None:
     # Review finding: the frame_id of the raw wrench was never looked at; a sensor
     # publishing in its own frame would have steered the engine's contact direction.
-    from pvf.messages import TrocarState, decode
-
-    port = free_loopback_port()
-    keys = Keys()
-    states: list[TrocarState] = []
-    with open_session(loopback_router_settings(port)) as session:
-        sub = session.declare_subscriber(
-            keys.pvf.trocar_state,
-            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
-        )
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node)
-            for k in range(1, 501):  # the start-up tare (200 ms), then 2 N in a wrong frame
-                frame = "PSM1" if k <= 200 else "ati_sensor"
-                f = np.array([0.0, 0.0, 0.0 if k <= 200 else 2.0])
-                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id=frame)
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)
-            assert wait_until(lambda: any(s.t_s == 0.5 for s in states), TIMEOUT_S)
-        sub.undeclare()
+    with served() as t:
+        for k in range(1, 501):  # the start-up tare (200 ms), then 2 N in a wrong frame
+            t.put(k, 0.0 if k <= 200 else 2.0, "PSM1" if k <= 200 else "ati_sensor")
+        at = t.state_at(0.5)
+        svc = t.svc
     assert svc.wrong_frame == 300 and "expected 'PSM1'" in svc.last_error
-    at = next(s for s in states if s.t_s == 0.5)
     assert not at.contact and at.rejected >= 300  # 2 N never seen; every sample counted
     assert at.sample_t_s == pytest.approx(0.2, abs=1e-12)  # the last accepted sample's time
     assert at.wrong_frame == 300 and "expected 'PSM1'" in at.last_error  # said on the wire
@@ -156,43 +164,19 @@ def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> 
 def test_a_sensor_never_in_the_right_frame_reads_as_stale_not_as_fresh_no_contact() -> None:
     # Diff review: with every sample rejected, the held "nothing" was stamped with each
     # sample's own time, so the engine's watchdog never aged it: fresh "no contact".
-    from pvf.messages import TrocarState, decode
-
-    port = free_loopback_port()
-    keys = Keys()
-    states: list[TrocarState] = []
-    with open_session(loopback_router_settings(port)) as session:
-        sub = session.declare_subscriber(
-            keys.pvf.trocar_state,
-            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
-        )
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node)
-            for k in range(1, 101):  # 5 N, always in the sensor's own frame
-                f = np.array([0.0, 0.0, 5.0])
-                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="ati")
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)
-            assert wait_until(lambda: any(s.t_s == 0.1 for s in states), TIMEOUT_S)
-        sub.undeclare()
-    at = next(s for s in states if s.t_s == 0.1)
+    with served() as t:
+        for k in range(1, 101):  # 5 N, always in the sensor's own frame
+            t.put(k, 5.0, "ati")
+        at = t.state_at(0.1)
     assert at.sample_t_s == pytest.approx(0.001, abs=1e-12)  # as old as the first sample
     assert not at.contact and at.wrong_frame == 100
 
 
 def test_a_trocar_configured_without_a_frame_accepts_any() -> None:
-    from services.trocar_sensor.core import TrocarConfig
-
-    port = free_loopback_port()
-    keys = Keys()
-    with open_session(loopback_router_settings(port)) as session:
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node, TrocarConfig(frame_id=None))
-            for k in range(1, 301):  # the start-up tare at 0 N, then 2 N in any frame
-                f = np.array([0.0, 0.0, 0.0 if k <= 200 else 2.0])
-                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id="ati")
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)
+    with served(TrocarConfig(frame_id=None)) as t:
+        for k in range(1, 301):  # the start-up tare at 0 N, then 2 N in any frame
+            t.put(k, 0.0 if k <= 200 else 2.0, "ati")
+        svc = t.svc
     assert svc.wrong_frame == 0 and svc.core.in_contact
 
 
@@ -200,67 +184,35 @@ def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
     # Diff review: a 600-character frame_id went into last_error, beyond its 512-character
     # limit, and the state's validation error ended the service; undecodable payloads
     # were counted but never named.
-    from pvf.messages import TrocarState, decode
+    with served() as t:
+        for k in range(1, 11):
+            t.put(k, 0.0, "x" * 600)  # served, not raised
+        assert "expected 'PSM1'" in t.state_at(0.005).last_error
+        t.session.put(t.keys.pvf.trocar_tare, b"tare!")
+        k = [10]
 
-    port = free_loopback_port()
-    keys = Keys()
-    states: list[TrocarState] = []
-    with open_session(loopback_router_settings(port)) as session:
-        sub = session.declare_subscriber(
-            keys.pvf.trocar_state,
-            lambda s: states.append(decode(TrocarState, s.payload.to_bytes())),
-        )
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node)
-            for k in range(1, 11):
-                payload = codec.encode_wrench(
-                    k * 1_000_000, np.zeros(3), np.zeros(3), frame_id="x" * 600
-                )
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)  # served, not raised
-            assert wait_until(lambda: any(s.t_s == 0.005 for s in states), TIMEOUT_S)
-            assert "expected 'PSM1'" in states[-1].last_error
-            session.put(keys.pvf.trocar_tare, b"tare!")
-            k = [10]
+        def serve_one() -> bool:  # one valid sample; the tare inbox is read as it serves
+            k[0] += 1
+            t.put(k[0], 0.0)
+            return t.node.rejected_total() == 1
 
-            def serve_one() -> bool:  # one valid sample; the tare inbox is read as it serves
-                k[0] += 1
-                f = np.zeros(3)
-                payload = codec.encode_wrench(k[0] * 1_000_000, f, f, frame_id="PSM1")
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)
-                return node.rejected_total() == 1
-
-            assert wait_until(serve_one, TIMEOUT_S)
-        sub.undeclare()
-    assert node.rejected_total() == 1 and svc.last_error.startswith(keys.pvf.trocar_tare)
+        assert wait_until(serve_one, TIMEOUT_S)
+        svc, tare_key = t.svc, t.keys.pvf.trocar_tare
+    assert svc.last_error.startswith(tare_key)
 
 
 def test_a_wrong_frame_sample_restarts_the_contact_debounce() -> None:
     # Diff review: rejected by the service, not the core, a wrong-frame sample did not
     # restart the debounce, so a contact pending across a run of them was confirmed by
     # time alone (the core's own rule: by consecutive valid samples).
-    from services.trocar_sensor.core import TrocarConfig
-
-    port = free_loopback_port()
-    keys = Keys()
-    with open_session(loopback_router_settings(port)) as session:
-        with Node("trocar_sensor", None, keys, session=session, ordered=True) as node:
-            svc = TrocarService(node, TrocarConfig(debounce_s=0.01, cutoff_hz=500.0))
-
-            def put(k: int, fz: float, frame: str = "PSM1") -> None:
-                f = np.array([0.0, 0.0, fz])
-                payload = codec.encode_wrench(k * 1_000_000, f, np.zeros(3), frame_id=frame)
-                session.put(keys.trocar.measured_cf, payload)
-                assert svc.step(TIMEOUT_S)
-
-            for k in range(1, 201):  # the start-up tare at 0 N
-                put(k, 0.0)
-            put(201, 2.0)  # contact pending
-            for k in range(202, 215):  # 13 ms of wrong-frame samples
-                put(k, 2.0, frame="ati")
-            put(215, 2.0)  # one valid sample: 14 ms after the first, but not 10 ms of valid
-            assert not svc.core.in_contact
-            for k in range(216, 228):
-                put(k, 2.0)
-            assert svc.core.in_contact  # confirmed by consecutive valid samples
+    with served(TrocarConfig(debounce_s=0.01, cutoff_hz=500.0)) as t:
+        for k in range(1, 201):  # the start-up tare at 0 N
+            t.put(k, 0.0)
+        t.put(201, 2.0)  # contact pending
+        for k in range(202, 215):  # 13 ms of wrong-frame samples
+            t.put(k, 2.0, "ati")
+        t.put(215, 2.0)  # one valid sample: 14 ms after the first, but not 10 ms of valid
+        assert not t.svc.core.in_contact
+        for k in range(216, 228):
+            t.put(k, 2.0)
+        assert t.svc.core.in_contact  # confirmed by consecutive valid samples
