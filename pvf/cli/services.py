@@ -65,8 +65,8 @@ def register(app: typer.Typer) -> None:
 
         def load() -> SlaveConfig:
             cfg = load_config(SlaveConfig, config)
-            restarts = os.environ.get("PVF_RESTARTS", "0")
-            if restarts not in ("", "0"):
+            restarts = _supervisor_restarts()
+            if restarts:
                 cfg = cfg.model_copy(update={"restarted": True})
                 typer.echo(
                     f"slave: restart {restarts}: the clutch state is unknown; the PSM holds "
@@ -113,23 +113,23 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """The VF engine (200 Hz): fitting, adaptation, shaping, tank."""
         from services.vf_engine.node import EngineNodeConfig, EngineService
-        from services.vf_engine.tank import BOOTSTRAP_J
+        from services.vf_engine.tank import EnergyTank
 
         def body() -> None:
             cfg = load_config(EngineNodeConfig, config)
-            restarts = os.environ.get("PVF_RESTARTS", "0")
-            if restarts not in ("", "0"):
+            restarts = _supervisor_restarts()
+            if restarts:
                 # Said, not hidden: the new engine goes on from its predecessor's tank as
                 # the master kept it (MasterState.engine_tank_j); if the master restarted
                 # too, that tank is lost and it starts at the floor, not full.
                 cfg = cfg.model_copy(update={"restarted": True})
                 e = cfg.engine
-                t0 = e.tank_upper_j if e.tank_initial_j is None else e.tank_initial_j
-                start_mj = min(t0, e.tank_lower_j + BOOTSTRAP_J) * 1e3
+                lost = EnergyTank(params=e.tank, law=e.tank_law)
+                lost.inherit(0.0)  # what VFEngineCore does with no predecessor
                 typer.echo(
                     f"vf_engine: restart {restarts}: the tank goes on from the last engine's, "
                     "as the master kept it; if the master restarted too, it starts at "
-                    f"{start_mj:g} mJ, not full",
+                    f"{lost.energy_j * 1e3:g} mJ",
                     err=True,
                 )
             _serve_with(EngineService, cfg, connect, namespace, lockstep, rt_priority)
@@ -155,6 +155,12 @@ def register(app: typer.Typer) -> None:
 
 def _serve(service, model, connect, namespace, config, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]
     _serve_with(service, load_config(model, config), connect, namespace, lockstep, rt_priority)
+
+
+def _supervisor_restarts() -> str:
+    """How often the compose supervisor restarted this service ($PVF_RESTARTS), or ""."""
+    restarts = os.environ.get("PVF_RESTARTS", "")
+    return "" if restarts in ("", "0") else restarts
 
 
 def _serve_with(service, cfg, connect, namespace, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]

@@ -106,6 +106,7 @@ class MasterCore:
         self._neg_ftmax = -self._ftmax
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
+        self._x_finite: Vec | None = None  # the last finite handle position [m]
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""
@@ -141,7 +142,7 @@ class MasterCore:
             # metered, and the observer restarts, else its residual stayed NaN for good.
             self.observer.reset()
             g = terms.g if math.isfinite(sum(terms.g.tolist())) else np.zeros_like(terms.g)
-            self._tau = np.minimum(np.maximum(g, self._neg_ftmax), self._ftmax)
+            self._tau = self.within_limits(g)
             f_h, f_vf, v, p, k, share = np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0, 1.0
         if share < 1.0:
             # The joints' limits cut the fixture to α of itself: what renders is the
@@ -150,10 +151,23 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
-        report = self.meter.add(PortSample(terms.x_m, f_vf, v, p, dt))
+        x_m = terms.x_m
+        if math.isfinite(sum(x_m.tolist())):
+            self._x_finite = x_m
+        elif self._x_finite is not None:
+            x_m = self._x_finite  # a NaN position would leave the meter's work NaN for good
+        report = self.meter.add(PortSample(x_m, f_vf, v, p, dt))
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
         )
+
+    def within_limits(self, tau: Vec) -> Vec:
+        """``tau`` (n,) [N m] clipped to the joints' limits (±ftmax)."""
+        return np.minimum(np.maximum(tau, self._neg_ftmax), self._ftmax)
+
+    def gravity_torque(self, q: Vec) -> Vec:
+        """Gravity compensation only at ``q`` (n,), within the joints' limits [N m]."""
+        return self.within_limits(self.dynamics.terms(q, np.zeros_like(q)).g)
 
     def _saturate(self, tau_free: Vec, tau_fixture: Vec) -> tuple[Vec, float]:
         """(joint torque (n,) within ±ftmax [N m], share α ∈ [0, 1] of the fixture in it).

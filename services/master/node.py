@@ -114,7 +114,6 @@ class MasterService:
         # restart, so that a new engine does not start with a full tank again.
         self._engine_tank_j: float | None = None
         self.cmd_seq = -1
-        self._last_js: JointStateData | None = None
 
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -122,7 +121,6 @@ class MasterService:
         js: JointStateData | None = self.js_in.wait_newer(self.last_t, timeout_s=wait_s)
         if js is None:
             return False
-        self._last_js = js
         t = self.last_t = crtk_stamp_s(js)
         tick = round(t / TICK_S)
         if not self.lockstep:
@@ -151,13 +149,10 @@ class MasterService:
         """Leave the MTM with gravity compensation only, as the dVRK does when its teleop
         stops: the arm holds its last effort until its watchdog (30 ms), and a last torque
         with the fixture in it would give the hand energy no meter accounts."""
-        js = self._last_js
+        js = self.js_in.value
         if js is None:
             return
-        q = np.asarray(js.position)
-        g = self.core.dynamics.terms(q, np.zeros_like(q)).g
-        ftmax = np.asarray(self.core.dynamics.desc.ftmax, dtype=np.float64)
-        tau = np.minimum(np.maximum(g, -ftmax), ftmax)
+        tau = self.core.gravity_torque(np.asarray(js.position))
         # Stamped just after the last command, so that the arm takes it as the newer one.
         self.jf_pub.put(encode_joint_state(js.stamp_ns + 1000, self.names, [], [], tau))
 

@@ -117,8 +117,8 @@ class PsmIK:
         tolerance_rad: float = 1e-6,
     ) -> IKResult:
         """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick
-        of ``dt_s`` [s]; ``damping`` regularises each least-squares solve (in [m²] for
-        the position, [rad²] for the orientation)."""
+        of ``dt_s`` [s]; ``damping`` [m²] regularises the position's least squares (the
+        orientation's is :data:`ORIENTATION_DAMPING`)."""
         q = np.array(q_current, dtype=np.float64)
         qmin, qmax = self.qmin, self.qmax
         free = np.ones(q.shape[0], dtype=bool)  # joints not frozen at a limit

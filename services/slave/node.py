@@ -144,7 +144,7 @@ class SlaveService:
         # sees the last one, not fresh: it disables, and re-anchors when the stream comes
         # back. Skipping the update kept it following, and the PSM then lurched by the
         # scaled motion of the MTM it had not seen.
-        source = mtm if mtm is not None else self.mtm_in.value
+        source = self.mtm_in.value  # (this tick's sample when it came: wait/poll set it)
         if source is None:
             out = None
         else:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hal.crtk.codec import WrenchData, decode_wrench
@@ -43,8 +45,8 @@ class TrocarService:
         self._served: WrenchData | None = None
         self.wrong_frame = 0  # raw wrenches rejected for their frame_id
         self.last_error = ""  # the newest rejection's reason
-        self._inbox_rejected = 0
-        self._t_first: float | None = None  # stamp of the first sample served [s]
+        self._inbox_rejected: dict[str, int] = {}  # per inbox key: rejections named
+        self._t_first = math.nan  # stamp of the first sample served [s]
         self._accepted: TrocarOutput | None = None  # the core's last output
 
     def step(self, wait_s: float) -> bool:
@@ -59,7 +61,7 @@ class TrocarService:
             return False
         self._served = w
         self.last_t = t = crtk_stamp_s(w)
-        if self._t_first is None:
+        if math.isnan(self._t_first):
             self._t_first = t
         core = self.core
         if self.tare.poll() is not None:
@@ -90,8 +92,7 @@ class TrocarService:
             # Nothing accepted yet (every sample rejected, e.g. all in a wrong frame):
             # "no force" as of the first sample, which the engine's watchdog ages, not
             # a fresh "no contact" for as long as the rejections last.
-            t0 = t if self._t_first is None else self._t_first
-            held = TrocarOutput(t0, np.zeros(3), 0.0, False, core.taring)
+            held = TrocarOutput(self._t_first, np.zeros(3), 0.0, False, core.taring)
         msg = TrocarState(
             t_s=t,
             seq=self.seq,
@@ -115,10 +116,7 @@ class TrocarService:
     def _note_inbox_rejections(self) -> None:
         """Name the newest payload an inbox rejected (a raw wrench or a tare command that
         did not parse) as the last error, once per new rejection."""
-        total = self.node.rejected_total()
-        if total == self._inbox_rejected:
-            return
-        self._inbox_rejected = total
         for box in (self.raw, self.tare):
-            if box.last_error:
+            if box.rejected != self._inbox_rejected.get(box.key, 0):
+                self._inbox_rejected[box.key] = box.rejected
                 self.last_error = f"{box.key}: {box.last_error}"[:MAX_ERROR_CHARS]

@@ -57,5 +57,5 @@ def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
     again = restarts != "0"
     assert served["vf_engine"].restarted is again  # type: ignore[attr-defined]
     assert served["slave"].restarted is again  # type: ignore[attr-defined]
-    assert ("starts at 2.05 mJ, not full" in vf.output) is again
+    assert ("starts at 2.05 mJ" in vf.output) is again
     assert ("the PSM holds until the clutch pedal" in slave.output) is again

@@ -301,3 +301,22 @@ def test_a_measured_speed_beyond_any_real_one_is_rejected_by_the_decoder():
     # The slave's decoders do not bound it (it does not compute with q̇; a rejected PSM
     # sample would stall a lockstep tick for nothing).
     assert joint_state_decoder(7, desc)(codec.encode_joint_state(1, desc.joint_names, Q0, v))
+
+
+def test_a_non_finite_position_leaves_the_port_meter_finite():
+    # Final review: the guard zeroed the forces, but metered the tick at a NaN handle
+    # position, so the running work stayed NaN for good (the decoders keep such joints
+    # out; this is the core guarding itself).
+    from services.master.core import MasterCore
+
+    core = MasterCore(load_arm("mtm"))
+    q, qd = Q0.copy(), np.zeros(7)
+    for k in range(5):
+        core.step(k * 1e-3, q, qd, None)
+    bad = q.copy()
+    bad[0] = np.nan
+    with np.errstate(invalid="ignore"):
+        out = core.step(0.005, bad, qd, None)
+    assert np.isfinite(out.tau).all() and np.isfinite(out.report.work_j)
+    later = core.step(0.006, q, qd, None)
+    assert np.isfinite(later.report.work_j) and np.isfinite(later.tau).all()

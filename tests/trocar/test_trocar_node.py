@@ -197,8 +197,11 @@ def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
             return t.node.rejected_total() == 1
 
         assert wait_until(serve_one, TIMEOUT_S)
-        svc, tare_key = t.svc, t.keys.pvf.trocar_tare
-    assert svc.last_error.startswith(tare_key)
+        assert t.svc.last_error.startswith(t.keys.pvf.trocar_tare)
+        # A bad raw wrench after it is named as such, not as the old tare error.
+        t.session.put(t.keys.trocar.measured_cf, b"not CDR")
+        assert wait_until(lambda: serve_one() or t.node.rejected_total() == 2, TIMEOUT_S)
+        assert t.svc.last_error.startswith(t.keys.trocar.measured_cf), t.svc.last_error
 
 
 def test_a_wrong_frame_sample_restarts_the_contact_debounce() -> None:
