@@ -155,18 +155,11 @@ class TrocarCore:
     def update(self, t_s: float, raw_force_n: Vec3) -> TrocarOutput | None:
         """Process one raw sample; returns ``None`` (and counts it) if it is rejected."""
         raw = np.asarray(raw_force_n, dtype=np.float64)
-        prev = self._t_prev
-        if (
-            raw.shape != (3,)
-            # A non-finite sum: NaN or inf, or else values so large that the force limit
-            # below rejects them anyway (cheaper than np.isfinite on three values).
-            or not math.isfinite(sum(raw.tolist()))
-            or not math.isfinite(t_s)
-            or _vnorm(raw) > self.config.max_force_n
-            or (prev is not None and prev - self.config.restart_gap_s <= t_s <= prev)
-        ):
-            self.reject(self._why_rejected(t_s, raw))
+        why = self._rejection(t_s, raw)
+        if why:
+            self.reject(why)
             return None
+        prev = self._t_prev
         if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
             self._restart()
         if self._tare_buf is not None:
@@ -197,16 +190,23 @@ class TrocarCore:
         # of rejected ones would be confirmed by time, not by the force.
         self._since = -math.inf
 
-    def _why_rejected(self, t_s: float, raw: Vec3) -> str:
-        """The reason a sample at ``t_s`` [s] reading ``raw`` [N] was rejected, in words."""
+    def _rejection(self, t_s: float, raw: Vec3) -> str:
+        """Why a sample at ``t_s`` [s] reading ``raw`` [N] is rejected, in words ("": it
+        is accepted)."""
         c = self.config
         if raw.shape != (3,):
             return f"force of shape {raw.shape}; expected (3,)"
+        # A non-finite sum: NaN or inf, or else values so large that the force limit
+        # below rejects them anyway (cheaper than np.isfinite on three values).
         if not (math.isfinite(sum(raw.tolist())) and math.isfinite(t_s)):
             return "non-finite force or stamp (or a force whose sum overflows)"
-        if _vnorm(raw) > c.max_force_n:
-            return f"|f| = {_vnorm(raw):.1f} N beyond max_force_n = {c.max_force_n:g} N"
-        return f"stamp {t_s:.6f} s not after the last ({self._t_prev:.6f} s)"
+        norm = _vnorm(raw)
+        if norm > c.max_force_n:
+            return f"|f| = {norm:.1f} N beyond max_force_n = {c.max_force_n:g} N"
+        prev = self._t_prev
+        if prev is not None and prev - c.restart_gap_s <= t_s <= prev:
+            return f"stamp {t_s:.6f} s not after the last ({prev:.6f} s)"
+        return ""
 
     def _finish_tare(self) -> None:
         """Take the window's mean as the bias if every block of it stayed near the mean;
