@@ -107,6 +107,13 @@ class MasterCore:
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
         self._x_finite: Vec | None = None  # the last finite handle position [m]
+        # The compiled parts of the law are compiled (or loaded from their cache) now,
+        # not in the first 1 kHz tick.
+        q0 = np.clip(np.zeros(self.dynamics.n), desc.qmin, desc.qmax)
+        terms, zero = self.dynamics.terms(q0, np.zeros_like(q0)), np.zeros(3)
+        impedance_torque_split(
+            terms, q0, MomentumObserver.cartesian_force(terms, q0), zero, self.impedance
+        )
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""

@@ -14,24 +14,16 @@ holds them; their gravity is compensated through n.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from services.master.dynamics import DynamicsTerms
-from services.master.linalg3 import damped_gram_inverse
+from services.small_linalg import cho_solve3, cholesky3, gram3
 
 Vec = NDArray[np.float64]
-
-
-@functools.cache
-def _identity(n: int) -> Vec:
-    """I (n, n), read-only: built once per size rather than at every 1 kHz tick."""
-    eye = np.eye(n)
-    eye.flags.writeable = False
-    return eye
 
 
 @dataclass(frozen=True)
@@ -81,12 +73,57 @@ def impedance_torque_split(
     """The torque of :func:`impedance_torque` as (without the fixture (n,), the fixture's
     share (n,)), both in [N m]; the law is linear in f_vf, so α f_vf takes α of the share
     (the master scales the fixture down this way when the joints would saturate)."""
-    J = terms.J  # (3, n)
-    a_free = (f_h_hat_n - params.damping_n_s_per_m * terms.xdot_m_per_s) / params.mass_kg
-    J_pinv = J.T @ damped_gram_inverse(J, params.pinv_damping)  # (n, 3)
-    null = _identity(J.shape[1]) - J_pinv @ J
-    B = terms.B
-    v = J_pinv @ (a_free - terms.Jdot_qd) + null @ (-params.null_damping_per_s * qd)
-    tau_free = B @ v + terms.nle - J.T @ f_h_hat_n
-    tau_fixture = B @ (J_pinv @ (f_vf_n / params.mass_kg))
+    n = terms.J.shape[1]
+    tau_free, tau_fixture = np.empty(n), np.empty(n)
+    p = params
+    _torque_split(
+        terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd, f_h_hat_n, f_vf_n,
+        p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,
+        tau_free, tau_fixture,
+    )  # fmt: skip
     return tau_free, tau_fixture
+
+
+@njit(cache=True)
+def _torque_split(  # type: ignore[no-untyped-def]
+    B, nle, J, Jdot_qd, xdot, qd, f_h, f_vf, mass, damping, null_damping, pinv_damping,
+    tau_free, tau_fixture,
+):  # fmt: skip
+    """The law, compiled (numba), into ``tau_free`` and ``tau_fixture`` (n,).
+
+    With J^# = Jᵀ (J Jᵀ + λ I)⁻¹ and w = −k_null q̇ the null-space acceleration,
+    v = J^# (a_free − J̇ q̇) + (I − J^# J) w = w + J^# (a_free − J̇ q̇ − J w): one damped
+    3×3 solve instead of the n × n null-space projector. Numpy spent ~13 µs of dispatch
+    per tick on these 3- and 7-vectors.
+    """
+    n = J.shape[1]
+    A = np.empty((3, 3))
+    L = np.empty((3, 3))
+    gram3(J, pinv_damping, A)
+    cholesky3(A, L)
+    w = np.empty(n)
+    for j in range(n):
+        w[j] = -null_damping * qd[j]
+    b = np.empty(3)
+    c = np.empty(3)
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += J[i, j] * w[j]
+        b[i] = (f_h[i] - damping * xdot[i]) / mass - Jdot_qd[i] - acc
+        c[i] = f_vf[i] / mass
+    cho_solve3(L, b, b)
+    cho_solve3(L, c, c)
+    v = np.empty(n)
+    u = np.empty(n)
+    for j in range(n):
+        v[j] = w[j] + J[0, j] * b[0] + J[1, j] * b[1] + J[2, j] * b[2]
+        u[j] = J[0, j] * c[0] + J[1, j] * c[1] + J[2, j] * c[2]
+    for a in range(n):
+        acc_v = 0.0
+        acc_u = 0.0
+        for k in range(n):
+            acc_v += B[a, k] * v[k]
+            acc_u += B[a, k] * u[k]
+        tau_free[a] = acc_v + nle[a] - (J[0, a] * f_h[0] + J[1, a] * f_h[1] + J[2, a] * f_h[2])
+        tau_fixture[a] = acc_u

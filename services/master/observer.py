@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.master.dynamics import DynamicsTerms
-from services.master.linalg3 import damped_gram_inverse
+from services.small_linalg import damped_solve_of
 
 Vec = NDArray[np.float64]
 
@@ -72,5 +72,4 @@ class MomentumObserver:
     @staticmethod
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
-        J = terms.J
-        return damped_gram_inverse(J, damping) @ (J @ residual)
+        return damped_solve_of(terms.J, damping, residual)
