@@ -114,6 +114,7 @@ class MasterCore:
         impedance_torque_split(
             terms, q0, MomentumObserver.cartesian_force(terms, q0), zero, self.impedance
         )
+        render_fixture_force(zero, zero, zero, np.eye(3), 1.0, c.mass_kg, c.limits)
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""

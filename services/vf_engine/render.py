@@ -16,9 +16,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
-
-from services.vf_engine.vec3 import norm3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -95,19 +94,36 @@ def render_fixture_force(
         limits: Force and stiffness saturations.
     """
     k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
-    e = projector @ (x_d_m - x_m)  # (3,) constrained error
-    rho = norm3(e)
-    f_spring = k * e
-    f_mag = k * rho
-    if f_mag > limits.max_spring_force_n:
-        f_spring = f_spring * (limits.max_spring_force_n / f_mag)
-    v_c = projector @ xdot_m_per_s  # (3,) constrained velocity
-    f_damp = damping_gain(k, mass_kg) * v_c
-    d_mag = norm3(f_damp)
-    if d_mag > limits.max_damping_force_n:
-        f_damp = f_damp * (limits.max_damping_force_n / d_mag)
+    force = np.empty(3)
+    rho, power = _render(
+        x_m, xdot_m_per_s, x_d_m, projector, k, damping_gain(k, mass_kg),
+        limits.max_spring_force_n, limits.max_damping_force_n, force,
+    )  # fmt: skip
     return RenderedForce(
-        force_n=f_spring - f_damp,
+        force_n=force,
         spring_energy_j=spring_energy(k, rho, limits.max_spring_force_n),
-        damping_power_w=float(f_damp @ v_c),
+        damping_power_w=power,
     )
+
+
+@njit(cache=True)
+def _render(x, xdot, x_d, P, k, d_gain, max_spring_n, max_damping_n, force):  # type: ignore[no-untyped-def]
+    """The law of :func:`render_fixture_force` for gains ``k``, ``d_gain`` already
+    chosen, compiled (numba: through numpy, ~8 µs of dispatch per 1 kHz tick for 3-vectors);
+    writes f_vf into ``force`` (3,), returns (ρ = ‖P x̃‖ [m], damper power ≥ 0 [W])."""
+    e = np.empty(3)  # P x̃, the constrained error
+    v = np.empty(3)  # P ẋ, the constrained velocity
+    for i in range(3):
+        e[i] = P[i, 0] * (x_d[0] - x[0]) + P[i, 1] * (x_d[1] - x[1]) + P[i, 2] * (x_d[2] - x[2])
+        v[i] = P[i, 0] * xdot[0] + P[i, 1] * xdot[1] + P[i, 2] * xdot[2]
+    rho = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    f_mag = k * rho
+    s_spring = max_spring_n / f_mag if f_mag > max_spring_n else 1.0
+    d_mag = d_gain * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    s_damp = max_damping_n / d_mag if d_mag > max_damping_n else 1.0
+    power = 0.0
+    for i in range(3):
+        f_damp = d_gain * v[i] * s_damp
+        force[i] = k * e[i] * s_spring - f_damp
+        power += f_damp * v[i]
+    return rho, power
