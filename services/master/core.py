@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -111,9 +112,8 @@ class MasterCore:
         # not in the first 1 kHz tick.
         q0 = np.clip(np.zeros(self.dynamics.n), desc.qmin, desc.qmax)
         terms, zero = self.dynamics.terms(q0, np.zeros_like(q0)), np.zeros(3)
-        impedance_torque_split(
-            terms, q0, MomentumObserver.cartesian_force(terms, q0), zero, self.impedance
-        )
+        f_h = MomentumObserver.cartesian_force(terms, q0)
+        self._saturate(*impedance_torque_split(terms, q0, f_h, zero, self.impedance))
         render_fixture_force(zero, zero, zero, np.eye(3), 1.0, c.mass_kg, c.limits)
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
@@ -186,19 +186,9 @@ class MasterCore:
         meter (and so the tank) accounted f_vf: here what is metered is α f_vf, the force
         the torque actually renders.
         """
-        hi, lo = self._ftmax, self._neg_ftmax
-        tau = tau_free + tau_fixture
-        if bool(((tau <= hi) & (tau >= lo)).all()):
-            return tau, 1.0  # the common case: nothing saturates
-        free = np.minimum(np.maximum(tau_free, lo), hi)
-        up, down = tau_fixture > 0.0, tau_fixture < 0.0
-        share = 1.0
-        if up.any():
-            share = min(share, float(((hi - free)[up] / tau_fixture[up]).min()))
-        if down.any():
-            share = min(share, float(((lo - free)[down] / tau_fixture[down]).min()))
-        share = max(share, 0.0)
-        return np.minimum(np.maximum(free + share * tau_fixture, lo), hi), share
+        tau = np.empty_like(tau_free)
+        share = _saturate(tau_free, tau_fixture, self._neg_ftmax, self._ftmax, tau)
+        return tau, share
 
     def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
         """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s]."""
@@ -230,3 +220,31 @@ class MasterCore:
         if u >= 1.0:
             return 0.0, False
         return k * 0.5 * (1.0 + math.cos(math.pi * u)), False
+
+
+@njit(cache=True)
+def _saturate(tau_free, tau_fixture, lo, hi, tau):  # type: ignore[no-untyped-def]
+    """:meth:`MasterCore._saturate`, compiled (numba): writes the torque into ``tau`` (n,),
+    returns α. NaN fails every comparison, so it is never clipped into a finite torque:
+    it propagates to ``tau``, where the core's finite check sees it."""
+    n = tau.shape[0]
+    within = True
+    for j in range(n):
+        t = tau_free[j] + tau_fixture[j]
+        tau[j] = t
+        within = within and lo[j] <= t <= hi[j]
+    if within:
+        return 1.0  # the common case: nothing saturates
+    share = 1.0
+    for j in range(n):
+        free = min(max(tau_free[j], lo[j]), hi[j]) if math.isfinite(tau_free[j]) else tau_free[j]
+        tau[j] = free
+        if tau_fixture[j] > 0.0:
+            share = min(share, (hi[j] - free) / tau_fixture[j])
+        elif tau_fixture[j] < 0.0:
+            share = min(share, (lo[j] - free) / tau_fixture[j])
+    share = max(share, 0.0)
+    for j in range(n):
+        t = tau[j] + share * tau_fixture[j]
+        tau[j] = min(max(t, lo[j]), hi[j]) if math.isfinite(t) else t
+    return share

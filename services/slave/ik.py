@@ -93,6 +93,7 @@ class PsmIK:
         )
         self.qmin = np.ascontiguousarray(desc.qmin, dtype=np.float64)
         self.qmax = np.ascontiguousarray(desc.qmax, dtype=np.float64)
+        self._all_free = np.ones(n, dtype=np.bool_)
         # Compiled (or loaded from the cache) now, not in the first 1 kHz tick.
         p, R = self.forward(np.clip(np.zeros(n), self.qmin, self.qmax))
         self.solve(np.clip(np.zeros(n), self.qmin, self.qmax), p + 1e-3, R, 1e-3)
@@ -121,12 +122,14 @@ class PsmIK:
         q = q_start.copy()  # the iterations work on it in place
         p_target = np.ascontiguousarray(p_target_m, dtype=np.float64)
         R_target = np.asarray(R_target, dtype=np.float64)
-        if not math.isfinite(sum(q.tolist()) + sum(p_target.tolist()) + R_target.sum()):
+        if not math.isfinite(
+            sum(q.tolist()) + sum(p_target.tolist()) + sum(R_target.ravel().tolist())
+        ):
             # No validated input gets here (the node checks its inputs): hold, rather than
             # a NaN setpoint that every later solve would start from.
             return IKResult(q_start, math.inf, math.inf, True)
         qmin, qmax = self.qmin, self.qmax
-        free = np.ones(q.shape[0], dtype=np.bool_)  # joints not frozen at a limit
+        free = self._all_free.copy()  # joints not frozen at a limit
         converged = None  # (p, log3) at q once the errors are within tolerance
         model, data, tool = self.model, self.data, self.tool_id
         for _ in range(iterations):
