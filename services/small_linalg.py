@@ -5,7 +5,7 @@ The master's impedance law and observer and the PSM's IK each solve
 solve costs ~1–8 µs, nearly all of it dispatch; compiled loops do the arithmetic in a
 fraction of that. The matrix is symmetric positive definite for λ > 0, so a 3×3 Cholesky
 solves it, in plain loops (they also compile in a fraction of the time numba's
-``np.linalg`` takes). Compiled on first use, cached beside this file.
+``np.linalg`` takes). Compiled on first use and cached (:mod:`services.compiled`).
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from services.compiled import kernel
 
 
-@njit(cache=True)
+@kernel
 def gram3(X, damping, A):  # type: ignore[no-untyped-def]
     """A (3, 3) ← ``X`` Xᵀ + ``damping`` I, for X (3, n)."""
     n = X.shape[1]
@@ -30,13 +31,14 @@ def gram3(X, damping, A):  # type: ignore[no-untyped-def]
         A[i, i] += damping
 
 
-@njit(cache=True)
+@kernel
 def cholesky3(A, L):  # type: ignore[no-untyped-def]
     """L (3, 3) ← the lower factor of ``A`` (3, 3) = L Lᵀ, symmetric positive definite.
 
     Only the lower triangle of L is written. A matrix that is not positive definite
     gives NaN (the square root of a negative number), which the callers' finite checks
-    catch; J Jᵀ + λ I with λ > 0 always is."""
+    catch, or, with an exactly zero pivot, raises ZeroDivisionError; J Jᵀ + λ I with
+    λ > 0 is positive definite, its pivots at least √λ."""
     L[0, 0] = math.sqrt(A[0, 0])
     L[1, 0] = A[1, 0] / L[0, 0]
     L[2, 0] = A[2, 0] / L[0, 0]
@@ -45,7 +47,7 @@ def cholesky3(A, L):  # type: ignore[no-untyped-def]
     L[2, 2] = math.sqrt(A[2, 2] - L[2, 0] * L[2, 0] - L[2, 1] * L[2, 1])
 
 
-@njit(cache=True)
+@kernel
 def cho_solve3(L, b, x):  # type: ignore[no-untyped-def]
     """x (3,) ← the solution of L Lᵀ x = ``b`` (3,) (``x`` may be ``b``)."""
     y0 = b[0] / L[0, 0]
@@ -56,7 +58,7 @@ def cho_solve3(L, b, x):  # type: ignore[no-untyped-def]
     x[0] = (y0 - L[1, 0] * x[1] - L[2, 0] * x[2]) / L[0, 0]
 
 
-@njit(cache=True)
+@kernel
 def damped_solve(J, damping, b):  # type: ignore[no-untyped-def]
     """x (3,) with (``J`` Jᵀ + ``damping`` I) x = ``b`` (3,), for J (3, n), λ > 0."""
     A = np.empty((3, 3))
@@ -68,7 +70,7 @@ def damped_solve(J, damping, b):  # type: ignore[no-untyped-def]
     return x
 
 
-@njit(cache=True)
+@kernel
 def damped_solve_of(J, damping, r):  # type: ignore[no-untyped-def]
     """f (3,) with (``J`` Jᵀ + ``damping`` I) f = J ``r``, for J (3, n), r (n,): the damped
     least-squares solution of Jᵀ f = r (a Cartesian force from joint torques)."""

@@ -23,11 +23,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from hal.models.description import ArmDescription
+from services.compiled import kernel
 from services.master.dynamics import ArmDynamics
 from services.master.impedance import ImpedanceParams, impedance_torque_split
 from services.master.observer import MomentumObserver
@@ -222,7 +222,7 @@ class MasterCore:
         return k * 0.5 * (1.0 + math.cos(math.pi * u)), False
 
 
-@njit(cache=True)
+@kernel
 def _saturate(tau_free, tau_fixture, lo, hi, tau):  # type: ignore[no-untyped-def]
     """:meth:`MasterCore._saturate`, compiled (numba): writes the torque into ``tau`` (n,),
     returns α. NaN fails every comparison, so it is never clipped into a finite torque:

@@ -17,9 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from services.compiled import kernel
 from services.master.dynamics import DynamicsTerms
 from services.small_linalg import cho_solve3, cholesky3, gram3
 
@@ -76,15 +76,23 @@ def impedance_torque_split(
     n = terms.J.shape[1]
     tau_free, tau_fixture = np.empty(n), np.empty(n)
     p = params
+    qd_c, f_h_c, f_vf_c = _own(qd, f_h_hat_n, f_vf_n)
     _torque_split(
-        terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd, f_h_hat_n, f_vf_n,
+        terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,
         p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,
         tau_free, tau_fixture,
     )  # fmt: skip
     return tau_free, tau_fixture
 
 
-@njit(cache=True)
+def _own(*arrays: Vec) -> list[Vec]:
+    """Writable C-ordered float64 copies: the kernel then sees one array type whatever the
+    caller passes (a read-only view of a message is another numba type, which would be
+    compiled in the 1 kHz loop)."""
+    return [np.array(a, dtype=np.float64, order="C") for a in arrays]
+
+
+@kernel
 def _torque_split(  # type: ignore[no-untyped-def]
     B, nle, J, Jdot_qd, xdot, qd, f_h, f_vf, mass, damping, null_damping, pinv_damping,
     tau_free, tau_fixture,
@@ -92,9 +100,9 @@ def _torque_split(  # type: ignore[no-untyped-def]
     """The law, compiled (numba), into ``tau_free`` and ``tau_fixture`` (n,).
 
     With J^# = Jᵀ (J Jᵀ + λ I)⁻¹ and w = −k_null q̇ the null-space acceleration,
-    v = J^# (a_free − J̇ q̇) + (I − J^# J) w = w + J^# (a_free − J̇ q̇ − J w): one damped
-    3×3 solve instead of the n × n null-space projector. Numpy spent ~13 µs of dispatch
-    per tick on these 3- and 7-vectors.
+    v = J^# (a_free − J̇ q̇) + (I − J^# J) w = w + J^# (a_free − J̇ q̇ − J w): one 3×3
+    factorisation and two solves instead of the n × n null-space projector. Numpy spent
+    ~13 µs of dispatch per tick on these 3- and 7-vectors.
     """
     n = J.shape[1]
     A = np.empty((3, 3))

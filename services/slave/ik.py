@@ -89,8 +89,12 @@ class PsmIK:
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
         n = desc.n_joints
         self.max_speed = (
-            np.full(n, 2.0) if max_joint_speed is None else np.asarray(max_joint_speed, float)
+            np.full(n, 2.0) if max_joint_speed is None else np.array(max_joint_speed, float)
         )
+        if self.max_speed.shape != (n,) or not np.all(self.max_speed > 0.0):
+            raise ValueError(
+                f"max_joint_speed must be {n} values > 0 [rad/s | m/s]; got {self.max_speed}"
+            )
         self.qmin = np.ascontiguousarray(desc.qmin, dtype=np.float64)
         self.qmax = np.ascontiguousarray(desc.qmax, dtype=np.float64)
         self._all_free = np.ones(n, dtype=np.bool_)
@@ -118,9 +122,13 @@ class PsmIK:
         """Joints reaching (``p_target_m``, ``R_target``) from ``q_current`` within one tick
         of ``dt_s`` [s]; ``damping`` [m²] regularises the position's least squares (the
         orientation's is :data:`ORIENTATION_DAMPING`)."""
+        if not (dt_s > 0.0 and damping > 0.0):
+            raise ValueError(f"dt_s = {dt_s} s and damping = {damping} m²: both must be > 0")
         q_start = np.array(q_current, dtype=np.float64)  # (n,), never written
         q = q_start.copy()  # the iterations work on it in place
-        p_target = np.ascontiguousarray(p_target_m, dtype=np.float64)
+        # Copies: the kernels then see one array type whatever the caller passes (a
+        # read-only view of a message is another numba type: a compile in the loop).
+        p_target = np.array(p_target_m, dtype=np.float64)
         R_target = np.asarray(R_target, dtype=np.float64)
         if not math.isfinite(
             sum(q.tolist()) + sum(p_target.tolist()) + sum(R_target.ravel().tolist())

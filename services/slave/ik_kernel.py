@@ -5,9 +5,9 @@ this module holds the small-matrix algebra it runs twice per 1 kHz tick. Written
 numpy it cost ~45 µs per solve, almost all of it numpy's per-call dispatch on 3- and
 6-vectors; compiled, the same arithmetic takes a few µs. The functions take float64
 arrays and write their results into arrays they are handed, so that nothing but
-numbers crosses the boundary. Compiled on first use and cached beside this file
-(``cache=True``); :class:`~services.slave.ik.PsmIK` calls them once when it is built,
-so a 1 kHz loop never waits for the compiler.
+numbers crosses the boundary. Compiled on first use and cached (:mod:`services.compiled`);
+:class:`~services.slave.ik.PsmIK` calls them once when it is built, so a 1 kHz loop
+never waits for the compiler.
 """
 
 from __future__ import annotations
@@ -15,20 +15,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from services.compiled import kernel
 from services.small_linalg import cho_solve3, cholesky3, gram3
 
 # The PSM's positioning joints (outer yaw, outer pitch, insertion) come first.
 N_POSITIONING = 3
 
 
-@njit(cache=True)
+@kernel
 def _norm3(v):  # type: ignore[no-untyped-def]
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-@njit(cache=True)
+@kernel
 def newton_step(J, e_p, e_o, free, position_free, damping, cap_rad, damping_o):  # type: ignore[no-untyped-def]
     """Joint step (n,) for task errors ``e_p`` (3,) [m], ``e_o`` (3,) [rad] with the
     Jacobian ``J`` (6, n) (position rows first, LOCAL_WORLD_ALIGNED): the position by the
@@ -105,7 +105,7 @@ def newton_step(J, e_p, e_o, free, position_free, damping, cap_rad, damping_o): 
     return dq
 
 
-@njit(cache=True)
+@kernel
 def iterate(  # type: ignore[no-untyped-def]
     J, p, R, log, p_target, q, free, qmin, qmax, damping, tol_m, tol_rad, cap_rad, damping_o
 ):
@@ -150,7 +150,7 @@ def iterate(  # type: ignore[no-untyped-def]
     return False
 
 
-@njit(cache=True)
+@kernel
 def limit_tick(q_current, q, step_max, qmin, qmax, q_out):  # type: ignore[no-untyped-def]
     """The tick's motion from ``q_current`` toward ``q`` (n,), shortened as a whole (its
     direction kept) so that no joint moves more than ``step_max`` (n,), then clamped to
@@ -166,8 +166,7 @@ def limit_tick(q_current, q, step_max, qmin, qmax, q_out):  # type: ignore[no-un
     for j in range(n):
         dq = q[j] - q_current[j]
         qj = q_current[j] + (dq if ratio <= 1.0 else dq / ratio)
-        # Tested before the clamp too: a comparison with NaN is false, so min and max
-        # could turn a NaN into a finite limit.
+        # Tested before the clamp too: min and max would turn ±inf into a finite limit.
         finite = finite and math.isfinite(qj)
         qj = min(max(qj, qmin[j]), qmax[j])
         q_out[j] = qj

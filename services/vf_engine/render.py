@@ -16,8 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from services.compiled import kernel
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -95,8 +96,13 @@ def render_fixture_force(
     """
     k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
     force = np.empty(3)
+    # Copies: the kernel then sees one array type whatever the caller passes (a read-only
+    # view of a message is another numba type, which would be compiled in the 1 kHz loop).
+    x, xdot, x_d, P = (
+        np.array(a, np.float64, order="C") for a in (x_m, xdot_m_per_s, x_d_m, projector)
+    )
     rho, power = _render(
-        x_m, xdot_m_per_s, x_d_m, projector, k, damping_gain(k, mass_kg),
+        x, xdot, x_d, P, k, damping_gain(k, mass_kg),
         limits.max_spring_force_n, limits.max_damping_force_n, force,
     )  # fmt: skip
     return RenderedForce(
@@ -106,7 +112,7 @@ def render_fixture_force(
     )
 
 
-@njit(cache=True)
+@kernel
 def _render(x, xdot, x_d, P, k, d_gain, max_spring_n, max_damping_n, force):  # type: ignore[no-untyped-def]
     """The law of :func:`render_fixture_force` for gains ``k``, ``d_gain`` already
     chosen, compiled (numba: through numpy, ~8 µs of dispatch per 1 kHz tick for 3-vectors);

@@ -75,10 +75,10 @@ def test_limit_tick_scales_the_step_as_a_whole_and_clamps():
     assert finite and out[2] == 0.25  # within the rate, beyond the limit: clamped
 
 
-def test_limit_tick_reports_a_nan_the_clamp_would_hide():
-    # min(max(nan, lo), hi) can come out finite: the check must see the NaN before it.
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_limit_tick_reports_a_non_finite_step(bad):
     out = np.empty(2)
     finite, _ = kernel.limit_tick(
-        np.zeros(2), np.array([np.nan, 0.0]), np.ones(2), -np.ones(2), np.ones(2), out
+        np.zeros(2), np.array([bad, 0.0]), np.ones(2), -np.ones(2), np.ones(2), out
     )
     assert not finite

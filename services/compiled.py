@@ -1,0 +1,65 @@
+"""numba's compiler for the cores' kernels, with a cache that any change to them invalidates.
+
+The 1 kHz cores compile their small-matrix arithmetic with numba (`small_linalg.py`,
+`slave/ik_kernel.py`, `master/impedance.py`, ...). numba caches a compiled function
+keyed by its own source file only: a kernel that calls one from another file (ours call
+:mod:`services.small_linalg`) keeps running the old machine code after that file changes
+(numba/numba#1833; seen here: an edited Cholesky reached its own module's callers, not
+the IK's or the impedance law's). So the cache lives in a directory named by a hash of
+every source file of ``services/`` with numba's and Python's versions: a change anywhere
+gives a fresh cache, and the old one is simply never read again.
+
+The directory is the first writable of ``$NUMBA_CACHE_DIR``, ``services/__pycache__``,
+``~/.cache`` and the temporary directory; with none, the kernels compile at every start
+(a few seconds, never wrong).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., object])
+
+_ROOT = Path(__file__).resolve().parent  # services/
+
+
+def _sources_key() -> str:
+    """Hash of every ``services/**.py`` (path and bytes), numba's and Python's versions."""
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    for path in sorted(_ROOT.rglob("*.py")):
+        h.update(path.relative_to(_ROOT).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable_cache_dir(key: str) -> Path | None:
+    """The first base directory where ``passive-vf-numba-<key>`` can be made and written."""
+    bases = [Path(p) for p in (os.environ.get("NUMBA_CACHE_DIR"),) if p]
+    bases += [_ROOT / "__pycache__", Path.home() / ".cache", Path(tempfile.gettempdir())]
+    for base in bases:
+        path = base / f"passive-vf-numba-{key}"
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK | os.X_OK):
+            return path
+    return None
+
+
+CACHE_DIR = _writable_cache_dir(_sources_key())
+if CACHE_DIR is not None:
+    # Read by numba when a function is decorated, so before any kernel module's import.
+    numba.config.CACHE_DIR = str(CACHE_DIR)  # type: ignore[attr-defined]
+
+
+def kernel(fn: F) -> F:
+    """``numba.njit`` for a core's kernel, cached in :data:`CACHE_DIR` when there is one."""
+    return numba.njit(cache=CACHE_DIR is not None)(fn)  # type: ignore[return-value]

@@ -1,0 +1,60 @@
+"""A 1 kHz loop never waits for numba: the cores compile every kernel specialisation they
+use when they are built, whatever arrays (read-only message views, F-ordered) their
+callers then pass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hal.models.description import load_arm
+from services import small_linalg
+from services.master import core as master_core
+from services.master import impedance
+from services.slave import ik_kernel
+from services.vf_engine import render
+from services.vf_engine.io_types import FixtureCommand
+
+# The kernels called from Python (those called only by other kernels compile into them).
+KERNELS = (
+    small_linalg.damped_solve_of,
+    ik_kernel.iterate,
+    ik_kernel.limit_tick,
+    impedance._torque_split,
+    master_core._saturate,
+    render._render,
+)
+
+
+def _signatures() -> dict[str, int]:
+    return {k.py_func.__qualname__: len(k.signatures) for k in KERNELS}
+
+
+def _read_only(a) -> np.ndarray:
+    out = np.array(a, dtype=np.float64)
+    out.flags.writeable = False
+    return out
+
+
+def test_no_kernel_compiles_after_the_cores_are_built():
+    from services.master.core import MasterCore
+    from services.slave.ik import PsmIK
+
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    master, ik = MasterCore(mtm), PsmIK(psm, max_joint_speed=np.full(6, 2.0))
+    before = _signatures()
+    assert all(n >= 1 for n in before.values()), before  # each was compiled at build
+    rng = np.random.default_rng(3)
+    q_psm = np.array([0.1, -0.1, 0.12, 0.1, 0.1, 0.1])
+    for k in range(20):
+        q = np.clip(rng.normal(scale=0.3, size=7), mtm.qmin, mtm.qmax)
+        x = master.dynamics.terms(q, np.zeros(7)).x_m
+        projector = np.asfortranarray(np.diag([1.0, 1.0, 0.0]))
+        command = FixtureCommand(k * 1e-3, _read_only(x + 2e-3), _read_only(projector), 600.0, 0.0)
+        flavour = (_read_only, np.asfortranarray, np.ascontiguousarray)[k % 3]
+        master.step(k * 1e-3, flavour(q), flavour(rng.normal(scale=0.2, size=7)), command)
+        p, R = ik.forward(q_psm)
+        res = ik.solve(
+            flavour(q_psm), flavour(p + rng.normal(scale=1e-3, size=3)), flavour(R), 1e-3
+        )
+        q_psm = res.q
+    assert _signatures() == before
