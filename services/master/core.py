@@ -225,8 +225,8 @@ class MasterCore:
 @kernel
 def _saturate(tau_free, tau_fixture, lo, hi, tau):  # type: ignore[no-untyped-def]
     """:meth:`MasterCore._saturate`, compiled (numba): writes the torque into ``tau`` (n,),
-    returns α. NaN fails every comparison, so it is never clipped into a finite torque:
-    it propagates to ``tau``, where the core's finite check sees it."""
+    returns α. A non-finite value is never clipped into a finite torque (numpy's clip
+    made ±inf ±ftmax): it propagates to ``tau``, where the core's finite check sees it."""
     n = tau.shape[0]
     within = True
     for j in range(n):
