@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import TypeVar
 
 import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 F = TypeVar("F", bound=Callable[..., object])
 
@@ -63,3 +65,10 @@ if CACHE_DIR is not None:
 def kernel(fn: F) -> F:
     """``numba.njit`` for a core's kernel, cached in :data:`CACHE_DIR` when there is one."""
     return numba.njit(cache=CACHE_DIR is not None)(fn)  # type: ignore[return-value]
+
+
+def kernel_array(value: ArrayLike) -> NDArray[np.float64]:
+    """``value`` as a writable C-ordered float64 copy, the one array type the kernels are
+    compiled for: a caller's read-only view of a message, or an F-ordered array, is
+    another numba type, which would be compiled in the first 1 kHz tick."""
+    return np.array(value, dtype=np.float64, order="C")

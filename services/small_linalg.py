@@ -18,6 +18,12 @@ from services.compiled import kernel
 
 
 @kernel
+def norm3(v):  # type: ignore[no-untyped-def]
+    """‖v‖ of a (3,) vector."""
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+@kernel
 def gram3(X, damping, A):  # type: ignore[no-untyped-def]
     """A (3, 3) ← ``X`` Xᵀ + ``damping`` I, for X (3, n)."""
     n = X.shape[1]

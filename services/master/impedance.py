@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from services.compiled import kernel
+from services.compiled import kernel, kernel_array
 from services.master.dynamics import DynamicsTerms
 from services.small_linalg import cho_solve3, cholesky3, gram3
 
@@ -76,20 +76,13 @@ def impedance_torque_split(
     n = terms.J.shape[1]
     tau_free, tau_fixture = np.empty(n), np.empty(n)
     p = params
-    qd_c, f_h_c, f_vf_c = _own(qd, f_h_hat_n, f_vf_n)
+    qd_c, f_h_c, f_vf_c = (kernel_array(a) for a in (qd, f_h_hat_n, f_vf_n))
     _torque_split(
         terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,
         p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,
         tau_free, tau_fixture,
     )  # fmt: skip
     return tau_free, tau_fixture
-
-
-def _own(*arrays: Vec) -> list[Vec]:
-    """Writable C-ordered float64 copies: the kernel then sees one array type whatever the
-    caller passes (a read-only view of a message is another numba type, which would be
-    compiled in the 1 kHz loop)."""
-    return [np.array(a, dtype=np.float64, order="C") for a in arrays]
 
 
 @kernel

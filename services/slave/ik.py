@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from hal.models.description import ArmDescription
 from hal.models.pinocchio_model import build_model, frame_ids
+from services.compiled import kernel_array
 from services.slave import ik_kernel as kernel
 
 Vec = NDArray[np.float64]
@@ -99,8 +100,9 @@ class PsmIK:
         self.qmax = np.ascontiguousarray(desc.qmax, dtype=np.float64)
         self._all_free = np.ones(n, dtype=np.bool_)
         # Compiled (or loaded from the cache) now, not in the first 1 kHz tick.
-        p, R = self.forward(np.clip(np.zeros(n), self.qmin, self.qmax))
-        self.solve(np.clip(np.zeros(n), self.qmin, self.qmax), p + 1e-3, R, 1e-3)
+        q0 = np.clip(np.zeros(n), self.qmin, self.qmax)
+        p, R = self.forward(q0)
+        self.solve(q0, p + 1e-3, R, 1e-3)
 
     def forward(self, q: Vec) -> tuple[Vec, Mat3]:
         """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
@@ -124,11 +126,9 @@ class PsmIK:
         orientation's is :data:`ORIENTATION_DAMPING`)."""
         if not (dt_s > 0.0 and damping > 0.0):
             raise ValueError(f"dt_s = {dt_s} s and damping = {damping} m²: both must be > 0")
-        q_start = np.array(q_current, dtype=np.float64)  # (n,), never written
+        q_start = kernel_array(q_current)  # (n,), never written
         q = q_start.copy()  # the iterations work on it in place
-        # Copies: the kernels then see one array type whatever the caller passes (a
-        # read-only view of a message is another numba type: a compile in the loop).
-        p_target = np.array(p_target_m, dtype=np.float64)
+        p_target = kernel_array(p_target_m)
         R_target = np.asarray(R_target, dtype=np.float64)
         if not math.isfinite(
             sum(q.tolist()) + sum(p_target.tolist()) + sum(R_target.ravel().tolist())

@@ -17,15 +17,10 @@ import math
 import numpy as np
 
 from services.compiled import kernel
-from services.small_linalg import cho_solve3, cholesky3, gram3
+from services.small_linalg import cho_solve3, cholesky3, gram3, norm3
 
 # The PSM's positioning joints (outer yaw, outer pitch, insertion) come first.
 N_POSITIONING = 3
-
-
-@kernel
-def _norm3(v):  # type: ignore[no-untyped-def]
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
 @kernel
@@ -84,7 +79,7 @@ def newton_step(J, e_p, e_o, free, position_free, damping, cap_rad, damping_o): 
         for a in range(n):
             acc += Jo[i, a] * dq[a]
         r[i] = e_o[i] - acc  # what the position step left of the orientation error
-    norm_r = _norm3(r)
+    norm_r = norm3(r)
     if norm_r > cap_rad:
         for i in range(3):
             r[i] = r[i] * (cap_rad / norm_r)
@@ -124,7 +119,7 @@ def iterate(  # type: ignore[no-untyped-def]
     n = q.shape[0]
     e_p = p_target - p
     e_o = R @ log
-    if _norm3(e_p) < tol_m and _norm3(e_o) < tol_rad:
+    if norm3(e_p) < tol_m and norm3(e_o) < tol_rad:
         return True
     positioning_free = True
     for j in range(N_POSITIONING):

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from services.compiled import kernel
+from services.compiled import kernel, kernel_array
+from services.small_linalg import norm3
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -96,11 +97,7 @@ def render_fixture_force(
     """
     k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
     force = np.empty(3)
-    # Copies: the kernel then sees one array type whatever the caller passes (a read-only
-    # view of a message is another numba type, which would be compiled in the 1 kHz loop).
-    x, xdot, x_d, P = (
-        np.array(a, np.float64, order="C") for a in (x_m, xdot_m_per_s, x_d_m, projector)
-    )
+    x, xdot, x_d, P = (kernel_array(a) for a in (x_m, xdot_m_per_s, x_d_m, projector))
     rho, power = _render(
         x, xdot, x_d, P, k, damping_gain(k, mass_kg),
         limits.max_spring_force_n, limits.max_damping_force_n, force,
@@ -122,10 +119,10 @@ def _render(x, xdot, x_d, P, k, d_gain, max_spring_n, max_damping_n, force):  # 
     for i in range(3):
         e[i] = P[i, 0] * (x_d[0] - x[0]) + P[i, 1] * (x_d[1] - x[1]) + P[i, 2] * (x_d[2] - x[2])
         v[i] = P[i, 0] * xdot[0] + P[i, 1] * xdot[1] + P[i, 2] * xdot[2]
-    rho = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    rho = norm3(e)
     f_mag = k * rho
     s_spring = max_spring_n / f_mag if f_mag > max_spring_n else 1.0
-    d_mag = d_gain * math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    d_mag = d_gain * norm3(v)
     s_damp = max_damping_n / d_mag if d_mag > max_damping_n else 1.0
     power = 0.0
     for i in range(3):
