@@ -23,8 +23,9 @@ def _reference(terms, qd, f_h, f_vf, p: ImpedanceParams):
 @pytest.mark.parametrize("seed", range(3))
 def test_the_compiled_law_equals_the_numpy_law(seed):
     # Random MTM states within the joint limits, forces up to 10 N, both rendered masses
-    # and dampings. Tolerance: 1e-9 of the torque's size plus 1e-12 N m (inverse against
-    # Cholesky, and the null-space projector against its rearranged form: round-off).
+    # and dampings. Tolerance: 1e-12 of the torque's size plus 1e-15 N m (inverse against
+    # Cholesky, and the null-space projector against its rearranged form: round-off;
+    # measured at most 1.0e-14 over 4000 states, seeds 0–19).
     desc = load_arm("mtm")
     dyn = ArmDynamics(desc)
     rng = np.random.default_rng(seed)
@@ -37,4 +38,4 @@ def test_the_compiled_law_equals_the_numpy_law(seed):
         got = impedance_torque_split(terms, qd, f_h, f_vf, p)
         want = _reference(terms, qd, f_h, f_vf, p)
         for g, w in zip(got, want, strict=True):
-            assert np.abs(g - w).max() <= 1e-9 * np.abs(w).max() + 1e-12, (g, w)
+            assert np.abs(g - w).max() <= 1e-12 * np.abs(w).max() + 1e-15, (g, w)
