@@ -107,7 +107,7 @@ class MasterCore:
         self._neg_ftmax = -self._ftmax
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
-        self._x_finite: Vec | None = None  # the last finite handle position [m]
+        self._x_finite: Vec | None = None  # the last finite handle position metered [m]
         # The compiled parts of the law are compiled (or loaded from their cache) now,
         # not in the first 1 kHz tick.
         q0 = np.clip(np.zeros(self.dynamics.n), desc.qmin, desc.qmax)
@@ -144,7 +144,10 @@ class MasterCore:
             f_vf, v, p = np.zeros(3), 0.0, 0.0
         tau_free, tau_fixture = impedance_torque_split(terms, qd, f_h, f_vf, self.impedance)
         self._tau, share = self._saturate(tau_free, tau_fixture)
-        if not math.isfinite(sum(self._tau.tolist()) + sum(f_h.tolist()) + v + p):
+        x_m = terms.x_m
+        if not math.isfinite(
+            sum(self._tau.tolist()) + sum(f_h.tolist()) + sum(x_m.tolist()) + v + p
+        ):
             # A state the model cannot evaluate (the node's decoders keep such samples
             # out; this guards the core on its own): gravity only this tick, no fixture
             # metered, and the observer restarts, else its residual stayed NaN for good.
@@ -152,6 +155,12 @@ class MasterCore:
             g = terms.g if math.isfinite(sum(terms.g.tolist())) else np.zeros_like(terms.g)
             self._tau = self.within_limits(g)
             f_h, f_vf, v, p, k, share = np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0, 1.0
+            if math.isfinite(sum(x_m.tolist())):
+                self._x_finite = x_m
+            elif self._x_finite is not None:
+                x_m = self._x_finite  # a NaN position would leave the meter's work NaN
+        else:
+            self._x_finite = x_m
         if share < 1.0:
             # The joints' limits cut the fixture to α of itself: what renders is the
             # spring α k, so its force, damping and energy are metered at α. (Metering the
@@ -159,11 +168,6 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
-        x_m = terms.x_m
-        if math.isfinite(sum(x_m.tolist())):
-            self._x_finite = x_m
-        elif self._x_finite is not None:
-            x_m = self._x_finite  # a NaN position would leave the meter's work NaN for good
         report = self.meter.add(PortSample(x_m, f_vf, v, p, dt))
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
