@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from hal.crtk import recent
 
 SCHEMA_VERSION = 1
+MAX_ERROR_CHARS = 256  # of a rejection's reason on the wire (TrocarState.last_error)
 
 # Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
 # JSON integer would otherwise pass validation and fail far from the wire, in a reader.
@@ -105,7 +106,9 @@ class TrocarState(_Msg):
     tares_aborted: Int64 = Field(0, ge=0, description="a touch during the tare window")
     clock_restarts: Int64 = Field(0, ge=0, description="jumps of the sample clock")
     wrong_frame: Int64 = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
-    last_error: str = Field("", max_length=512, description="why the last rejected sample was")
+    last_error: str = Field(
+        "", max_length=MAX_ERROR_CHARS, description="why the last rejected sample was"
+    )
 
 
 class SlaveState(_Msg):

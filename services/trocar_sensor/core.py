@@ -33,9 +33,6 @@ Vec3 = NDArray[np.float64]
 TARE_BLOCKS = 20
 
 
-MAX_ERROR_CHARS = 256  # of a rejection's reason: it goes on the wire (TrocarState)
-
-
 class TrocarConfig(BaseModel):
     """Filter and detector parameters."""
 
@@ -114,6 +111,7 @@ class TrocarCore:
     tares_refused: int = 0  # asked for while in (or near) contact
     tares_aborted: int = 0  # the window was not steady (the tool touched something)
     clock_restarts: int = 0  # jumps of the sample clock beyond restart_gap_s
+    wrong_frame: int = 0  # samples in a frame other than config.frame_id (rejected)
     _bias: Vec3 = field(default_factory=lambda: np.zeros(3), init=False, repr=False)
     _filtered: Vec3 | None = field(default=None, init=False, repr=False)
     _t_prev: float | None = field(default=None, init=False, repr=False)
@@ -152,8 +150,18 @@ class TrocarCore:
         self._since = -math.inf
         return True
 
-    def update(self, t_s: float, raw_force_n: Vec3) -> TrocarOutput | None:
-        """Process one raw sample; returns ``None`` (and counts it) if it is rejected."""
+    def update(
+        self, t_s: float, raw_force_n: Vec3, frame_id: str | None = None
+    ) -> TrocarOutput | None:
+        """Process one raw sample, measured in ``frame_id`` (None: not known, not checked);
+        returns ``None`` (and counts it) if it is rejected."""
+        expected = self.config.frame_id
+        if frame_id is not None and expected is not None and frame_id != expected:
+            # Another frame's force would steer the engine's normal estimate and contact
+            # direction wrongly: rejected like an implausible sample (the state is held).
+            self.wrong_frame += 1
+            self.reject(f"wrench in frame {frame_id[:64]!r}; expected {expected!r}")
+            return None
         raw = np.asarray(raw_force_n, dtype=np.float64)
         why = self._rejection(t_s, raw)
         if why:
@@ -183,9 +191,9 @@ class TrocarCore:
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
 
     def reject(self, reason: str) -> None:
-        """Count a sample rejected for ``reason`` (here or by the service, e.g. its frame)."""
+        """Count a sample rejected for ``reason``."""
         self.rejected += 1
-        self.last_error = reason[:MAX_ERROR_CHARS]
+        self.last_error = reason
         # A debounce spans consecutive valid samples only: a state pending across a gap
         # of rejected ones would be confirmed by time, not by the force.
         self._since = -math.inf

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from hal.crtk.codec import WrenchData, decode_wrench
-from pvf.messages import TareCommand, TrocarState, decode, encode, vec3
+from pvf.inbox import Inbox
+from pvf.messages import MAX_ERROR_CHARS, TareCommand, TrocarState, decode, encode, vec3
 from pvf.node import Node, crtk_stamp_s
 from pvf.state_pacer import StatePacer
-from services.trocar_sensor.core import MAX_ERROR_CHARS, TrocarConfig, TrocarCore, TrocarOutput
+from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
 
@@ -43,9 +45,8 @@ class TrocarService:
         self.pacer = StatePacer(lockstep)
         self.last_t, self.seq = -1.0, 0
         self._served: WrenchData | None = None
-        self.wrong_frame = 0  # raw wrenches rejected for their frame_id
         self.last_error = ""  # the newest rejection's reason
-        self._inbox_rejected: dict[str, int] = {}  # per inbox key: rejections named
+        self._inbox_rejected = (0, 0)  # rejections named so far: (raw, tare) inboxes
         self._t_first = math.nan  # stamp of the first sample served [s]
         self._accepted: TrocarOutput | None = None  # the core's last output
 
@@ -67,17 +68,9 @@ class TrocarService:
         if self.tare.poll() is not None:
             self.tare.value = None
             core.tare()
-        frame = core.config.frame_id
-        if frame is not None and w.frame_id != frame:
-            # Another frame's force would steer the engine's normal estimate and contact
-            # direction wrongly: rejected like an implausible sample (the state is held).
-            self.wrong_frame += 1
-            core.reject(f"wrench in frame {w.frame_id[:64]!r}; expected {frame!r}")
-            out = None
-        else:
-            out = core.update(t, np.asarray(w.force))
+        out = core.update(t, np.asarray(w.force), w.frame_id)
         if out is None:
-            self.last_error = core.last_error
+            self.last_error = core.last_error[:MAX_ERROR_CHARS]
         self._note_inbox_rejections()
         if out is not None:
             self._accepted = out
@@ -106,7 +99,7 @@ class TrocarService:
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,
             clock_restarts=core.clock_restarts,
-            wrong_frame=self.wrong_frame,
+            wrong_frame=core.wrong_frame,
             last_error=self.last_error,
         )
         self.pub.put(encode(msg))
@@ -116,7 +109,11 @@ class TrocarService:
     def _note_inbox_rejections(self) -> None:
         """Name the newest payload an inbox rejected (a raw wrench or a tare command that
         did not parse) as the last error, once per new rejection."""
-        for box in (self.raw, self.tare):
-            if box.rejected != self._inbox_rejected.get(box.key, 0):
-                self._inbox_rejected[box.key] = box.rejected
+        counts = (self.raw.rejected, self.tare.rejected)
+        if counts == self._inbox_rejected:  # the 1 kHz case: nothing new
+            return
+        boxes: tuple[Inbox[Any], Inbox[Any]] = (self.raw, self.tare)
+        for box, seen, now in zip(boxes, self._inbox_rejected, counts, strict=True):
+            if now != seen:
                 self.last_error = f"{box.key}: {box.last_error}"[:MAX_ERROR_CHARS]
+        self._inbox_rejected = counts

@@ -184,3 +184,15 @@ def test_a_touch_over_half_the_tare_window_is_not_learnt():
     feed(core, 0.4, [bias] * 100 + [bias + np.array([0.0, 0.0, 0.19])] * 100)
     assert core.tares_taken == 2
     assert np.linalg.norm(core.bias_n - bias) <= core.config.tare_tolerance_n
+
+
+def test_a_sample_in_another_frame_is_rejected_and_counted_by_the_core():
+    core = tared(np.zeros(3))
+    n = core.rejected
+    assert core.update(1.0, np.array([0.0, 0.0, 2.0]), "ati_sensor") is None
+    assert core.rejected == n + 1 and core.wrong_frame == 1
+    assert "expected 'PSM1'" in core.last_error
+    assert core.update(1.001, np.zeros(3), "PSM1") is not None  # its own frame
+    assert core.update(1.002, np.zeros(3)) is not None  # frame not known: not checked
+    assert core.wrong_frame == 1
+    assert TrocarCore(TrocarConfig(frame_id=None)).update(0.0, np.zeros(3), "ati") is not None

@@ -155,7 +155,7 @@ def test_a_wrench_in_another_frame_is_rejected_counted_and_holds_the_state() -> 
             t.put(k, 0.0 if k <= 200 else 2.0, "PSM1" if k <= 200 else "ati_sensor")
         at = t.state_at(0.5)
         svc = t.svc
-    assert svc.wrong_frame == 300 and "expected 'PSM1'" in svc.last_error
+    assert svc.core.wrong_frame == 300 and "expected 'PSM1'" in svc.last_error
     assert not at.contact and at.rejected >= 300  # 2 N never seen; every sample counted
     assert at.sample_t_s == pytest.approx(0.2, abs=1e-12)  # the last accepted sample's time
     assert at.wrong_frame == 300 and "expected 'PSM1'" in at.last_error  # said on the wire
@@ -177,7 +177,7 @@ def test_a_trocar_configured_without_a_frame_accepts_any() -> None:
         for k in range(1, 301):  # the start-up tare at 0 N, then 2 N in any frame
             t.put(k, 0.0 if k <= 200 else 2.0, "ati")
         svc = t.svc
-    assert svc.wrong_frame == 0 and svc.core.in_contact
+    assert svc.core.wrong_frame == 0 and svc.core.in_contact
 
 
 def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
@@ -191,23 +191,24 @@ def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
         t.session.put(t.keys.pvf.trocar_tare, b"tare!")
         k = [10]
 
-        def serve_one() -> bool:  # one valid sample; the tare inbox is read as it serves
+        def served_until(total: int) -> bool:  # one valid sample; the inboxes read as it serves
             k[0] += 1
             t.put(k[0], 0.0)
-            return t.node.rejected_total() == 1
+            return t.node.rejected_total() == total
 
-        assert wait_until(serve_one, TIMEOUT_S)
+        assert wait_until(lambda: served_until(1), TIMEOUT_S)
         assert t.svc.last_error.startswith(t.keys.pvf.trocar_tare)
         # A bad raw wrench after it is named as such, not as the old tare error.
         t.session.put(t.keys.trocar.measured_cf, b"not CDR")
-        assert wait_until(lambda: serve_one() or t.node.rejected_total() == 2, TIMEOUT_S)
+        assert wait_until(lambda: served_until(2), TIMEOUT_S)
         assert t.svc.last_error.startswith(t.keys.trocar.measured_cf), t.svc.last_error
 
 
 def test_a_wrong_frame_sample_restarts_the_contact_debounce() -> None:
     # Diff review: rejected by the service, not the core, a wrong-frame sample did not
     # restart the debounce, so a contact pending across a run of them was confirmed by
-    # time alone (the core's own rule: by consecutive valid samples).
+    # time alone (the core's own rule: by consecutive valid samples). The core now checks
+    # the frame itself.
     with served(TrocarConfig(debounce_s=0.01, cutoff_hz=500.0)) as t:
         for k in range(1, 201):  # the start-up tare at 0 N
             t.put(k, 0.0)
