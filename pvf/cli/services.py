@@ -125,7 +125,7 @@ def register(app: typer.Typer) -> None:
                 cfg = cfg.model_copy(update={"restarted": True})
                 e = cfg.engine
                 lost = EnergyTank(params=e.tank, law=e.tank_law)
-                lost.inherit(0.0)  # what VFEngineCore does with no predecessor
+                lost.inherit_lost()  # as VFEngineCore does with no predecessor's tank
                 typer.echo(
                     f"vf_engine: restart {restarts}: the tank goes on from the last engine's, "
                     "as the master kept it; if the master restarted too, it starts at "

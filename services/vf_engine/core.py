@@ -101,10 +101,10 @@ class VFEngineCore:
         report = self.tank.account(inp.master)
         if report is Report.FIRST:
             inherited = inp.predecessor_tank_j
-            if inherited is None and self.restarted:
-                inherited = 0.0  # a predecessor whose tank is lost: start at the floor
             if inherited is not None:
                 self.tank.inherit(inherited)  # a restart: not a full tank again
+            elif self.restarted:
+                self.tank.inherit_lost()
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt

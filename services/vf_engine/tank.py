@@ -167,6 +167,11 @@ class EnergyTank:
         self.energy_j = min(self.energy_j, max(predecessor_j, floor))
         self._observe()
 
+    def inherit_lost(self) -> None:
+        """Go on from a predecessor whose tank is lost (the master restarted too): as
+        :meth:`inherit` from nothing, i.e. at its floor, never full."""
+        self.inherit(0.0)
+
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:
         """Paper's law only: pay γ ½ x̃ᵀ ΔK x̃ for a stiffness change ΔK = Δk P.
 
