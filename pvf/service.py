@@ -30,7 +30,10 @@ class Stepper(Protocol):
 @runtime_checkable
 class StopsCleanly(Protocol):
     """A service that leaves its device safe when it stops: :meth:`on_stop` runs once,
-    after its last step (the master: no fixture torque left for the arm to hold)."""
+    after its last step (the master: no fixture torque left for the arm to hold), when
+    the service runs its own loop (:func:`serve`: a process, or a thread per service).
+    The cooperative lockstep (:mod:`pvf.cooperative`) does not call it: there the
+    simulator the services drive stops with them."""
 
     def on_stop(self) -> None: ...
 

@@ -192,7 +192,6 @@ def test_a_master_whose_joints_cut_the_fixture_caps_the_engine_at_what_it_render
     # α recovering was a stiffness step no tank saw. Told α once, the engine asks exactly
     # α k, holds that ceiling for 0.1 s (20 VF ticks; it chattered without), then raises k
     # through its own (gated) tracking law. Exact to 1e-9 N/m.
-    import dataclasses
 
     from services.vf_engine.saturation_cap import SaturationCap
 
