@@ -9,7 +9,7 @@ import numpy as np
 from hal.models.description import load_arm
 from services import small_linalg
 from services.master import core as master_core
-from services.master import impedance
+from services.master import dynamics, impedance, observer
 from services.slave import ik_kernel
 from services.vf_engine import render
 from services.vf_engine.io_types import FixtureCommand
@@ -20,6 +20,8 @@ KERNELS = (
     ik_kernel.iterate,
     ik_kernel.limit_tick,
     impedance._torque_split,
+    dynamics._joint_terms,
+    observer._observer_step,
     master_core._saturate,
     render._render,
 )

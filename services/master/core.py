@@ -112,6 +112,7 @@ class MasterCore:
         # not in the first 1 kHz tick.
         q0 = np.clip(np.zeros(self.dynamics.n), desc.qmin, desc.qmax)
         terms, zero = self.dynamics.terms(q0, np.zeros_like(q0)), np.zeros(3)
+        MomentumObserver(c.observer_gain_per_s, self.dynamics.n).update(terms, q0, q0, 1e-3)
         f_h = MomentumObserver.cartesian_force(terms, q0)
         self._saturate(*impedance_torque_split(terms, q0, f_h, zero, self.impedance))
         render_fixture_force(zero, zero, zero, np.eye(3), 1.0, c.mass_kg, c.limits)

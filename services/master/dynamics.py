@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from hal.models.description import ArmDescription
 from hal.models.pinocchio_model import build_model, frame_ids
+from services.compiled import kernel, kernel_array
 
 Vec = NDArray[np.float64]
 Mat = NDArray[np.float64]
@@ -56,8 +57,6 @@ class ArmDynamics:
         self.model = build_model(desc)
         self.data = self.model.createData()
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
-        n = int(self.model.nv)
-        self._lower = np.tril_indices(n, -1)  # where B is mirrored from its upper triangle
 
     @property
     def n(self) -> int:
@@ -69,12 +68,8 @@ class ArmDynamics:
         m, d = self.model, self.data
         pin.computeAllTerms(m, d, q, qd)  # B (upper triangle), nle, g, J, kinematics
         pin.computeCoriolisMatrix(m, d, q, qd)
-        # B from its upper triangle. Index copies rather than np.triu (~10 µs per call at
-        # 1 kHz); the + 0.0 turns −0 into +0 exactly as summing the two triangles did.
-        B = d.M.copy()
-        B[self._lower] = B.T[self._lower]
-        B += 0.0
         J6 = pin.getFrameJacobian(m, d, self.tool_id, LWA)
+        B, nle, g, coriolis_T_qd, J = _joint_terms(d.M, d.nle, d.g, d.C, kernel_array(qd), J6)
         # computeAllTerms already left the joint velocities and the accelerations at
         # q̈ = 0 in data (a second forwardKinematics(q, q̇, 0) gave identical numbers):
         # only the frame placements are missing.
@@ -84,12 +79,38 @@ class ArmDynamics:
         oMf = d.oMf[self.tool_id]
         return DynamicsTerms(
             B=B,
-            nle=d.nle.copy(),
-            g=d.g.copy(),
-            coriolis_T_qd=d.C.T @ qd,
-            J=J6[:3].copy(),
-            Jdot_qd=np.array(a_bias),
+            nle=nle,
+            g=g,
+            coriolis_T_qd=coriolis_T_qd,
+            J=J,
+            Jdot_qd=a_bias,  # a copy already, as .linear is for every pinocchio Motion
             x_m=oMf.translation.copy(),
-            xdot_m_per_s=np.array(v),
+            xdot_m_per_s=v,
             R=oMf.rotation.copy(),
         )
+
+
+@kernel
+def _joint_terms(M, nle, g, C, qd, J6):  # type: ignore[no-untyped-def]
+    """(B, nle, g, Cᵀ q̇, J) as fresh arrays from pinocchio's data, compiled (numba).
+
+    B mirrored from the upper triangle that computeAllTerms fills (+ 0.0 turns −0 into
+    +0, as summing the two triangles did), J the position rows of the frame Jacobian J6
+    (6, n). One call instead of eight numpy operations: at 1 kHz, among the rest of the
+    system, each of those cost 1–2.5 µs of cold caches, more than its arithmetic.
+    """
+    n = M.shape[0]
+    B = np.empty((n, n))
+    ct = np.empty(n)
+    J = np.empty((3, n))
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = M[i, j] if i <= j else M[j, i] + 0.0
+        acc = 0.0
+        for k in range(n):
+            acc += C[k, i] * qd[k]
+        ct[i] = acc
+    for i in range(3):
+        for j in range(n):
+            J[i, j] = J6[i, j]
+    return B, nle.copy(), g.copy(), ct, J

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from services.compiled import kernel, kernel_array
 from services.master.dynamics import DynamicsTerms
 from services.small_linalg import damped_solve_of
 
@@ -60,16 +61,39 @@ class MomentumObserver:
             tau_commanded: Joint torque (n,) commanded over the previous tick, in [N m].
             dt_s: Tick period in [s].
         """
-        p = terms.B @ qd
-        p_prev, self._p_prev = self._p_prev, p
-        if p_prev is None:
-            return self.residual
-        shown = (p - p_prev) / dt_s - (tau_commanded + terms.coriolis_T_qd - terms.g)
+        p = np.empty(self.n)
+        first = self._p_prev is None
+        p_prev = p if first else self._p_prev
         alpha = min(self.gain_per_s * dt_s, 1.0)
-        self.residual = self.residual + alpha * (shown - self.residual)
+        residual = np.empty(self.n)
+        _observer_step(
+            terms.B, kernel_array(qd), p_prev, kernel_array(tau_commanded),
+            terms.coriolis_T_qd, terms.g, self.residual, dt_s, alpha, first, p, residual,
+        )  # fmt: skip
+        self._p_prev = p
+        if not first:
+            self.residual = residual
         return self.residual
 
     @staticmethod
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
         return damped_solve_of(terms.J, damping, residual)
+
+
+@kernel
+def _observer_step(B, qd, p_prev, tau, ct, g, r, dt, alpha, first, p, r_new):  # type: ignore[no-untyped-def]
+    """One step of :meth:`MomentumObserver.update`, compiled (numba): p = B q̇ into ``p``,
+    and unless ``first``, r + α (ê − r) into ``r_new`` with ê = (p − p_prev)/Δt −
+    (τ + Cᵀq̇ − g). One call instead of eight numpy operations on 7-vectors per 1 kHz tick."""
+    n = qd.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += B[i, k] * qd[k]
+        p[i] = acc
+    if first:
+        return
+    for i in range(n):
+        shown = (p[i] - p_prev[i]) / dt - (tau[i] + ct[i] - g[i])
+        r_new[i] = r[i] + alpha * (shown - r[i])
