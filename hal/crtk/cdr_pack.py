@@ -12,8 +12,10 @@ from the end of the 4-byte encapsulation header:
                    torque x y z
 
 (a string: uint32 length with the NUL, the UTF-8 bytes, NUL; a sequence: uint32 count,
-then the elements, each aligned to its size). The tests check the bytes against rosbags
-for random names, frames, stamps and values. Inputs are the checked ones of
+then the elements, each aligned to its size). A JointState of one frame, name list and
+set of lengths packs with one ``struct`` format, remembered; the values an in-process
+decoder gets back (:mod:`hal.crtk.recent`) are read-only views into the very bytes. The
+tests check the bytes against rosbags for random names, frames, stamps and values. Inputs are the checked ones of
 :mod:`hal.crtk.codec`'s encoders: strings without NUL, finite float64 values.
 """
 
@@ -33,6 +35,11 @@ _SIX_F64: Final = struct.Struct("<6d")
 _PAD: Final = tuple(b"\x00" * n for n in range(8))  # alignment padding of n bytes
 _BLOCKS: dict[tuple[str, tuple[str, ...]], bytes] = {}  # (frame_id, names) → bytes
 _BLOCKS_MAX: Final = 256
+_WRENCH_HEADS: dict[str, bytes] = {}  # frame_id → frame string and padding
+_LAYOUTS: dict[tuple[str, tuple[str, ...], tuple[int, ...]], JointStateLayout] = {}
+_F8: Final = np.dtype("<f8")
+_EMPTY: Final = np.zeros(0)
+_EMPTY.flags.writeable = False
 
 
 def _string(s: str, pos: int) -> tuple[bytes, int]:
@@ -62,28 +69,72 @@ def _frame_and_names(frame_id: str, names: tuple[str, ...]) -> bytes:
     return block
 
 
+class JointStateLayout:
+    """The CDR layout of a JointState with one ``frame_id``, ``names`` and array lengths:
+    one ``struct`` format for the whole message, and where each array's values sit."""
+
+    def __init__(self, frame_id: str, names: tuple[str, ...], lengths: tuple[int, ...]):
+        block = _frame_and_names(frame_id, names)
+        fmt, pos = [f"<4siI{len(block)}s"], 8 + len(block)
+        self.offsets: list[tuple[int, int]] = []  # (byte offset in the payload, length)
+        for n in lengths:
+            pad = -pos % 4
+            fmt.append(f"{pad}xI")
+            pos += pad + 4
+            if n:
+                pad = -pos % 8
+                fmt.append(f"{pad}x{n}d")
+                pos += pad
+                self.offsets.append((4 + pos, n))  # after the 4-byte encapsulation
+                pos += 8 * n
+            else:
+                self.offsets.append((0, 0))
+        self._struct = struct.Struct("".join(fmt))
+        self._head = (_ENCAPSULATION, block)
+
+    def pack(self, sec: int, nanosec: int, values: Sequence[Sequence[float]]) -> bytes:
+        """CDR bytes for stamp (``sec`` int32, ``nanosec`` uint32) and the (position,
+        velocity, effort) ``values`` (floats, of this layout's lengths)."""
+        p, v, e = values
+        encapsulation, block = self._head
+        return self._struct.pack(
+            encapsulation, sec, nanosec, block, len(p), *p, len(v), *v, len(e), *e
+        )
+
+    def arrays(self, payload: bytes) -> tuple[NDArray[np.float64], ...]:
+        """The (position, velocity, effort) of ``payload`` (packed with this layout) as
+        read-only views into it (bytes are immutable: nothing can change them)."""
+        return tuple(
+            np.frombuffer(payload, _F8, n, offset) if n else _EMPTY for offset, n in self.offsets
+        )
+
+
+def joint_state_layout(
+    frame_id: str, names: tuple[str, ...], lengths: tuple[int, ...]
+) -> JointStateLayout:
+    """The (remembered) layout of JointStates with these ``frame_id``, ``names`` and
+    array ``lengths``."""
+    key = (frame_id, names, lengths)
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = JointStateLayout(frame_id, names, lengths)
+        if len(_LAYOUTS) < _BLOCKS_MAX:
+            _LAYOUTS[key] = layout
+    return layout
+
+
 def pack_joint_state(
     sec: int,
     nanosec: int,
     frame_id: str,
     names: tuple[str, ...],
-    arrays: Sequence[NDArray[np.float64]],
+    arrays: Sequence[Sequence[float]],
 ) -> bytes:
     """CDR bytes of a JointState: stamp (``sec`` int32, ``nanosec`` uint32), ``frame_id``,
     ``names`` and the (position, velocity, effort) ``arrays``, each 1-D float64."""
-    block = _frame_and_names(frame_id, names)
-    parts = [_ENCAPSULATION, _STAMP.pack(sec, nanosec), block]
-    pos = 8 + len(block)
-    for a in arrays:
-        n = a.shape[0]
-        pad = -pos % 4
-        parts.append(_PAD[pad] + _U32.pack(n))
-        pos += pad + 4
-        if n:
-            pad = -pos % 8
-            parts.append(_PAD[pad] + a.astype("<f8", copy=False).tobytes())
-            pos += pad + 8 * n
-    return b"".join(parts)
+    lengths = tuple(len(a) for a in arrays)
+    lists = [np.asarray(a, dtype=np.float64).tolist() for a in arrays]
+    return joint_state_layout(frame_id, names, lengths).pack(sec, nanosec, lists)
 
 
 def pack_wrench_stamped(
@@ -95,14 +146,19 @@ def pack_wrench_stamped(
 ) -> bytes:
     """CDR bytes of a WrenchStamped: stamp (``sec`` int32, ``nanosec`` uint32),
     ``frame_id``, ``force`` (3,) and ``torque`` (3,)."""
-    frame, pos = _string(frame_id, 8)
-    pad = -pos % 8
+    head = _WRENCH_HEADS.get(frame_id)
+    if head is None:
+        frame, pos = _string(frame_id, 8)
+        head = frame + _PAD[-pos % 8]
+        if len(_WRENCH_HEADS) < _BLOCKS_MAX:
+            _WRENCH_HEADS[frame_id] = head
     return b"".join(
-        (
-            _ENCAPSULATION,
-            _STAMP.pack(sec, nanosec),
-            frame,
-            _PAD[pad],
-            _SIX_F64.pack(*force, *torque),
-        )
+        (_ENCAPSULATION, _STAMP.pack(sec, nanosec), head, _SIX_F64.pack(*force, *torque))
     )
+
+
+def wrench_arrays(payload: bytes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(force (3,), torque (3,)) of a packed WrenchStamped, as read-only views into it
+    (its last 48 bytes)."""
+    end = len(payload)
+    return np.frombuffer(payload, _F8, 3, end - 48), np.frombuffer(payload, _F8, 3, end - 24)

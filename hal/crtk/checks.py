@@ -66,11 +66,13 @@ def sums_finite(arrays: Sequence[NDArray[np.float64]]) -> bool:
     return math.isfinite(total)
 
 
-def vectors_to_send(values: Sequence[ArrayLike]) -> list[NDArray[np.float64]] | None:
+def vectors_to_send(
+    values: Sequence[ArrayLike],
+) -> tuple[list[NDArray[np.float64]], list[list[float]]] | None:
     """Encoder fast path: ``values`` as 1-D contiguous float64 arrays (not copied: the
-    encoder only reads them), if each is one and all are finite; else None (then
-    :func:`vector` on each says what is wrong)."""
-    out = []
+    encoder only reads them) with their entries as floats, if each is one and all are
+    finite; else None (then :func:`vector` on each says what is wrong)."""
+    arrays, lists, total = [], [], 0.0
     for v in values:
         try:
             a = np.asarray(v, dtype=np.float64)
@@ -78,8 +80,11 @@ def vectors_to_send(values: Sequence[ArrayLike]) -> list[NDArray[np.float64]] | 
             return None
         if a.ndim != 1 or not a.flags.c_contiguous or a.shape[0] > t.MAX_SEQUENCE_LENGTH:
             return None
-        out.append(a)
-    return out if sums_finite(out) else None
+        floats = a.tolist()
+        total += sum(floats)
+        arrays.append(a)
+        lists.append(floats)
+    return (arrays, lists) if math.isfinite(total) else None
 
 
 def received_vectors(values: Sequence[Any]) -> list[NDArray[np.float64]] | None:

@@ -25,7 +25,7 @@ from rosbags.serde import SerdeError
 
 from hal.crtk import recent
 from hal.crtk import types as t
-from hal.crtk.cdr_pack import pack_joint_state, pack_wrench_stamped
+from hal.crtk.cdr_pack import joint_state_layout, pack_wrench_stamped, wrench_arrays
 from hal.crtk.checks import (
     check_joint_lengths,
     int32_vector,
@@ -89,22 +89,26 @@ def encode_joint_state(
     arrays must then agree with each other.
     """
     names_t = strings(names, "names")
-    arrays = vectors_to_send((position, velocity, effort))
-    if arrays is None:  # not plain finite vectors: the full checks say which is wrong
+    fast = vectors_to_send((position, velocity, effort))
+    if fast is None:  # not plain finite vectors: the full checks say which is wrong
         arrays = [
             vector(position, "position"),
             vector(velocity, "velocity"),
             vector(effort, "effort"),
         ]
+        lists = [a.tolist() for a in arrays]
+    else:
+        arrays, lists = fast
     check_joint_lengths(len(names_t), arrays)
     sec, nanosec = _stamp(stamp_ns)
     frame = strings((frame_id,), "frame_id")[0]
-    payload = pack_joint_state(sec, nanosec, frame, names_t, arrays)
+    lengths = (len(lists[0]), len(lists[1]), len(lists[2]))
+    layout = joint_state_layout(frame, names_t, lengths)
+    payload = layout.pack(sec, nanosec, lists)
     if recent.active():
-        p, v, e = arrays
-        value = JointStateData(
-            operator.index(stamp_ns), names_t, _frozen(p), _frozen(v), _frozen(e), frame_id
-        )
+        # Views into the payload: read-only, and the caller may reuse its own arrays.
+        p, v, e = layout.arrays(payload)
+        value = JointStateData(operator.index(stamp_ns), names_t, p, v, e, frame_id)
         _JOINT_STATES.remember(payload, value)
     return payload
 
@@ -150,7 +154,8 @@ def encode_wrench(
     frame = strings((frame_id,), "frame_id")[0]
     payload = pack_wrench_stamped(sec, nanosec, frame, f, tau)
     if recent.active():
-        value = WrenchData(operator.index(stamp_ns), _frozen(f), _frozen(tau), frame_id)
+        force_view, torque_view = wrench_arrays(payload)  # read-only, as decoded ones
+        value = WrenchData(operator.index(stamp_ns), force_view, torque_view, frame_id)
         _WRENCHES.remember(payload, value)
     return payload
 
@@ -287,18 +292,6 @@ def _stamp_frame(header: Any) -> tuple[int, str]:
 
 def _from3(v: Any, name: str) -> NDArray[np.float64]:
     return received_xyz(v.x, v.y, v.z, name)
-
-
-_EMPTY = readonly(np.zeros(0))
-
-
-def _frozen(v: ArrayLike) -> NDArray[np.float64]:
-    """A read-only float64 copy of checked values (the caller may reuse its array)."""
-    if len(v) == 0:  # type: ignore[arg-type]
-        return _EMPTY
-    a = np.array(v, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 def _check_state(state: object) -> None:

@@ -35,8 +35,10 @@ def test_fast_vector_checks_never_accept_what_the_full_checks_reject(
     fast = checks.vectors_to_send(inputs)
     if fast is not None:  # accepted: the full checks accept the very same numbers
         assert full is not None
-        for a, b in zip(fast, full, strict=True):
+        arrays, lists = fast
+        for a, floats, b in zip(arrays, lists, full, strict=True):
             assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+            assert floats == b.tolist()  # the floats packed are the values checked
     elif full is not None:  # refused only because a sum overflowed: all finite, some huge
         assert max(abs(x) for v in values for x in v) > 1e300
     frozen = [checks.readonly(np.array(v, dtype=np.float64)) for v in values]
@@ -79,6 +81,21 @@ def test_a_joint_state_decodes_from_memory_as_it_parses() -> None:
         a, b = getattr(known, name), getattr(parsed, name)
         assert np.array_equal(a, b) and a.dtype == b.dtype and not a.flags.writeable
     assert np.array_equal(known.position, [0.1, -0.2, 0.3])
+
+
+def test_a_wrench_decodes_from_memory_as_it_parses() -> None:
+    f, tau = np.array([0.5, -1.25, 3.0]), np.array([1e-3, 0.0, -2e-3])
+    with recent.sharing():
+        payload = c.encode_wrench(42, f, tau, frame_id="PSM1")
+        f[:] = 9.0  # the caller reuses its array: the remembered value must not change
+        known = c.decode_wrench(payload)
+        parsed = c.decode_wrench(bytearray(payload))  # not bytes: parsed by rosbags
+    assert known is not parsed and known.stamp_ns == parsed.stamp_ns == 42
+    assert known.frame_id == parsed.frame_id == "PSM1"
+    for name in ("force", "torque"):
+        a, b = getattr(known, name), getattr(parsed, name)
+        assert np.array_equal(a, b) and a.dtype == b.dtype and not a.flags.writeable
+    assert np.array_equal(known.force, [0.5, -1.25, 3.0])
 
 
 def test_while_sharing_other_bytes_are_still_parsed_and_rejected() -> None:
