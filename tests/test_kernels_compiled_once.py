@@ -19,6 +19,7 @@ KERNELS = (
     small_linalg.damped_solve_of,
     ik_kernel.iterate,
     ik_kernel.limit_tick,
+    ik_kernel.pose_errors,
     impedance._torque_split,
     dynamics._joint_terms,
     observer._observer_step,

@@ -129,7 +129,7 @@ class PsmIK:
         q_start = kernel_array(q_current)  # (n,), never written
         q = q_start.copy()  # the iterations work on it in place
         p_target = kernel_array(p_target_m)
-        R_target = np.asarray(R_target, dtype=np.float64)
+        R_target = kernel_array(R_target)
         if not math.isfinite(
             sum(q.tolist()) + sum(p_target.tolist()) + sum(R_target.ravel().tolist())
         ):
@@ -138,35 +138,30 @@ class PsmIK:
             return IKResult(q_start, math.inf, math.inf, True)
         qmin, qmax = self.qmin, self.qmax
         free = self._all_free.copy()  # joints not frozen at a limit
-        converged = None  # (p, log3) at q once the errors are within tolerance
+        converged = False  # the errors at q are within tolerance
+        errors = np.empty(2)  # (position [m], angle [rad]) at the last pose evaluated
         model, data, tool = self.model, self.data, self.tool_id
         for _ in range(iterations):
             # One kinematics pass gives both: in LOCAL_WORLD_ALIGNED the Jacobian call also
             # places the tool frame in data.oMf (tests/slave/test_ik.py checks it; WORLD and
-            # LOCAL do not). p and R are views into data, valid until the next call.
+            # LOCAL do not). Its translation and rotation are views into data.
             J = pin.computeFrameJacobian(model, data, q, tool, LWA)
             T = data.oMf[tool]
-            p, R = T.translation, T.rotation
-            log = pin.log3(R.T @ R_target)
-            if kernel.iterate(
-                J, p, R, log, p_target, q, free, qmin, qmax, damping, tolerance_m,
-                tolerance_rad, ORIENTATION_STEP_RAD, ORIENTATION_DAMPING,
-            ):  # fmt: skip
-                converged = p.copy(), log
+            converged = kernel.iterate(
+                J, T.translation, T.rotation, R_target, p_target, q, free, qmin, qmax,
+                damping, tolerance_m, tolerance_rad, ORIENTATION_STEP_RAD,
+                ORIENTATION_DAMPING, errors,
+            )  # fmt: skip
+            if converged:
                 break
         q_lim = np.empty_like(q)
         finite, moved = kernel.limit_tick(q_start, q, self.max_speed * dt_s, qmin, qmax, q_lim)
         if not finite:  # finite inputs, overflowed arithmetic: hold as above
             return IKResult(q_start, math.inf, math.inf, True)
         limited = bool(moved > 1e-12 or not free.all())
-        if converged is not None and moved == 0.0:
-            p, log = converged  # the pose at q_lim was just computed (half of a 1 kHz solve)
-        else:
-            p, R = self.forward(q_lim)
-            log = pin.log3(R.T @ R_target)
-        return IKResult(q_lim, _norm(p - p_target), _norm(log), limited)
-
-
-def _norm(v: Vec) -> float:
-    """‖v‖ of a 1-D array, computed as ``np.linalg.norm`` does (√(v·v)), minus its overhead."""
-    return math.sqrt(v.dot(v))
+        if not (converged and moved == 0.0):  # else: errors are those at q_lim already
+            pin.framesForwardKinematics(model, data, q_lim)
+            T = data.oMf[tool]
+            kernel.pose_errors(T.translation, T.rotation, p_target, R_target, errors)
+        position_error, rotation_error = errors.tolist()
+        return IKResult(q_lim, position_error, rotation_error, limited)

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from services.compiled import kernel
+from services.rotation_log import relative_log3
 from services.small_linalg import cho_solve3, cholesky3, gram3, norm3
 
 # The PSM's positioning joints (outer yaw, outer pitch, insertion) come first.
@@ -102,13 +103,15 @@ def newton_step(J, e_p, e_o, free, position_free, damping, cap_rad, damping_o): 
 
 @kernel
 def iterate(  # type: ignore[no-untyped-def]
-    J, p, R, log, p_target, q, free, qmin, qmax, damping, tol_m, tol_rad, cap_rad, damping_o
-):
+    J, p, R, R_target, p_target, q, free, qmin, qmax, damping, tol_m, tol_rad, cap_rad,
+    damping_o, errors,
+):  # fmt: skip
     """One Newton iteration at ``q`` (n,), in place; True if ``q`` already reaches the
-    target (then nothing changes).
+    target (then nothing changes). ``errors`` (2,) gets the pose errors at ``q`` before
+    the step (position [m], angle [rad]).
 
-    ``p`` (3,) [m] and ``R`` (3, 3) are the tip's pose at ``q``, ``log`` (3,) [rad] is
-    log₃(Rᵀ R_target), ``J`` (6, n) the tip Jacobian there. A joint stepping past a limit
+    ``p`` (3,) [m] and ``R`` (3, 3) are the tip's pose at ``q``, ``J`` (6, n) the tip
+    Jacobian there. A joint stepping past a limit
     is clamped to it and marked not ``free`` (n,) for the rest of the solve. A
     positioning joint at its stop leaves the tip target out of reach: the wrist (a lever
     of millimetres) must then not chase it, since, swung to its own stops, it flipped the
@@ -118,9 +121,12 @@ def iterate(  # type: ignore[no-untyped-def]
     """
     n = q.shape[0]
     e_p = p_target - p
-    e_o = R @ log
-    if norm3(e_p) < tol_m and norm3(e_o) < tol_rad:
+    log = np.empty(3)
+    errors[1] = relative_log3(R, R_target, log)
+    errors[0] = norm3(e_p)
+    if errors[0] < tol_m and errors[1] < tol_rad:
         return True
+    e_o = R @ log  # the error as a base-frame rotation vector
     positioning_free = True
     for j in range(N_POSITIONING):
         positioning_free = positioning_free and free[j]
@@ -143,6 +149,16 @@ def iterate(  # type: ignore[no-untyped-def]
             qj = min(max(qj, qmin[j]), qmax[j])
         q[j] = qj
     return False
+
+
+@kernel
+def pose_errors(p, R, p_target, R_target, errors):  # type: ignore[no-untyped-def]
+    """``errors`` (2,) ← (‖p_target − p‖ [m], angle of Rᵀ R_target [rad])."""
+    log = np.empty(3)
+    errors[1] = relative_log3(R, R_target, log)
+    errors[0] = math.sqrt(
+        (p_target[0] - p[0]) ** 2 + (p_target[1] - p[1]) ** 2 + (p_target[2] - p[2]) ** 2
+    )
 
 
 @kernel
