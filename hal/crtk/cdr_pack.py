@@ -1,22 +1,23 @@
-"""The 1 kHz CRTK types packed straight into ROS 2 CDR bytes (JointState, WrenchStamped).
+"""The CRTK types sent every tick packed straight into ROS 2 CDR bytes.
 
 rosbags stays the reference for every message (and the only decoder): this module packs
-the two types that the simulator and the services send every 1 kHz tick, where building
-rosbags' message objects and walking its generic serializer cost ~18 % of the whole
-in-process system's tick. The layout is plain XCDR1, little-endian, alignment counted
-from the end of the 4-byte encapsulation header:
+the types that the simulator and the services send every tick (joint states, wrenches,
+poses, twists), where building rosbags' message objects and walking its generic
+serializer cost ~18 % of the whole in-process system's tick. The layout is plain XCDR1,
+little-endian, alignment counted from the end of the 4-byte encapsulation header:
 
     JointState:    int32 sec, uint32 nanosec | string frame_id | sequence<string> name |
                    sequence<float64> position, velocity, effort
     WrenchStamped: int32 sec, uint32 nanosec | string frame_id | float64 force x y z,
-                   torque x y z
+                   torque x y z  (PoseStamped, TwistStamped: the same, 7 and 6 float64)
 
 (a string: uint32 length with the NUL, the UTF-8 bytes, NUL; a sequence: uint32 count,
 then the elements, each aligned to its size). A JointState of one frame, name list and
 set of lengths packs with one ``struct`` format, remembered; the values an in-process
 decoder gets back (:mod:`hal.crtk.recent`) are read-only views into the very bytes. The
-tests check the bytes against rosbags for random names, frames, stamps and values. Inputs are the checked ones of
-:mod:`hal.crtk.codec`'s encoders: strings without NUL, finite float64 values.
+tests check the bytes against rosbags for random names, frames, stamps and values.
+Inputs are the checked ones of :mod:`hal.crtk.codec`'s encoders: strings without NUL,
+finite float64 values.
 """
 
 from __future__ import annotations
@@ -31,11 +32,11 @@ from numpy.typing import NDArray
 _ENCAPSULATION: Final = b"\x00\x01\x00\x00"  # CDR_LE, no options
 _STAMP: Final = struct.Struct("<iI")
 _U32: Final = struct.Struct("<I")
-_SIX_F64: Final = struct.Struct("<6d")
 _PAD: Final = tuple(b"\x00" * n for n in range(8))  # alignment padding of n bytes
 _BLOCKS: dict[tuple[str, tuple[str, ...]], bytes] = {}  # (frame_id, names) → bytes
 _BLOCKS_MAX: Final = 256
-_WRENCH_HEADS: dict[str, bytes] = {}  # frame_id → frame string and padding
+_HEADS: dict[str, bytes] = {}  # frame_id → its CDR string, padded to 8
+_DOUBLES: dict[int, struct.Struct] = {}  # count → the struct of that many float64
 _LAYOUTS: dict[tuple[str, tuple[str, ...], tuple[int, ...]], JointStateLayout] = {}
 _F8: Final = np.dtype("<f8")
 _EMPTY: Final = np.zeros(0)
@@ -137,6 +138,23 @@ def pack_joint_state(
     return joint_state_layout(frame_id, names, lengths).pack(sec, nanosec, lists)
 
 
+def pack_stamped_doubles(sec: int, nanosec: int, frame_id: str, values: Sequence[float]) -> bytes:
+    """CDR bytes of a stamped message whose body is float64s only: a ``std_msgs/Header``
+    (stamp ``sec`` int32, ``nanosec`` uint32, ``frame_id``) and then ``values`` in order
+    (WrenchStamped: force, torque; PoseStamped: position, quaternion xyzw; TwistStamped:
+    linear, angular)."""
+    head = _HEADS.get(frame_id)
+    if head is None:
+        frame, pos = _string(frame_id, 8)
+        head = frame + _PAD[-pos % 8]
+        if len(_HEADS) < _BLOCKS_MAX:
+            _HEADS[frame_id] = head
+    doubles = _DOUBLES.get(len(values))
+    if doubles is None:
+        doubles = _DOUBLES[len(values)] = struct.Struct(f"<{len(values)}d")
+    return b"".join((_ENCAPSULATION, _STAMP.pack(sec, nanosec), head, doubles.pack(*values)))
+
+
 def pack_wrench_stamped(
     sec: int,
     nanosec: int,
@@ -146,15 +164,7 @@ def pack_wrench_stamped(
 ) -> bytes:
     """CDR bytes of a WrenchStamped: stamp (``sec`` int32, ``nanosec`` uint32),
     ``frame_id``, ``force`` (3,) and ``torque`` (3,)."""
-    head = _WRENCH_HEADS.get(frame_id)
-    if head is None:
-        frame, pos = _string(frame_id, 8)
-        head = frame + _PAD[-pos % 8]
-        if len(_WRENCH_HEADS) < _BLOCKS_MAX:
-            _WRENCH_HEADS[frame_id] = head
-    return b"".join(
-        (_ENCAPSULATION, _STAMP.pack(sec, nanosec), head, _SIX_F64.pack(*force, *torque))
-    )
+    return pack_stamped_doubles(sec, nanosec, frame_id, (*force, *torque))
 
 
 def wrench_arrays(payload: bytes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

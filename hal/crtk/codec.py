@@ -25,7 +25,12 @@ from rosbags.serde import SerdeError
 
 from hal.crtk import recent
 from hal.crtk import types as t
-from hal.crtk.cdr_pack import joint_state_layout, pack_wrench_stamped, wrench_arrays
+from hal.crtk.cdr_pack import (
+    joint_state_layout,
+    pack_stamped_doubles,
+    pack_wrench_stamped,
+    wrench_arrays,
+)
 from hal.crtk.checks import (
     check_joint_lengths,
     int32_vector,
@@ -133,16 +138,19 @@ def encode_pose(
         q = unit_quaternion(vector(quaternion_xyzw, "quaternion_xyzw", 4))
     else:
         raise InvalidFieldError("encode_pose: give exactly one of rotation or quaternion_xyzw")
-    pose = t.Pose(t.Point(*p), t.Quaternion(*q.tolist()))
-    return _serialize(t.PoseStamped(_header(stamp_ns, frame_id), pose), t.POSE_STAMPED)
+    sec, nanosec = _stamp(stamp_ns)
+    frame = strings((frame_id,), "frame_id")[0]
+    return pack_stamped_doubles(sec, nanosec, frame, (*p, *q.tolist()))
 
 
 def encode_twist(
     stamp_ns: int, linear: ArrayLike, angular: ArrayLike, *, frame_id: str = ""
 ) -> bytes:
     """Encode a ``geometry_msgs/TwistStamped``: linear (3,) [m/s], angular (3,) [rad/s]."""
-    twist = t.Twist(t.Vector3(*xyz(linear, "linear")), t.Vector3(*xyz(angular, "angular")))
-    return _serialize(t.TwistStamped(_header(stamp_ns, frame_id), twist), t.TWIST_STAMPED)
+    v, w = xyz(linear, "linear"), xyz(angular, "angular")
+    sec, nanosec = _stamp(stamp_ns)
+    frame = strings((frame_id,), "frame_id")[0]
+    return pack_stamped_doubles(sec, nanosec, frame, (*v, *w))
 
 
 def encode_wrench(

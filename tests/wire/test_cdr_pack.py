@@ -56,3 +56,23 @@ def test_random_wrenches_pack_as_rosbags_serializes_them() -> None:
         )
         want = bytes(t.TYPESTORE.serialize_cdr(msg, t.WRENCH_STAMPED, little_endian=True))
         assert pack_wrench_stamped(sec, nanosec, frame, f, tau) == want
+
+
+def test_random_poses_and_twists_pack_as_rosbags_serializes_them() -> None:
+    rng = np.random.default_rng(SEED + 1)
+    alphabet = [*"abcdefghij_/0123456789", "é"]
+    for _ in range(300):
+        frame = "".join(rng.choice(alphabet, int(rng.integers(0, 12))))
+        stamp_ns = int(rng.integers(-(2**31), 2**31)) * 10**9 + int(rng.integers(0, 10**9))
+        sec, nanosec = divmod(stamp_ns, 10**9)
+        header = t.Header(t.Time(sec, nanosec), frame)
+        p = rng.normal(scale=0.1, size=3)
+        axis = rng.normal(size=3)
+        q = np.append(axis / np.linalg.norm(axis) * np.sin(0.4), np.cos(0.4))  # unit, w > 0
+        pose = t.PoseStamped(header, t.Pose(t.Point(*p), t.Quaternion(*q)))
+        want = bytes(t.TYPESTORE.serialize_cdr(pose, t.POSE_STAMPED, little_endian=True))
+        assert codec.encode_pose(stamp_ns, p, quaternion_xyzw=q, frame_id=frame) == want
+        v, w = rng.normal(size=3), rng.normal(size=3)
+        twist = t.TwistStamped(header, t.Twist(t.Vector3(*v), t.Vector3(*w)))
+        want = bytes(t.TYPESTORE.serialize_cdr(twist, t.TWIST_STAMPED, little_endian=True))
+        assert codec.encode_twist(stamp_ns, v, w, frame_id=frame) == want
