@@ -83,7 +83,9 @@ class ArmDynamics:
             g=g,
             coriolis_T_qd=coriolis_T_qd,
             J=J,
-            Jdot_qd=a_bias,  # a copy already, as .linear is for every pinocchio Motion
+            # Views into the fresh Motions these calls returned (each array keeps its
+            # Motion alive, and nothing else holds it): no copy needed.
+            Jdot_qd=a_bias,
             x_m=oMf.translation.copy(),
             xdot_m_per_s=v,
             R=oMf.rotation.copy(),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -81,3 +83,17 @@ def test_the_compiled_observer_equals_the_numpy_observer(seed):
             # residual's size, at least 1 N m (measured ≤ 4.6e-15 over seeds 0–19).
             scale = max(1.0, float(np.abs(w).max()))
             np.testing.assert_allclose(g, w, rtol=RTOL * 100, atol=RTOL * 100 * scale)
+
+
+def test_the_handle_velocity_and_bias_acceleration_outlive_later_evaluations():
+    # They are views into the Motions pinocchio returned (no copy): each must keep its
+    # own Motion's memory, however many evaluations and allocations follow.
+    dyn = ArmDynamics(load_arm("mtm"))
+    first = dyn.terms(np.full(dyn.n, 0.1), np.full(dyn.n, 0.5))
+    kept = first.Jdot_qd.copy(), first.xdot_m_per_s.copy()
+    for k in range(200):
+        dyn.terms(np.full(dyn.n, 0.2 + 1e-3 * k), np.full(dyn.n, -0.4))
+        gc.collect()
+    np.testing.assert_array_equal(first.Jdot_qd, kept[0])
+    np.testing.assert_array_equal(first.xdot_m_per_s, kept[1])
+    assert not np.array_equal(first.Jdot_qd, first.xdot_m_per_s)
