@@ -93,7 +93,8 @@ def test_the_handle_velocity_and_bias_acceleration_outlive_later_evaluations():
     kept = first.Jdot_qd.copy(), first.xdot_m_per_s.copy()
     for k in range(200):
         dyn.terms(np.full(dyn.n, 0.2 + 1e-3 * k), np.full(dyn.n, -0.4))
-        gc.collect()
+        if k % 50 == 0:
+            gc.collect()  # (a full collection takes ~30 ms here)
     np.testing.assert_array_equal(first.Jdot_qd, kept[0])
     np.testing.assert_array_equal(first.xdot_m_per_s, kept[1])
     assert not np.array_equal(first.Jdot_qd, first.xdot_m_per_s)
