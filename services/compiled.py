@@ -11,13 +11,17 @@ gives a fresh cache, and the old one is simply never read again.
 
 The directory is the first writable of ``$NUMBA_CACHE_DIR``, ``services/__pycache__``,
 ``~/.cache`` and the temporary directory; with none, the kernels compile at every start
-(a few seconds, never wrong).
+(a few seconds, never wrong). Older caches next to it are pruned to the
+:data:`KEEP_STALE` most recently written (about 1 MB each; one for the sources before an
+edit, so that switching back is not a compile).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable
@@ -31,6 +35,8 @@ from numpy.typing import ArrayLike, NDArray
 F = TypeVar("F", bound=Callable[..., object])
 
 _ROOT = Path(__file__).resolve().parent  # services/
+_PREFIX = "passive-vf-numba-"
+KEEP_STALE = 2  # caches of other sources kept beside the current one
 
 
 def _sources_key() -> str:
@@ -46,7 +52,7 @@ def _writable_cache_dir(key: str) -> Path | None:
     bases = [Path(p) for p in (os.environ.get("NUMBA_CACHE_DIR"),) if p]
     bases += [_ROOT / "__pycache__", Path.home() / ".cache", Path(tempfile.gettempdir())]
     for base in bases:
-        path = base / f"passive-vf-numba-{key}"
+        path = base / f"{_PREFIX}{key}"
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError:
@@ -56,8 +62,23 @@ def _writable_cache_dir(key: str) -> Path | None:
     return None
 
 
+def prune_stale_caches(current: Path, keep: int = KEEP_STALE) -> list[Path]:
+    """Remove the caches beside ``current`` but the ``keep`` most recently written;
+    return those removed. A process still running on one it removed keeps its loaded
+    code (numba reads a cache only when a kernel is first used); one starting on it
+    compiles again."""
+    others = [p for p in current.parent.glob(f"{_PREFIX}*") if p.is_dir() and p != current]
+    others.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    removed = others[keep:]
+    for path in removed:
+        shutil.rmtree(path, ignore_errors=True)
+    return removed
+
+
 CACHE_DIR = _writable_cache_dir(_sources_key())
 if CACHE_DIR is not None:
+    with contextlib.suppress(OSError):  # a cache left behind is only a few MB
+        prune_stale_caches(CACHE_DIR)
     # Read by numba when a function is decorated, so before any kernel module's import.
     numba.config.CACHE_DIR = str(CACHE_DIR)  # type: ignore[attr-defined]
 
