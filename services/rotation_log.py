@@ -15,9 +15,11 @@ from services.compiled import kernel
 
 # Below this angle [rad], θ / (2 sin θ) by its series (1 + θ²/6) / 2: exact to ~1e-17.
 _SMALL_RAD = 1e-4
-# Within this of π [rad], the axis from the symmetric part: 2 sin θ (the skew part's
-# norm) has lost its relative precision there.
-_NEAR_PI_RAD = 1e-2
+# Above this angle [rad], the axis from the symmetric part of Rᵀ R_target: the skew part,
+# 2 sin θ · axis, loses relative precision as sin θ falls (exp(log) off by 4e-15 at 2.9
+# rad, 7e-14 at 3.13, 3e-10 within 1e-2 of π), while the symmetric part's stays at
+# ~2e-15 from π/2 up; they cross near 2.2 rad.
+_SYMMETRIC_ABOVE_RAD = 2.5
 
 
 @kernel
@@ -55,7 +57,7 @@ def relative_log3(R, R_target, out):  # type: ignore[no-untyped-def]
     if theta < _SMALL_RAD:
         k = 0.5 + theta * theta / 12.0
         out[0], out[1], out[2] = k * vx, k * vy, k * vz
-    elif theta < math.pi - _NEAR_PI_RAD:
+    elif theta < _SYMMETRIC_ABOVE_RAD:
         k = theta / s2
         out[0], out[1], out[2] = k * vx, k * vy, k * vz
     else:

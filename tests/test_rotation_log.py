@@ -9,12 +9,13 @@ import pytest
 from services.rotation_log import relative_log3
 
 SEED = 7
-# Absolute, in [rad]. Over 20 000 random cases per range (seed 0): ≤ 7e-16 below 1e-3
-# rad, ≤ 1.5e-12 up to π − 2e-2 (θ / sin θ amplifies round-off as sin θ falls), ≤ 4.7e-11
-# against pinocchio within 1e-2 of π (two formulas, both losing digits there) while
-# exp(log) gives the rotation back to ≤ 1.7e-15.
-TOL_RAD = 1e-11
-TOL_NEAR_PI_RAD = 1e-9
+# Absolute, in [rad]; measured over 20 000 random cases per range (seed 0): ≤ 6.4e-16 below
+# 1e-3 rad (the series branch and its switch-over), ≤ 2.7e-15 up to 2.5 rad, and from there
+# to π pinocchio's own log3 loses digits (it differs from ours by ≤ 5.1e-11) while
+# exp(log) gives the rotation back to ≤ 1.9e-15.
+TOL_SMALL_RAD = 2e-15
+TOL_RAD = 1e-14
+TOL_VS_PINOCCHIO_NEAR_PI_RAD = 1e-9
 TOL_EXP = 1e-14
 
 
@@ -34,32 +35,41 @@ def _log(R: np.ndarray, R_target: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 @pytest.mark.parametrize(
-    "angles",
+    ("angles", "tol"),
     [
-        np.logspace(-12, -3, 40),  # the series branch and its switch-over
-        np.linspace(1e-3, np.pi - 2e-2, 200),  # generic
+        (np.logspace(-12, -3, 40), TOL_SMALL_RAD),  # the series branch and its switch-over
+        (np.linspace(1e-3, 2.5, 200), TOL_RAD),  # the skew part's branch
     ],
 )
-def test_equals_pinocchio_log3(angles: np.ndarray) -> None:
+def test_equals_pinocchio_log3(angles: np.ndarray, tol: float) -> None:
     rng = np.random.default_rng(SEED)
     for angle in angles:
         R = _random_rotation(rng)
         R_target = R @ _with_angle(rng, float(angle))
         got, theta = _log(R, R_target)
         want = pin.log3(R.T @ R_target)
-        np.testing.assert_allclose(got, want, rtol=0.0, atol=TOL_RAD)
-        assert abs(theta - np.linalg.norm(want)) <= TOL_RAD
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=tol)
+        assert abs(theta - np.linalg.norm(want)) <= tol
 
 
-def test_near_pi_gives_the_rotation_back() -> None:
-    # Near π the axis sign flips with round-off, and both signs are the same rotation:
-    # the check is that exp(log) is the relative rotation, and that it agrees with pinocchio.
+def test_the_identity_has_a_zero_log_exactly() -> None:
+    got, theta = _log(np.eye(3), np.eye(3))
+    assert theta == 0.0 and np.array_equal(got, np.zeros(3))
+
+
+def test_towards_pi_gives_the_rotation_back() -> None:
+    # From 2.5 rad the axis comes from the symmetric part; at π its sign flips with
+    # round-off, and both signs are the same rotation: exp(log) must be the relative
+    # rotation, and agree with pinocchio within pinocchio's own precision there.
     rng = np.random.default_rng(SEED)
-    for gap in np.concatenate([np.logspace(-9, -2, 30), [0.0]]):
+    gaps = np.concatenate([np.linspace(np.pi - 2.5, 1e-2, 50), np.logspace(-9, -2, 30), [0.0]])
+    for gap in gaps:
         R = _random_rotation(rng)
         E = _with_angle(rng, np.pi - float(gap))
         got, theta = _log(R, R @ E)
         np.testing.assert_allclose(pin.exp3(got), E, rtol=0.0, atol=TOL_EXP)
-        assert abs(theta - (np.pi - gap)) <= TOL_NEAR_PI_RAD
+        assert abs(theta - (np.pi - gap)) <= TOL_VS_PINOCCHIO_NEAR_PI_RAD
         if gap > 1e-6:  # a well-defined axis: the same vector as pinocchio's
-            np.testing.assert_allclose(got, pin.log3(E), rtol=0.0, atol=TOL_NEAR_PI_RAD)
+            np.testing.assert_allclose(
+                got, pin.log3(E), rtol=0.0, atol=TOL_VS_PINOCCHIO_NEAR_PI_RAD
+            )

@@ -104,7 +104,8 @@ class JointStateLayout:
 
     def arrays(self, payload: bytes) -> tuple[NDArray[np.float64], ...]:
         """The (position, velocity, effort) of ``payload`` (packed with this layout) as
-        read-only views into it (bytes are immutable: nothing can change them)."""
+        read-only views into it (bytes are immutable: nothing can change them), each
+        little-endian and 4 bytes off 8-byte alignment, as CDR places them."""
         return tuple(
             np.frombuffer(payload, _F8, n, offset) if n else _EMPTY for offset, n in self.offsets
         )
@@ -169,6 +170,6 @@ def pack_wrench_stamped(
 
 def wrench_arrays(payload: bytes) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(force (3,), torque (3,)) of a packed WrenchStamped, as read-only views into it
-    (its last 48 bytes)."""
+    (its last 48 bytes; little-endian, 4 bytes off 8-byte alignment)."""
     end = len(payload)
     return np.frombuffer(payload, _F8, 3, end - 48), np.frombuffer(payload, _F8, 3, end - 24)

@@ -1,14 +1,19 @@
 """Typed, numpy-friendly CDR encoders and decoders for the CRTK topics (SPEC §1).
 
-Every payload is a ROS 2 message serialised by rosbags (:data:`hal.crtk.types.TYPESTORE`)
-with the 4-byte encapsulation header ``00 01 00 00`` (CDR, little endian). Decoders also
+Every payload is a ROS 2 message in the bytes rosbags (:data:`hal.crtk.types.TYPESTORE`)
+serialises, with the 4-byte encapsulation header ``00 01 00 00`` (CDR, little endian):
+serialised by rosbags, or, for the types sent every tick (joint states, wrenches, poses,
+twists), packed to the same bytes by :mod:`hal.crtk.cdr_pack`. Decoders (rosbags) also
 accept big-endian CDR (``00 00 00 00``), which ROS 2 allows.
 
 Decoders never return garbage: bytes that do not parse raise ``MalformedMessageError``;
 parsed values that are inconsistent (array lengths, non-unit quaternion, unknown state)
 raise ``InvalidFieldError``; NaN or inf raise ``NonFiniteError``. Encoders check their
 inputs the same way. Decoded arrays are read-only. In one process, joint states and
-wrenches it encoded itself decode from memory (:mod:`hal.crtk.recent`).
+wrenches it encoded itself decode from memory (:mod:`hal.crtk.recent`); their arrays are
+then views into the payload, little-endian and 4 bytes off 8-byte alignment (CDR aligns
+from after the header): numpy reads them as any array, and the cores copy their inputs
+(:func:`services.compiled.kernel_array`) before compiled code sees them.
 
 Time stamps are integers in [ns] (``builtin_interfaces/Time`` is int32 sec + uint32 nanosec).
 """

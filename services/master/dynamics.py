@@ -107,7 +107,7 @@ def _joint_terms(M, nle, g, C, qd, J6):  # type: ignore[no-untyped-def]
     J = np.empty((3, n))
     for i in range(n):
         for j in range(n):
-            B[i, j] = M[i, j] if i <= j else M[j, i] + 0.0
+            B[i, j] = (M[i, j] if i <= j else M[j, i]) + 0.0
         acc = 0.0
         for k in range(n):
             acc += C[k, i] * qd[k]

@@ -61,14 +61,22 @@ class MomentumObserver:
             tau_commanded: Joint torque (n,) commanded over the previous tick, in [N m].
             dt_s: Tick period in [s].
         """
-        p = np.empty(self.n)
+        qd_c, tau_c = kernel_array(qd), kernel_array(tau_commanded)
+        n = self.n
+        if qd_c.shape != (n,) or tau_c.shape != (n,) or terms.B.shape != (n, n):
+            # The kernel indexes without bounds checks: a wrong shape must stop here.
+            raise ValueError(
+                f"qd {qd_c.shape}, tau_commanded {tau_c.shape}, B {terms.B.shape}: "
+                f"expected ({n},), ({n},) and ({n}, {n})"
+            )
+        p = np.empty(n)
         first = self._p_prev is None
         p_prev = p if first else self._p_prev
         alpha = min(self.gain_per_s * dt_s, 1.0)
-        residual = np.empty(self.n)
+        residual = np.empty(n)
         _observer_step(
-            terms.B, kernel_array(qd), p_prev, kernel_array(tau_commanded),
-            terms.coriolis_T_qd, terms.g, self.residual, dt_s, alpha, first, p, residual,
+            terms.B, qd_c, p_prev, tau_c, terms.coriolis_T_qd, terms.g, self.residual, dt_s,
+            alpha, first, p, residual,
         )  # fmt: skip
         self._p_prev = p
         if not first:

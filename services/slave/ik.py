@@ -103,6 +103,11 @@ class PsmIK:
         q0 = np.clip(np.zeros(n), self.qmin, self.qmax)
         p, R = self.forward(q0)
         self.solve(q0, p + 1e-3, R, 1e-3)
+        # Whichever branch that solve took, every kernel it may call is compiled now, for
+        # the array types it passes (pinocchio's views, and kernel_array copies).
+        pin.framesForwardKinematics(self.model, self.data, q0)
+        T = self.data.oMf[self.tool_id]
+        kernel.pose_errors(T.translation, T.rotation, kernel_array(p), kernel_array(R), np.empty(2))
 
     def forward(self, q: Vec) -> tuple[Vec, Mat3]:
         """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
@@ -130,6 +135,13 @@ class PsmIK:
         q = q_start.copy()  # the iterations work on it in place
         p_target = kernel_array(p_target_m)
         R_target = kernel_array(R_target)
+        n = self.qmin.shape[0]
+        if q.shape != (n,) or p_target.shape != (3,) or R_target.shape != (3, 3):
+            # The kernels index without bounds checks: a wrong shape must stop here.
+            raise ValueError(
+                f"q_current {q.shape}, p_target_m {p_target.shape}, R_target "
+                f"{R_target.shape}: expected ({n},), (3,) and (3, 3)"
+            )
         if not math.isfinite(
             sum(q.tolist()) + sum(p_target.tolist()) + sum(R_target.ravel().tolist())
         ):

@@ -45,9 +45,10 @@ def test_joint_terms_equal_pinocchio_and_numpy(seed):
         J6 = pin.getFrameJacobian(m, d, dyn.tool_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         np.testing.assert_array_equal(terms.J, J6[:3])
         # Fresh arrays: a later evaluation must not change these.
-        before = terms.B.copy(), terms.nle.copy(), terms.J.copy()
+        fields = (terms.B, terms.nle, terms.g, terms.coriolis_T_qd, terms.J)
+        before = [a.copy() for a in fields]
         dyn.terms(q + 0.1, qd)
-        for a, b in zip(before, (terms.B, terms.nle, terms.J), strict=True):
+        for a, b in zip(before, fields, strict=True):
             np.testing.assert_array_equal(a, b)
 
 
@@ -79,10 +80,10 @@ def test_the_compiled_observer_equals_the_numpy_observer(seed):
         ]
         want = _observer_reference(gain, terms, qds, taus, dt)
         for g, w in zip(got, want, strict=True):
-            # Δp / Δt turns round-off in p into 1/Δt as much in r: RTOL · 100 of the
+            # Δp / Δt turns round-off in p into 1/Δt as much in r: 1e-13 of the
             # residual's size, at least 1 N m (measured ≤ 4.6e-15 over seeds 0–19).
             scale = max(1.0, float(np.abs(w).max()))
-            np.testing.assert_allclose(g, w, rtol=RTOL * 100, atol=RTOL * 100 * scale)
+            np.testing.assert_allclose(g, w, rtol=RTOL, atol=RTOL * scale)
 
 
 def test_the_handle_velocity_and_bias_acceleration_outlive_later_evaluations():
@@ -98,3 +99,17 @@ def test_the_handle_velocity_and_bias_acceleration_outlive_later_evaluations():
     np.testing.assert_array_equal(first.Jdot_qd, kept[0])
     np.testing.assert_array_equal(first.xdot_m_per_s, kept[1])
     assert not np.array_equal(first.Jdot_qd, first.xdot_m_per_s)
+
+
+def test_the_observer_refuses_wrong_shapes():
+    # Its kernel indexes without bounds checks: a wrong length must be an error, not a
+    # read past the end of an array.
+    dyn = ArmDynamics(load_arm("mtm"))
+    terms = dyn.terms(np.zeros(dyn.n), np.zeros(dyn.n))
+    obs = MomentumObserver(300.0, dyn.n)
+    for qd, tau in ((np.zeros(dyn.n), np.zeros(3)), (np.zeros(5), np.zeros(dyn.n))):
+        with pytest.raises(ValueError, match="expected"):
+            obs.update(terms, qd, tau, 1e-3)
+    assert np.array_equal(
+        obs.update(terms, np.zeros(dyn.n), np.zeros(dyn.n), 1e-3), np.zeros(dyn.n)
+    )

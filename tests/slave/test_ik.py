@@ -70,6 +70,22 @@ def test_a_non_finite_target_holds_the_joints_instead_of_a_nan_setpoint():
     assert np.array_equal(res.q, q0) and res.limited and res.position_error_m == np.inf
 
 
+@pytest.mark.parametrize(
+    ("q", "p", "R"),
+    [
+        (np.zeros(6), np.zeros(3), np.eye(2)),
+        (np.zeros(6), np.zeros(3), np.eye(4)),
+        (np.zeros(6), np.zeros(3), np.zeros(9)),
+        (np.zeros(6), np.zeros(2), np.eye(3)),
+        (np.zeros(5), np.zeros(3), np.eye(3)),
+    ],
+)
+def test_wrong_shapes_are_refused_before_the_kernels_index_them(ik, q, p, R):
+    # The compiled iteration has no bounds checks: a (2, 2) target read past its end.
+    with pytest.raises(ValueError, match="expected"):
+        ik.solve(q, p, R, 0.001)
+
+
 SPEED = np.array((2.0, 2.0, 0.3, 4.0, 4.0, 4.0))  # SlaveConfig's default rate limits
 
 

@@ -1,4 +1,5 @@
-"""The hand-packed CDR (JointState, WrenchStamped) is byte for byte what rosbags writes."""
+"""The hand-packed CDR (JointState, WrenchStamped, PoseStamped, TwistStamped) is byte for byte
+what rosbags writes."""
 
 from __future__ import annotations
 
