@@ -77,6 +77,12 @@ def impedance_torque_split(
     tau_free, tau_fixture = np.empty(n), np.empty(n)
     p = params
     qd_c, f_h_c, f_vf_c = (kernel_array(a) for a in (qd, f_h_hat_n, f_vf_n))
+    if qd_c.shape != (n,) or f_h_c.shape != (3,) or f_vf_c.shape != (3,) or terms.B.shape != (n, n):
+        # The kernel indexes without bounds checks: a wrong shape must stop here.
+        raise ValueError(
+            f"qd {qd_c.shape}, f_h_hat_n {f_h_c.shape}, f_vf_n {f_vf_c.shape}, B "
+            f"{terms.B.shape}: expected ({n},), (3,), (3,) and ({n}, {n})"
+        )
     _torque_split(
         terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,
         p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,

@@ -86,7 +86,10 @@ class MomentumObserver:
     @staticmethod
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
-        return damped_solve_of(terms.J, damping, residual)
+        r = kernel_array(residual)
+        if r.shape != (terms.J.shape[1],):
+            raise ValueError(f"residual {r.shape}: expected ({terms.J.shape[1]},)")
+        return damped_solve_of(terms.J, damping, r)
 
 
 @kernel

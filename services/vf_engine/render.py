@@ -98,6 +98,12 @@ def render_fixture_force(
     k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
     force = np.empty(3)
     x, xdot, x_d, P = (kernel_array(a) for a in (x_m, xdot_m_per_s, x_d_m, projector))
+    if x.shape != (3,) or xdot.shape != (3,) or x_d.shape != (3,) or P.shape != (3, 3):
+        # The kernel indexes without bounds checks: a wrong shape must stop here.
+        raise ValueError(
+            f"x_m {x.shape}, xdot_m_per_s {xdot.shape}, x_d_m {x_d.shape}, projector "
+            f"{P.shape}: expected (3,), (3,), (3,) and (3, 3)"
+        )
     rho, power = _render(
         x, xdot, x_d, P, k, damping_gain(k, mass_kg),
         limits.max_spring_force_n, limits.max_damping_force_n, force,

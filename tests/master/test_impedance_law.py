@@ -39,3 +39,13 @@ def test_the_compiled_law_equals_the_numpy_law(seed):
         want = _reference(terms, qd, f_h, f_vf, p)
         for g, w in zip(got, want, strict=True):
             assert np.abs(g - w).max() <= 1e-12 * np.abs(w).max() + 1e-15, (g, w)
+
+
+@pytest.mark.parametrize("bad", ["qd", "f_h", "f_vf"])
+def test_wrong_shapes_are_refused_before_the_kernel_indexes_them(bad):
+    dyn = ArmDynamics(load_arm("mtm"))
+    terms = dyn.terms(np.zeros(dyn.n), np.zeros(dyn.n))
+    args = {"qd": np.zeros(dyn.n), "f_h": np.zeros(3), "f_vf": np.zeros(3)}
+    args[bad] = np.zeros(2)
+    with pytest.raises(ValueError, match="expected"):
+        impedance_torque_split(terms, args["qd"], args["f_h"], args["f_vf"], ImpedanceParams())

@@ -52,3 +52,13 @@ def test_the_compiled_law_equals_the_numpy_law(seed):
         assert got.damping_power_w >= 0.0
         saturated += np.linalg.norm(got.force_n) > 0.99 * lim.max_spring_force_n
     assert saturated > 10  # the saturation branches were exercised
+
+
+@pytest.mark.parametrize("bad", ["x", "x_d", "projector"])
+def test_wrong_shapes_are_refused_before_the_kernel_indexes_them(bad):
+    args = {"x": np.zeros(3), "x_d": np.full(3, 1e-3), "projector": np.eye(3)}
+    args[bad] = np.zeros(2) if bad != "projector" else np.eye(2)
+    with pytest.raises(ValueError, match="expected"):
+        render_fixture_force(
+            args["x"], np.zeros(3), args["x_d"], args["projector"], 500.0, 1.5, SpringLimits()
+        )
