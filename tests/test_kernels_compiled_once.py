@@ -11,7 +11,8 @@ from services import small_linalg
 from services.master import core as master_core
 from services.master import dynamics, impedance, observer
 from services.slave import ik_kernel
-from services.vf_engine import render
+from services.vf_engine import newton_projection, render
+from services.vf_engine.curve import fit_curve
 from services.vf_engine.io_types import FixtureCommand
 
 # The kernels called from Python (those called only by other kernels compile into them).
@@ -25,6 +26,7 @@ KERNELS = (
     observer._observer_step,
     master_core._saturate,
     render._render,
+    newton_projection._newton,
 )
 
 
@@ -41,9 +43,11 @@ def _read_only(a) -> np.ndarray:
 def test_no_kernel_compiles_after_the_cores_are_built():
     from services.master.core import MasterCore
     from services.slave.ik import PsmIK
+    from services.vf_engine.core import VFEngineCore
 
     mtm, psm = load_arm("mtm"), load_arm("psm")
     master, ik = MasterCore(mtm), PsmIK(psm, max_joint_speed=np.full(6, 2.0))
+    VFEngineCore()
     before = _signatures()
     assert all(n >= 1 for n in before.values()), before  # each was compiled at build
     rng = np.random.default_rng(3)
@@ -60,4 +64,10 @@ def test_no_kernel_compiles_after_the_cores_are_built():
             flavour(q_psm), flavour(p + rng.normal(scale=1e-3, size=3)), flavour(R), 1e-3
         )
         q_psm = res.q
+    # A curve fitted after the engine was built: its nearest-point queries (Newton) too.
+    y = np.linspace(-0.015, 0.015, 60)
+    curve = fit_curve(np.column_stack([0.004 * np.sin(np.pi * y / 0.015), y, np.zeros_like(y)]))
+    near = None
+    for x in rng.normal(scale=0.01, size=(50, 3)).tolist():
+        _, _, near = curve.closest_xyz((x[0], x[1], x[2]), near)
     assert _signatures() == before

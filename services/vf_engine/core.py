@@ -28,6 +28,7 @@ from services.vf_engine.io_types import (
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
+from services.vf_engine.newton_projection import compile_kernels
 from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain
 from services.vf_engine.saturation_cap import SaturationCap
@@ -79,6 +80,7 @@ class VFEngineCore:
         self.pose = PoseTracking(c)
         self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
         self._cap = SaturationCap()  # while the master's joints cut the fixture
+        compile_kernels()  # now, not at the first query on a curve fitted while running
 
     # ------------------------------------------------------------------ public
     @property
