@@ -77,11 +77,17 @@ def impedance_torque_split(
     tau_free, tau_fixture = np.empty(n), np.empty(n)
     p = params
     qd_c, f_h_c, f_vf_c = (kernel_array(a) for a in (qd, f_h_hat_n, f_vf_n))
-    if qd_c.shape != (n,) or f_h_c.shape != (3,) or f_vf_c.shape != (3,) or terms.B.shape != (n, n):
+    t = terms
+    got = (
+        qd_c.shape, f_h_c.shape, f_vf_c.shape, t.B.shape, t.J.shape, t.nle.shape,
+        t.Jdot_qd.shape, t.xdot_m_per_s.shape,
+    )  # fmt: skip
+    want = ((n,), (3,), (3,), (n, n), (3, n), (n,), (3,), (3,))
+    if got != want:
         # The kernel indexes without bounds checks: a wrong shape must stop here.
         raise ValueError(
-            f"qd {qd_c.shape}, f_h_hat_n {f_h_c.shape}, f_vf_n {f_vf_c.shape}, B "
-            f"{terms.B.shape}: expected ({n},), (3,), (3,) and ({n}, {n})"
+            "qd, f_h_hat_n, f_vf_n and the terms' B, J, nle, Jdot_qd, xdot_m_per_s have "
+            f"shapes {got}; expected {want}"
         )
     _torque_split(
         terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,

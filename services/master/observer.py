@@ -87,8 +87,10 @@ class MomentumObserver:
     def cartesian_force(terms: DynamicsTerms, residual: Vec, damping: float = 1e-6) -> Vec:
         """f̂_h (3,) in [N] from r: damped least-squares solution of Jᵀ f = r."""
         r = kernel_array(residual)
-        if r.shape != (terms.J.shape[1],):
-            raise ValueError(f"residual {r.shape}: expected ({terms.J.shape[1]},)")
+        n = terms.J.shape[1]
+        if r.shape != (n,) or terms.J.shape != (3, n):
+            # The kernel indexes without bounds checks: a wrong shape must stop here.
+            raise ValueError(f"residual {r.shape}, J {terms.J.shape}: expected ({n},) and (3, {n})")
         return damped_solve_of(terms.J, damping, r)
 
 

@@ -55,7 +55,10 @@ class NewtonProjection:
         """Local minimiser of g from s: (s, Γ(s), distance), or None if it failed."""
         if self._last < 0:
             return None
-        ok, s, p0, p1, p2, d = _newton(self._br_array, self._cf_array, self._tol2, x0, x1, x2, s)
+        # float(): an int would be another specialisation, compiled at this call.
+        ok, s, p0, p1, p2, d = _newton(
+            self._br_array, self._cf_array, self._tol2, float(x0), float(x1), float(x2), float(s)
+        )
         return (s, p0, p1, p2, d) if ok else None
 
     def point(self, s: float) -> tuple[float, float, float]:
