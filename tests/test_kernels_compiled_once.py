@@ -71,3 +71,29 @@ def test_no_kernel_compiles_after_the_cores_are_built():
     for x in rng.normal(scale=0.01, size=(50, 3)).tolist():
         _, _, near = curve.closest_xyz((x[0], x[1], x[2]), near)
     assert _signatures() == before
+
+
+def test_integer_parameters_compile_nothing_either():
+    # Ints where floats are meant (a stiffness of 600, a damping of 1) are converted at
+    # the kernels' boundary: another numba specialisation would compile at that call.
+    from services.master.dynamics import ArmDynamics
+    from services.master.impedance import ImpedanceParams, impedance_torque_split
+    from services.master.observer import MomentumObserver
+    from services.slave.ik import PsmIK
+    from services.vf_engine.render import SpringLimits, render_fixture_force
+
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    ik, dyn = PsmIK(psm, max_joint_speed=np.full(6, 2.0)), ArmDynamics(mtm)
+    terms = dyn.terms(np.zeros(7), np.zeros(7))
+    zero = np.zeros(3)
+    MomentumObserver(300.0, 7).update(terms, np.zeros(7), np.zeros(7), 1e-3)
+    impedance_torque_split(terms, np.zeros(7), zero, zero, ImpedanceParams())
+    render_fixture_force(zero, zero, zero + 1e-3, np.eye(3), 600.0, 1.5, SpringLimits())
+    before = _signatures()
+    q = np.array([0.1, -0.1, 0.12, 0.1, 0.1, 0.1])
+    p, R = ik.forward(q)
+    ik.solve(q, p, R, 1e-3, damping=1, tolerance_m=0, tolerance_rad=0)
+    MomentumObserver(300, 7).update(terms, np.zeros(7), np.zeros(7), 1)
+    impedance_torque_split(terms, np.zeros(7), zero, zero, ImpedanceParams(2, 0, 20, 1))
+    render_fixture_force(zero, zero, zero + 1e-3, np.eye(3), 600, 2, SpringLimits(8, 4, 800))
+    assert _signatures() == before

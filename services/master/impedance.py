@@ -91,7 +91,8 @@ def impedance_torque_split(
         )
     _torque_split(
         terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,
-        p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,
+        float(p.mass_kg), float(p.damping_n_s_per_m), float(p.null_damping_per_s),
+        float(p.pinv_damping),
         tau_free, tau_fixture,
     )  # fmt: skip
     return tau_free, tau_fixture

@@ -72,6 +72,7 @@ class MomentumObserver:
         p = np.empty(n)
         first = self._p_prev is None
         p_prev = p if first else self._p_prev
+        dt_s = float(dt_s)  # an int would be another kernel specialisation
         alpha = min(self.gain_per_s * dt_s, 1.0)
         residual = np.empty(n)
         _observer_step(

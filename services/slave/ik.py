@@ -153,6 +153,8 @@ class PsmIK:
         converged = False  # the errors at q are within tolerance
         errors = np.empty(2)  # (position [m], angle [rad]) at the last pose evaluated
         model, data, tool = self.model, self.data, self.tool_id
+        # Floats: an int would be another kernel specialisation, compiled at this call.
+        damping, tol_m, tol_rad = float(damping), float(tolerance_m), float(tolerance_rad)
         for _ in range(iterations):
             # One kinematics pass gives both: in LOCAL_WORLD_ALIGNED the Jacobian call also
             # places the tool frame in data.oMf (tests/slave/test_ik.py checks it; WORLD and
@@ -161,8 +163,7 @@ class PsmIK:
             T = data.oMf[tool]
             converged = kernel.iterate(
                 J, T.translation, T.rotation, R_target, p_target, q, free, qmin, qmax,
-                damping, tolerance_m, tolerance_rad, ORIENTATION_STEP_RAD,
-                ORIENTATION_DAMPING, errors,
+                damping, tol_m, tol_rad, ORIENTATION_STEP_RAD, ORIENTATION_DAMPING, errors,
             )  # fmt: skip
             if converged:
                 break

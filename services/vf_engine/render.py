@@ -95,7 +95,8 @@ def render_fixture_force(
         mass_kg: Rendered mass m used for critical damping, in [kg].
         limits: Force and stiffness saturations.
     """
-    k = min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m)
+    # float(): an int stiffness would be another kernel specialisation, compiled here.
+    k = float(min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m))
     force = np.empty(3)
     x, xdot, x_d, P = (kernel_array(a) for a in (x_m, xdot_m_per_s, x_d_m, projector))
     if x.shape != (3,) or xdot.shape != (3,) or x_d.shape != (3,) or P.shape != (3, 3):
@@ -106,7 +107,7 @@ def render_fixture_force(
         )
     rho, power = _render(
         x, xdot, x_d, P, k, damping_gain(k, mass_kg),
-        limits.max_spring_force_n, limits.max_damping_force_n, force,
+        float(limits.max_spring_force_n), float(limits.max_damping_force_n), force,
     )  # fmt: skip
     return RenderedForce(
         force_n=force,
