@@ -100,6 +100,7 @@ class MasterCore:
         self.dynamics = ArmDynamics(desc)
         self.observer = MomentumObserver(c.observer_gain_per_s, self.dynamics.n)
         self.impedance = ImpedanceParams(c.mass_kg, c.damping_n_s_per_m, c.null_damping_per_s)
+        self._limits = c.limits  # built once: the property makes a new one at each access
         self.meter = PortMeter()
         self._tau = np.zeros(self.dynamics.n)
         self._t_prev: float | None = None
@@ -115,7 +116,7 @@ class MasterCore:
         MomentumObserver(c.observer_gain_per_s, self.dynamics.n).update(terms, q0, q0, 1e-3)
         f_h = MomentumObserver.cartesian_force(terms, q0)
         self._saturate(*impedance_torque_split(terms, q0, f_h, zero, self.impedance))
-        render_fixture_force(zero, zero, zero, np.eye(3), 1.0, c.mass_kg, c.limits)
+        render_fixture_force(zero, zero, zero, np.eye(3), 1.0, c.mass_kg, self._limits)
 
     def step(self, t_s: float, q: Vec, qd: Vec, command: FixtureCommand | None) -> MasterTick:
         """One tick at time ``t_s`` [s] from measured ``q``, ``qd`` (n,)."""
@@ -138,7 +139,7 @@ class MasterCore:
                 command.projector,
                 k,
                 self.config.mass_kg,
-                self.config.limits,
+                self._limits,
             )
             f_vf, v, p = rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w
         else:

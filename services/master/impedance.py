@@ -42,6 +42,12 @@ class ImpedanceParams:
     null_damping_per_s: float = 20.0
     pinv_damping: float = 1e-6
 
+    def __post_init__(self) -> None:
+        # Floats once, here: an int reaching the kernel is another numba specialisation,
+        # compiled at that 1 kHz call.
+        for name in ("mass_kg", "damping_n_s_per_m", "null_damping_per_s", "pinv_damping"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
 
 def impedance_torque(
     terms: DynamicsTerms,
@@ -91,8 +97,7 @@ def impedance_torque_split(
         )
     _torque_split(
         terms.B, terms.nle, terms.J, terms.Jdot_qd, terms.xdot_m_per_s, qd_c, f_h_c, f_vf_c,
-        float(p.mass_kg), float(p.damping_n_s_per_m), float(p.null_damping_per_s),
-        float(p.pinv_damping),
+        p.mass_kg, p.damping_n_s_per_m, p.null_damping_per_s, p.pinv_damping,
         tau_free, tau_fixture,
     )  # fmt: skip
     return tau_free, tau_fixture

@@ -39,6 +39,11 @@ class SpringLimits:
     max_damping_force_n: float = 4.0
     max_stiffness_n_per_m: float = 800.0
 
+    def __post_init__(self) -> None:
+        # Floats once, here: an int reaching the kernel is another numba specialisation.
+        for name in ("max_spring_force_n", "max_damping_force_n", "max_stiffness_n_per_m"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
 
 @dataclass(frozen=True)
 class RenderedForce:
@@ -107,7 +112,7 @@ def render_fixture_force(
         )
     rho, power = _render(
         x, xdot, x_d, P, k, damping_gain(k, mass_kg),
-        float(limits.max_spring_force_n), float(limits.max_damping_force_n), force,
+        limits.max_spring_force_n, limits.max_damping_force_n, force,
     )  # fmt: skip
     return RenderedForce(
         force_n=force,
