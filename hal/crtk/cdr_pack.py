@@ -125,20 +125,6 @@ def joint_state_layout(
     return layout
 
 
-def pack_joint_state(
-    sec: int,
-    nanosec: int,
-    frame_id: str,
-    names: tuple[str, ...],
-    arrays: Sequence[Sequence[float]],
-) -> bytes:
-    """CDR bytes of a JointState: stamp (``sec`` int32, ``nanosec`` uint32), ``frame_id``,
-    ``names`` and the (position, velocity, effort) ``arrays``, each 1-D float64."""
-    lengths = tuple(len(a) for a in arrays)
-    lists = [np.asarray(a, dtype=np.float64).tolist() for a in arrays]
-    return joint_state_layout(frame_id, names, lengths).pack(sec, nanosec, lists)
-
-
 def pack_stamped_doubles(sec: int, nanosec: int, frame_id: str, values: Sequence[float]) -> bytes:
     """CDR bytes of a stamped message whose body is float64s only: a ``std_msgs/Header``
     (stamp ``sec`` int32, ``nanosec`` uint32, ``frame_id``) and then ``values`` in order

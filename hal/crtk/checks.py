@@ -58,12 +58,14 @@ def vector(value: ArrayLike, name: str, length: int | None = None) -> NDArray[np
     return readonly(arr)
 
 
-def sums_finite(arrays: Sequence[NDArray[np.float64]]) -> bool:
-    """True only if every entry of the 1-D ``arrays`` is finite (False may be an overflow)."""
+def finite_floats(arrays: Sequence[NDArray[np.float64]]) -> list[list[float]] | None:
+    """The entries of the 1-D ``arrays`` as floats, only if every one is finite (None may
+    also be an overflow of their sum)."""
+    lists = [a.tolist() for a in arrays]
     total = 0.0
-    for a in arrays:
-        total += sum(a.tolist())
-    return math.isfinite(total)
+    for floats in lists:
+        total += sum(floats)
+    return lists if math.isfinite(total) else None
 
 
 def vectors_to_send(
@@ -72,7 +74,7 @@ def vectors_to_send(
     """Encoder fast path: ``values`` as 1-D contiguous float64 arrays (not copied: the
     encoder only reads them) with their entries as floats, if each is one and all are
     finite; else None (then :func:`vector` on each says what is wrong)."""
-    arrays, lists, total = [], [], 0.0
+    arrays = []
     for v in values:
         try:
             a = np.asarray(v, dtype=np.float64)
@@ -80,11 +82,9 @@ def vectors_to_send(
             return None
         if a.ndim != 1 or not a.flags.c_contiguous or a.shape[0] > t.MAX_SEQUENCE_LENGTH:
             return None
-        floats = a.tolist()
-        total += sum(floats)
         arrays.append(a)
-        lists.append(floats)
-    return (arrays, lists) if math.isfinite(total) else None
+    lists = finite_floats(arrays)
+    return None if lists is None else (arrays, lists)
 
 
 def received_vectors(values: Sequence[Any]) -> list[NDArray[np.float64]] | None:
@@ -94,7 +94,7 @@ def received_vectors(values: Sequence[Any]) -> list[NDArray[np.float64]] | None:
     for a in values:
         if type(a) is not np.ndarray or a.dtype is not F64 or a.ndim != 1 or a.flags.writeable:
             return None
-    return list(values) if sums_finite(values) else None
+    return list(values) if finite_floats(values) is not None else None
 
 
 def xyz(value: ArrayLike, name: str) -> tuple[float, float, float]:

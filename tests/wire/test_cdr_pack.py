@@ -8,7 +8,7 @@ import pytest
 
 from hal.crtk import codec
 from hal.crtk import types as t
-from hal.crtk.cdr_pack import pack_joint_state, pack_wrench_stamped
+from hal.crtk.cdr_pack import joint_state_layout, pack_wrench_stamped
 
 SEED = 11
 
@@ -29,7 +29,9 @@ def test_random_joint_states_pack_as_rosbags_serializes_them() -> None:
         arrays = [rng.normal(scale=10.0 ** rng.uniform(-6, 6), size=k) for k in lengths]
         sec = int(rng.integers(-(2**31), 2**31))
         nanosec = int(rng.integers(0, 10**9))
-        got = pack_joint_state(sec, nanosec, frame, tuple(names), arrays)
+        # The encoder's own path: the remembered layout, packing the arrays' floats.
+        layout = joint_state_layout(frame, tuple(names), tuple(len(a) for a in arrays))
+        got = layout.pack(sec, nanosec, [a.tolist() for a in arrays])
         assert got == _rosbags(sec, nanosec, frame, names, arrays)
 
 
