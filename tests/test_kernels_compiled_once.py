@@ -11,7 +11,7 @@ from services import small_linalg
 from services.master import core as master_core
 from services.master import dynamics, impedance, observer
 from services.slave import ik_kernel
-from services.vf_engine import newton_projection, render
+from services.vf_engine import newton_projection, render, so3
 from services.vf_engine.curve import fit_curve
 from services.vf_engine.io_types import FixtureCommand
 
@@ -27,6 +27,10 @@ KERNELS = (
     master_core._saturate,
     render._render,
     newton_projection._newton,
+    so3.track_pose_xyz,
+    so3.exp_so3_xyz,
+    so3.orientation_error_xyz,
+    so3.orthonormalize_xyz,
 )
 
 
@@ -70,7 +74,36 @@ def test_no_kernel_compiles_after_the_cores_are_built():
     near = None
     for x in rng.normal(scale=0.01, size=(50, 3)).tolist():
         _, _, near = curve.closest_xyz((x[0], x[1], x[2]), near)
+    _run_pose_mode()
     assert _signatures() == before
+
+
+def _run_pose_mode() -> None:
+    """A pose-mode engine, 2 s in contact along a line: the line is refitted and tracked
+    (the pose kernels, with the tuples the engine passes them)."""
+    from services.slave.teleop_map import TeleopMap
+    from services.vf_engine.core import VFEngineCore
+    from services.vf_engine.io_types import Mode
+    from services.vf_engine.line import LineFixture
+    from services.vf_engine.synthetic import PlanPoint, run_synthetic
+
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    core = VFEngineCore(initial_line=line)
+    tracked = []
+
+    def plan(t: float) -> PlanPoint:
+        tracked.append(core.fixture)
+        return PlanPoint(np.array([0.01, -0.05 + 0.05 * t, -0.01]), Mode.POSE, False)
+
+    run_synthetic(core, plan, 2.0, seed=5, teleop=TeleopMap(scale=0.2))
+    assert core.life.pose_target is not None  # refitted ...
+    assert len({id(f.geometry) for f in tracked if f is not None}) > 100  # ... and tracked
+    # The array wrappers convert what they are given (here ints) to the kernels' floats.
+    eye = np.eye(3, dtype=int)
+    so3.track_pose(np.zeros(3, dtype=int), eye, np.ones(3, dtype=int), eye, 1, 1, 1)
+    so3.orientation_error(eye, eye)
+    so3.orthonormalize(eye)
+    so3.exp_so3(np.array([0, 0, 1]))
 
 
 def test_integer_parameters_compile_nothing_either():

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,9 +26,25 @@ _ORTHO_TOL = 1e-6 + 1e-5 * _I3  # np.allclose's atol + rtol·|I|
 _I3.flags.writeable = _ORTHO_TOL.flags.writeable = False
 
 
+class MapFloats(NamedTuple):
+    """A :class:`TeleopMap` as plain floats, for the engine's 200 Hz float path.
+
+    Attributes:
+        rotation: R_sm row-major (9,).
+        master_anchor_m: x_master_0 (3,), master base frame, in [m].
+        slave_anchor_m: x_slave_0 (3,), slave base frame, in [m].
+        scale: The motion scale.
+    """
+
+    rotation: tuple[float, ...]
+    master_anchor_m: tuple[float, ...]
+    slave_anchor_m: tuple[float, ...]
+    scale: float
+
+
 @dataclass(frozen=True)
 class TeleopMap:
-    """Master ↔ slave position map.
+    """Master ↔ slave position map; immutable (its arrays are read-only copies).
 
     Attributes:
         scale: Motion scale (dVRK default 0.2), > 0.
@@ -48,6 +66,25 @@ class TeleopMap:
         # is rebuilt from every slave state the engine receives (200 Hz).
         if R.shape != (3, 3) or not bool((np.abs(R.T @ R - _I3) <= _ORTHO_TOL).all()):
             raise InvalidInputError("rotation_slave_from_master must be a (3, 3) rotation matrix")
+        object.__setattr__(self, "scale", float(self.scale))
+        object.__setattr__(self, "rotation_slave_from_master", _frozen_copy(R))
+        for name in ("master_anchor_m", "slave_anchor_m"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (3,) or not math.isfinite(float(a.sum())):
+                raise InvalidInputError(f"{name} must be a finite (3,) position [m]")
+            # Copies, read-only: floats() is taken once, and the map must not change
+            # under a fixture rendered through it.
+            object.__setattr__(self, name, _frozen_copy(a))
+
+    @cached_property
+    def floats(self) -> MapFloats:
+        """The map as plain floats (taken once per map)."""
+        return MapFloats(
+            tuple(self.rotation_slave_from_master.ravel().tolist()),
+            tuple(self.master_anchor_m.tolist()),
+            tuple(self.slave_anchor_m.tolist()),
+            self.scale,
+        )
 
     def to_slave(self, x_master_m: Vec3) -> Vec3:
         """Slave-frame position (3,) of a master-frame position (3,), in [m]."""
@@ -62,3 +99,9 @@ class TeleopMap:
     def direction_to_master(self, d_slave: Vec3) -> Vec3:
         """Master-frame direction (3,) of a slave-frame direction (3,); lengths kept."""
         return self.rotation_slave_from_master.T @ d_slave
+
+
+def _frozen_copy(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.array(a, dtype=np.float64)
+    out.flags.writeable = False
+    return out

@@ -50,10 +50,7 @@ def render_candidate(
 ) -> Candidate:
     """Nearest point of ``fixture`` to the handle at ``x_m`` (master frame, [m]), rendered
     in master space; ``near_prev`` warm-starts a curve's nearest-point search."""
-    r = teleop.rotation_slave_from_master.ravel().tolist()  # R_sm, row-major
-    bm0, bm1, bm2 = teleop.master_anchor_m.tolist()
-    bs0, bs1, bs2 = teleop.slave_anchor_m.tolist()
-    c = float(teleop.scale)
+    r, (bm0, bm1, bm2), (bs0, bs1, bs2), c = teleop.floats  # R_sm row-major
     x0, x1, x2 = x_m
     d0, d1, d2 = x0 - bm0, x1 - bm1, x2 - bm2
     x_s = (
@@ -85,7 +82,7 @@ def render_candidate(
     return Candidate(fixture, s, x_d, P, rho, near)
 
 
-def _gram_minus(r: list[float], mm: F9) -> F9:
+def _gram_minus(r: tuple[float, ...], mm: F9) -> F9:
     """RᵀR − M for R row-major ``r`` and M = m mᵀ row-major ``mm``."""
     g = [
         r[i] * r[j] + r[3 + i] * r[3 + j] + r[6 + i] * r[6 + j] - mm[3 * i + j]

@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from services.vf_engine import newton_projection, so3
 from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.energy_budget import reserve_j, stiffness_for_energy
@@ -28,7 +29,6 @@ from services.vf_engine.io_types import (
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
-from services.vf_engine.newton_projection import compile_kernels
 from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain
 from services.vf_engine.saturation_cap import SaturationCap
@@ -80,7 +80,10 @@ class VFEngineCore:
         self.pose = PoseTracking(c)
         self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
         self._cap = SaturationCap()  # while the master's joints cut the fixture
-        compile_kernels()  # now, not at the first query on a curve fitted while running
+        # Now, not at the first query on a curve fitted while running, or the first
+        # pose-mode tick.
+        newton_projection.compile_kernels()
+        so3.compile_kernels()
 
     # ------------------------------------------------------------------ public
     @property

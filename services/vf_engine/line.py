@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from services.vf_engine.errors import DegenerateGeometryError, NotEnoughPointsError
 from services.vf_engine.nearest import NearestPoint
+from services.vf_engine.so3 import F9, tuple_f9
 from services.vf_engine.validate import as_finite_array
 from services.vf_engine.vec3 import cross3
 
@@ -44,18 +45,17 @@ class LineFixture:
     __slots__ = ("_R", "_origin_m", "length_m", "origin_xyz", "rotation_xyz")
     length_m: float
     origin_xyz: tuple[float, float, float]
-    rotation_xyz: tuple[float, ...]
+    rotation_xyz: F9
     _origin_m: Vec3 | None  # built on first read
     _R: Mat3 | None
 
     def __init__(self, origin_m: ArrayLike, R: ArrayLike, length_m: float) -> None:
         o0, o1, o2 = np.asarray(origin_m, dtype=np.float64).reshape(3).tolist()
-        r = np.asarray(R, dtype=np.float64).reshape(3, 3).ravel().tolist()
-        self._init((o0, o1, o2), tuple(r), length_m)
+        self._init((o0, o1, o2), tuple_f9(np.asarray(R).reshape(3, 3)), length_m)
 
     @classmethod
     def from_xyz(
-        cls, origin: tuple[float, float, float], rotation: tuple[float, ...], length_m: float
+        cls, origin: tuple[float, float, float], rotation: F9, length_m: float
     ) -> LineFixture:
         """The line at a pose given as floats: ``origin`` (3,) in [m], ``rotation`` R
         row-major (9,) (the pose-tracking path: no array is made)."""
@@ -63,9 +63,7 @@ class LineFixture:
         line._init(origin, rotation, length_m)
         return line
 
-    def _init(
-        self, origin: tuple[float, float, float], rotation: tuple[float, ...], length_m: float
-    ) -> None:
+    def _init(self, origin: tuple[float, float, float], rotation: F9, length_m: float) -> None:
         object.__setattr__(self, "origin_xyz", origin)
         object.__setattr__(self, "rotation_xyz", rotation)
         object.__setattr__(self, "length_m", length_m)

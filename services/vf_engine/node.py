@@ -7,6 +7,7 @@ command (no force from a stale teleoperation map); a stale trocar state means no
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -182,12 +183,27 @@ def decode_slave_state(payload: bytes) -> SlaveState:
 
 
 def teleop_map(sl: SlaveState) -> TeleopMap:
-    """The master ↔ slave map a slave state carries."""
+    """The master ↔ slave map a slave state carries (the same object while it stays the
+    same map: it changes only at a clutch or a realignment)."""
+    return _teleop_map(
+        sl.scale, sl.rotation_slave_from_master, sl.master_anchor_m, sl.slave_anchor_m
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _teleop_map(
+    scale: float,
+    rotation: tuple[float, ...],
+    master_anchor_m: tuple[float, float, float],
+    slave_anchor_m: tuple[float, float, float],
+) -> TeleopMap:
+    # Cached: the map was built (and its rotation checked) twice per VF tick, and its
+    # floats (TeleopMap.floats) are taken once per map object.
     return TeleopMap(
-        sl.scale,
-        np.array(sl.rotation_slave_from_master).reshape(3, 3),
-        np.array(sl.master_anchor_m),
-        np.array(sl.slave_anchor_m),
+        scale,
+        np.array(rotation).reshape(3, 3),
+        np.array(master_anchor_m),
+        np.array(slave_anchor_m),
     )
 
 

@@ -15,7 +15,7 @@ from services.vf_engine.config import EngineConfig
 from services.vf_engine.fixture import Fixture
 from services.vf_engine.line import LineFixture
 from services.vf_engine.pose_lock import PoseLock, lateral_gap_m, point_on_line_near
-from services.vf_engine.so3 import track_pose_xyz
+from services.vf_engine.so3 import F3, F9, track_pose_xyz, tuple_f3, tuple_f9
 
 PoseTarget = tuple[NDArray[np.float64], NDArray[np.float64]]  # origin (3,), R (3, 3)
 
@@ -26,16 +26,19 @@ class PoseTracking:
     def __init__(self, config: EngineConfig) -> None:
         self.config = config
         # The target (origin, R) as floats, keyed on the target tuple (a new one per fit).
-        self._target_xyz: tuple[object, list[float], list[float]] = (None, [], [])
+        self._target_xyz: tuple[object, F3, F9] | None = None
         self._lock_checked: object = None  # the target the lock last looked at
 
-    def target_floats(self, target: PoseTarget | None) -> tuple[list[float], list[float]] | None:
-        """``target`` as (origin (3,), R row-major (9,)) floats, converted once per fit."""
+    def target_floats(self, target: PoseTarget | None) -> tuple[F3, F9] | None:
+        """``target`` as (origin (3,), R row-major (9,)) tuples of floats (the pose
+        kernels' one type), converted once per fit."""
         if target is None:
             return None
-        if self._target_xyz[0] is not target:
-            self._target_xyz = (target, target[0].tolist(), target[1].ravel().tolist())
-        return self._target_xyz[1], self._target_xyz[2]
+        cached = self._target_xyz
+        if cached is None or cached[0] is not target:
+            cached = (target, tuple_f3(target[0]), tuple_f9(target[1]))
+            self._target_xyz = cached
+        return cached[1], cached[2]
 
     def stepped(self, fx: Fixture, target: PoseTarget | None, dt_s: float) -> Fixture:
         """``fx`` moved one pose-law step of ``dt_s`` [s] towards ``target`` (slave frame);

@@ -1,17 +1,21 @@
 """Rotation helpers on SO(3): exponential map, pose error (16) and its tracking (17).
 
-The arithmetic runs on plain floats (``*_xyz`` functions; a (3, 3) matrix is a row-major
-9-tuple): the pose is stepped at 200 Hz, and on (3,) and (3, 3) operands each numpy call
-costs more than the few multiplications it does. The array functions wrap them.
+The arithmetic runs on tuples of floats (``*_xyz`` functions; a (3, 3) matrix is a
+row-major 9-tuple), compiled: the pose is stepped at every 200 Hz pose-mode tick, where
+each numpy call on (3,) and (3, 3) operands costs more than the few multiplications it
+does, and the same arithmetic as interpreted Python cost 3 µs of the engine's 30 µs
+step. The kernels take tuples of floats only (a list, or an int inside a tuple, would be
+compiled again, inside the loop); the array functions wrap them.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+
+from services.compiled import kernel
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -30,6 +34,7 @@ def exp_so3(w: Vec3) -> Mat3:
     return np.array(exp_so3_xyz(w0, w1, w2)).reshape(3, 3)
 
 
+@kernel
 def exp_so3_xyz(w0: float, w1: float, w2: float) -> F9:
     """exp(hat(w)) = I + (sin θ / θ) W + ((1 − cos θ) / θ²) W², θ = ‖w‖, row-major."""
     theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
@@ -60,12 +65,11 @@ def orientation_error(R: Mat3, R_d: Mat3) -> Vec3:
         R: Current fixture rotation (3, 3), columns n, s, a in the world frame.
         R_d: Desired fixture rotation (3, 3), same convention.
     """
-    r = np.asarray(R, dtype=np.float64).ravel().tolist()
-    r_d = np.asarray(R_d, dtype=np.float64).ravel().tolist()
-    return np.array(orientation_error_xyz(r, r_d))
+    return np.array(orientation_error_xyz(tuple_f9(R), tuple_f9(R_d)))
 
 
-def orientation_error_xyz(r: Sequence[float], d: Sequence[float]) -> F3:
+@kernel
+def orientation_error_xyz(r: F9, d: F9) -> F3:
     """e_O of eq. (16) for row-major rotations ``r`` and ``d`` (column j = r[j], r[3+j], r[6+j])."""
     n0, s0, a0, n1, s1, a1, n2, s2, a2 = r
     m0, t0, b0, m1, t1, b1, m2, t2, b2 = d  # n_d, s_d, a_d
@@ -104,22 +108,23 @@ def track_pose(
         The new (origin (3,), rotation (3, 3)).
     """
     o, r = track_pose_xyz(
-        np.asarray(origin_m, dtype=np.float64).tolist(),
-        np.asarray(R, dtype=np.float64).ravel().tolist(),
-        np.asarray(origin_d_m, dtype=np.float64).tolist(),
-        np.asarray(R_d, dtype=np.float64).ravel().tolist(),
-        gain_position_per_s,
-        gain_orientation_per_s,
-        dt_s,
+        tuple_f3(origin_m),
+        tuple_f9(R),
+        tuple_f3(origin_d_m),
+        tuple_f9(R_d),
+        float(gain_position_per_s),
+        float(gain_orientation_per_s),
+        float(dt_s),
     )
     return np.array(o), np.array(r).reshape(3, 3)
 
 
+@kernel
 def track_pose_xyz(
-    o: Sequence[float],
-    r: Sequence[float],
-    o_d: Sequence[float],
-    r_d: Sequence[float],
+    o: F3,
+    r: F9,
+    o_d: F3,
+    r_d: F9,
     gain_position_per_s: float,
     gain_orientation_per_s: float,
     dt_s: float,
@@ -154,19 +159,44 @@ def track_pose_xyz(
 def orthonormalize(R: Mat3) -> Mat3:
     """Gram–Schmidt on the columns of ``R`` (3, 3), against round-off accumulated over
     many steps; for a matrix already orthonormal to ~1e-15 this changes it by as much."""
-    r = np.asarray(R, dtype=np.float64).ravel().tolist()
-    return np.array(orthonormalize_xyz(r)).reshape(3, 3)
+    return np.array(orthonormalize_xyz(tuple_f9(R))).reshape(3, 3)
 
 
-def orthonormalize_xyz(r: Sequence[float]) -> F9:
+@kernel
+def orthonormalize_xyz(r: F9) -> F9:
     """:func:`orthonormalize` on a row-major 9-tuple: columns x, y ⟂ x, z = x × y."""
     x0, x1, x2 = r[0], r[3], r[6]
-    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) or math.nan  # 0/0 gives NaN, as numpy does
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    n = n if n > 0.0 else math.nan  # a zero column gives NaN, as numpy's 0/0 does
     x0, x1, x2 = x0 / n, x1 / n, x2 / n
     c0, c1, c2 = r[1], r[4], r[7]
     p = x0 * c0 + x1 * c1 + x2 * c2
     y0, y1, y2 = c0 - p * x0, c1 - p * x1, c2 - p * x2
-    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2) or math.nan
+    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    n = n if n > 0.0 else math.nan
     y0, y1, y2 = y0 / n, y1 / n, y2 / n
     z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
     return (x0, y0, z0, x1, y1, z1, x2, y2, z2)
+
+
+def tuple_f3(v: Vec3) -> F3:
+    """``v`` (3,) as a tuple of three floats, the kernels' vector type."""
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3).tolist()
+    return (x, y, z)
+
+
+def tuple_f9(m: Mat3) -> F9:
+    """``m`` (3, 3) as a row-major tuple of nine floats, the kernels' matrix type."""
+    return tuple(np.asarray(m, dtype=np.float64).reshape(9).tolist())  # type: ignore[return-value]
+
+
+def compile_kernels() -> None:
+    """Compile (or load from the cache) the pose kernels now, for the tuples of floats
+    the engine passes: the first pose-mode tick must not wait for the compiler."""
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    track_pose_xyz((0.0, 0.0, 0.0), eye, (0.0, 0.0, 0.0), eye, 1.0, 1.0, 0.005)
+    # Called from Python by the array functions too: a kernel compiled into another is
+    # not compiled for calls from Python.
+    exp_so3_xyz(0.0, 0.0, 0.0)
+    orientation_error_xyz(eye, eye)
+    orthonormalize_xyz(eye)

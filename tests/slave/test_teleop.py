@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from services.slave.teleop import TeleopCore, TeleopState
+from services.slave.teleop_map import TeleopMap
+from services.vf_engine.errors import InvalidInputError
 from services.vf_engine.so3 import exp_so3
 
 I3 = np.eye(3)
@@ -88,3 +90,26 @@ def test_a_clutch_release_follows_only_once_the_orientations_agree(aligning_firs
     assert math.degrees(out.alignment_error_rad) == pytest.approx(40.0, abs=1e-9)
     near = exp_so3(np.array([0.0, 0.0, math.radians(3.0)]))
     assert step(core, [0, 0, 0], [0, 0, 0], mtm_R=near).state is TeleopState.FOLLOWING
+
+
+def test_teleop_map_is_immutable_and_its_floats_mirror_its_arrays():
+    # The engine's float path reads the map's floats, taken once per map: so the map
+    # keeps read-only copies, and a caller's later edits cannot desync the two.
+    R = exp_so3(np.array([0.1, 0.2, 0.3]))
+    anchor_m, anchor_s = np.array([0.1, 0.0, -0.1]), np.array([0.0, 0.02, 0.03])
+    tm = TeleopMap(1, R, anchor_m, anchor_s)
+    R[0, 0] = anchor_m[0] = anchor_s[0] = 9.0  # the caller's arrays, not the map's
+    f = tm.floats
+    assert f.rotation == tuple(tm.rotation_slave_from_master.ravel().tolist())
+    assert f.rotation[0] != 9.0 and f.master_anchor_m[0] == 0.1 and f.slave_anchor_m[0] == 0.0
+    assert f.scale == 1.0 and type(f.scale) is float
+    for a in (tm.rotation_slave_from_master, tm.master_anchor_m, tm.slave_anchor_m):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 1.0
+
+
+@pytest.mark.parametrize("name", ["master_anchor_m", "slave_anchor_m"])
+@pytest.mark.parametrize("bad", [[0.0, 0.0], [0.0, math.nan, 0.0], [math.inf, 0.0, 0.0]])
+def test_teleop_map_rejects_an_anchor_that_is_no_finite_position(name, bad):
+    with pytest.raises(InvalidInputError, match=f"{name} must be a finite \\(3,\\) position"):
+        TeleopMap(**{name: np.array(bad)})
