@@ -88,3 +88,14 @@ def test_the_tank_a_restarted_engine_goes_on_from_comes_from_the_master():
     assert inp.predecessor_tank_j is None  # no command seen by the master: a first start
     ms = _master().model_copy(update={"engine_tank_j": 0.004})
     assert _inputs(ms, _slave(T), _trocar(T), Mode.POSE, False, CFG).predecessor_tank_j == 0.004
+
+
+def test_the_teleop_map_is_reused_while_the_slave_map_is_unchanged():
+    # Built (and its rotation checked) once per map, not twice per VF tick; a clutch
+    # (new anchors) gives a new map at once.
+    a = _inputs(_master(), _slave(T), _trocar(T), Mode.POSE, False, CFG).teleop
+    b = _inputs(_master(), _slave(T + 0.005), _trocar(T), Mode.POSE, False, CFG).teleop
+    clutched = _slave(T).model_copy(update={"slave_anchor_m": (0.0, 0.01, 0.0)})
+    c = _inputs(_master(), clutched, _trocar(T), Mode.POSE, False, CFG).teleop
+    assert a is b
+    assert c is not a and c.slave_anchor_m.tolist() == [0.0, 0.01, 0.0]
