@@ -75,8 +75,9 @@ ORIENTATION_STEP_RAD = 0.05
 ORIENTATION_DAMPING = 1e-3
 
 
-class PsmIK:
-    """Tool-tip IK for one arm description (PSM: 6 joints for a 6-D pose).
+class PsmIK(ToolFK):
+    """Tool-tip IK for one arm description (PSM: 6 joints for a 6-D pose); its
+    :meth:`forward` is the tool tip's (:class:`ToolFK`).
 
     Args:
         desc: Arm description (the same the simulator uses).
@@ -84,10 +85,8 @@ class PsmIK:
     """
 
     def __init__(self, desc: ArmDescription, max_joint_speed: Vec | None = None):
+        super().__init__(desc)
         self.desc = desc
-        self.model = build_model(desc)
-        self.data = self.model.createData()
-        _, self.tool_id = frame_ids(self.model, desc.n_joints)
         n = desc.n_joints
         self.max_speed = (
             np.full(n, 2.0) if max_joint_speed is None else np.array(max_joint_speed, float)
@@ -108,12 +107,6 @@ class PsmIK:
         pin.framesForwardKinematics(self.model, self.data, q0)
         T = self.data.oMf[self.tool_id]
         kernel.pose_errors(T.translation, T.rotation, kernel_array(p), kernel_array(R), np.empty(2))
-
-    def forward(self, q: Vec) -> tuple[Vec, Mat3]:
-        """Tool-tip (position (3,) [m], rotation (3, 3)) in the arm base frame."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        T = self.data.oMf[self.tool_id]
-        return T.translation.copy(), T.rotation.copy()
 
     def solve(
         self,
