@@ -64,34 +64,33 @@ def _storage_and_work(log: RunLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, V + T, W - W[0]
 
 
-def passivity_margin(log: RunLog) -> tuple[np.ndarray, np.ndarray]:
-    """(t (N,), margin (N,)) in [J]: S_0 − S_n − Σ f_vfᵀ Δx at each VF tick (SPEC §3.5).
+@dataclass(frozen=True)
+class EnergyBooks:
+    """The passivity figures of one run (SPEC §3.5), in [J].
 
-    For our tank the margin is the energy discarded at T̄ as long as T ≥ 0 (its update
-    is exactly T_b = T_a + V_a − V_b − W): it shows a failure only through T < 0. The
-    evidence that the gate works is the tank's minimum against ε and its underflow
-    count; :func:`delivered_work` is a bound that needs no tank at all.
+    Attributes:
+        margin_j: S_0 − S_n − Σ f_vfᵀ Δx at each VF tick (N,). For our tank the margin
+            is the energy discarded at T̄ as long as T ≥ 0 (its update is exactly
+            T_b = T_a + V_a − V_b − W): it shows a failure only through T < 0. The
+            evidence that the gate works is the tank's minimum against ε and its
+            underflow count; ``delivered_max_j`` is a bound that needs no tank at all.
+        delivered_max_j: Largest work the fixture delivered to the hand since the start.
+            Passivity with S ≥ 0 implies it never exceeds ``storage_initial_j``, whatever
+            the tank's bookkeeping.
+        storage_initial_j: S_0.
     """
-    t, S, W = _storage_and_work(log)
-    return t, _margin(S, W)
+
+    margin_j: np.ndarray
+    delivered_max_j: float
+    storage_initial_j: float
 
 
-def delivered_work(log: RunLog) -> tuple[float, float]:
-    """(largest work the fixture delivered to the hand since the start, S_0), both in
-    [J]. Passivity with S ≥ 0 implies the first never exceeds the second, whatever the
-    tank's bookkeeping."""
+def energy_books(log: RunLog) -> EnergyBooks:
+    """The passivity margin and the work bound of ``log``."""
     _, S, W = _storage_and_work(log)
-    return _delivered(S, W)
-
-
-def _margin(S: np.ndarray, W: np.ndarray) -> np.ndarray:
-    return (S[0] - S) - W
-
-
-def _delivered(S: np.ndarray, W: np.ndarray) -> tuple[float, float]:
     if not len(W):
-        return math.nan, math.nan
-    return float(max(W.max(), 0.0)), float(S[0])
+        return EnergyBooks(np.zeros(0), math.nan, math.nan)
+    return EnergyBooks((S[0] - S) - W, float(max(W.max(), 0.0)), float(S[0]))
 
 
 def lateral_error(
@@ -142,9 +141,8 @@ def run_metrics(
     switch_window_s: tuple[float, float],
 ) -> RunMetrics:
     """Every metric of one run."""
-    _, S, W = _storage_and_work(log)  # once: both energy rows come from it
-    margin = _margin(S, W)
-    delivered, s0 = _delivered(S, W)
+    books = energy_books(log)
+    margin = books.margin_j
     err = lateral_error(log, scenario, paths)
     err_whole = lateral_error(log, scenario, paths, whole=True)
     ms = log.master
@@ -159,8 +157,8 @@ def run_metrics(
         tank_underflows=int(log.vf["tank_underflows"].max()),
         passivity_margin_min_j=m_min,
         energy_created_j=0.0 if m_min >= -ROUND_OFF_J else -m_min,
-        work_delivered_max_j=delivered,
-        storage_initial_j=s0,
+        work_delivered_max_j=books.delivered_max_j,
+        storage_initial_j=books.storage_initial_j,
         stiffness_holds=len(holds),
         stiffness_hold_s=tuple(round(h, 3) for h in holds),
         k_max_n_per_m=float(log.vf["k_n_per_m"].max()),

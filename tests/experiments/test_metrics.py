@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pvf.experiments.log import RunLog, Series
-from pvf.experiments.metrics import delivered_work, hold_runs, passivity_margin
+from pvf.experiments.metrics import energy_books, hold_runs
 
 VF_DT_S = 0.005
 
@@ -28,9 +28,9 @@ def test_a_tank_that_overdraws_shows_the_energy_it_created():
     # balances the books (margin 0, the review's finding); a debt stores nothing, so the
     # margin is −1 mJ, and the work delivered (3 mJ) exceeds S_0 (2 mJ). Exact sums, 1e-15 J.
     log = _log(tank_j=[0.002, 0.001, -0.001], work_j=[0.0, 0.001, 0.003])
-    _, margin = passivity_margin(log)
-    assert margin.min() == pytest.approx(-0.001, abs=1e-15)
-    delivered, s0 = delivered_work(log)
+    books = energy_books(log)
+    assert books.margin_j.min() == pytest.approx(-0.001, abs=1e-15)
+    delivered, s0 = books.delivered_max_j, books.storage_initial_j
     assert delivered == pytest.approx(0.003, abs=1e-15) and s0 == pytest.approx(0.002)
     assert delivered > s0
 
@@ -42,9 +42,9 @@ def test_a_passive_run_has_a_non_negative_margin_and_delivers_at_most_s0():
         work_j=[0.0, 0.002, 0.003, 0.001],
         spring_j=[0.0, 0.0, 0.001, 0.0],
     )
-    _, margin = passivity_margin(log)
-    assert margin.min() >= -1e-15
-    delivered, s0 = delivered_work(log)
+    books = energy_books(log)
+    assert books.margin_j.min() >= -1e-15
+    delivered, s0 = books.delivered_max_j, books.storage_initial_j
     assert delivered == pytest.approx(0.003, abs=1e-15) and delivered <= s0
 
 
