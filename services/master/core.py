@@ -15,6 +15,8 @@ command fades the fixture back in. A command computed before the engine could kn
 flight when the fade began) would step the stiffness back up on the hand and spend tank
 energy the engine did not budget for (the fade's released energy may have been discarded
 at a full tank), so it is rendered no stiffer than the last tick and the episode goes on.
+So is a command stamped later than it arrived (it was stamped in the future, on no report
+of this master), and any command that is not fresh: a stale command only ever fades.
 """
 
 from __future__ import annotations
@@ -108,6 +110,8 @@ class MasterCore:
         self._neg_ftmax = -self._ftmax
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
+        self._command_stamp_s = math.nan  # stamp of the newest command seen [s] ...
+        self._command_arrived_s = math.nan  # ... and the tick it first arrived [s]
         self._x_finite: Vec | None = None  # the last finite handle position metered [m]
         # The compiled parts of the law are compiled (or loaded from their cache) now,
         # not in the first 1 kHz tick.
@@ -197,17 +201,28 @@ class MasterCore:
         return tau, share
 
     def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
-        """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s]."""
+        """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s].
+
+        A command that is not fresh never renders stiffer than the last tick (it only
+        fades), and a stale episode ends only on a fresh command stamped within it and no
+        later than it first arrived here: the engine stamps a command with the time of the
+        master report it was computed from, so a command stamped after its arrival (a
+        future-stamped one, trusted once the clock caught up with it) came from no report
+        of this master, and one stamped before the episode was computed before the fade.
+        """
         k, fresh = self._watchdog(t_s, command)
+        if command is not None and command.t_s != self._command_stamp_s:
+            self._command_stamp_s, self._command_arrived_s = command.t_s, t_s
         since = self._stale_since_s
         if not fresh:
+            k = min(k, self._k_rendered)
             if since is None:
                 self._stale_since_s = t_s
         elif since is not None and command is not None:  # (fresh implies a command)
-            if command.t_s < since:
-                k, fresh = min(k, self._k_rendered), False  # computed before the fade
-            else:
+            if since <= command.t_s <= self._command_arrived_s:
                 self._stale_since_s = None
+            else:
+                k, fresh = min(k, self._k_rendered), False
         self._k_rendered = k
         return k, fresh
 

@@ -117,3 +117,35 @@ def test_a_command_computed_before_the_fade_began_does_not_raise_the_stiffness()
     late = FixtureCommand(0.045, first.x_d_m, P, 300.0, 0.0)
     tick = master.step(0.046, Q, qd, late)
     assert tick.stiffness_n_per_m == 300.0 and tick.command_fresh
+
+
+def test_a_late_stale_command_from_before_the_episode_only_fades():
+    # Review finding: a command stamped before the episode, arriving late and itself
+    # stale, was less aged than the one fading, so its fade rendered stiffer (410 N/m
+    # after 300). A command that is not fresh never renders stiffer than the last tick.
+    master = MasterCore(load_arm("mtm"))
+    qd = np.zeros(7)
+    x = master.dynamics.terms(Q, qd).x_m
+    P = np.diag([1.0, 0.0, 0.0])
+    first = FixtureCommand(0.0, x + np.array([0.004, 0.0, 0.0]), P, 600.0, 0.0)
+    ks = [master.step(i * DT, Q, qd, first).stiffness_n_per_m for i in range(131)]
+    assert 0.0 < ks[130] < 600.0  # fading since 31 ms
+    late = FixtureCommand(0.025, first.x_d_m, P, 600.0, 0.0)
+    tick = master.step(0.131, Q, qd, late)
+    assert tick.stiffness_n_per_m <= ks[130] and not tick.command_fresh
+
+
+def test_a_future_stamped_command_never_renders_when_the_clock_catches_up():
+    # Review finding: a command stamped 0.5 s ahead was refused, then trusted once the
+    # clock came within the timeout of its stamp: 0 → 600 N/m in one tick. Stamped after
+    # it arrived, it comes from no report of this master, so it never ends the episode.
+    master = MasterCore(load_arm("mtm"))
+    qd = np.zeros(7)
+    x = master.dynamics.terms(Q, qd).x_m
+    ahead = FixtureCommand(0.5, x + np.array([0.004, 0.0, 0.0]), np.eye(3), 600.0, 0.0)
+    ks = [master.step(i * DT, Q, qd, ahead).stiffness_n_per_m for i in range(600)]
+    assert max(ks) == 0.0
+    # A command of this master's own time still brings the fixture back.
+    own = FixtureCommand(0.600, ahead.x_d_m, np.eye(3), 300.0, 0.0)
+    tick = master.step(0.601, Q, qd, own)
+    assert tick.stiffness_n_per_m == 300.0 and tick.command_fresh
