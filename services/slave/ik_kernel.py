@@ -164,8 +164,11 @@ def pose_errors(p, R, p_target, R_target, errors):  # type: ignore[no-untyped-de
 @kernel
 def limit_tick(q_current, q, step_max, qmin, qmax, q_out):  # type: ignore[no-untyped-def]
     """The tick's motion from ``q_current`` toward ``q`` (n,), shortened as a whole (its
-    direction kept) so that no joint moves more than ``step_max`` (n,), then clamped to
-    the joint limits (for a start beyond them), into ``q_out`` (n,).
+    direction kept) so that no joint moves more than ``step_max`` (n,), then kept within
+    the joint limits, into ``q_out`` (n,). A joint that starts beyond a limit is only kept
+    from going further out: clamping it onto the limit would move it there in one tick,
+    past its rate limit (a measured 1.8 rad yaw, 0.21 rad beyond, jumped back 106 times
+    the rate limit); it walks back at the rate limit instead.
 
     Returns (all finite, the largest |q_out − q|)."""
     n = q.shape[0]
@@ -179,7 +182,7 @@ def limit_tick(q_current, q, step_max, qmin, qmax, q_out):  # type: ignore[no-un
         qj = q_current[j] + (dq if ratio <= 1.0 else dq / ratio)
         # Tested before the clamp too: min and max would turn ±inf into a finite limit.
         finite = finite and math.isfinite(qj)
-        qj = min(max(qj, qmin[j]), qmax[j])
+        qj = min(max(qj, min(qmin[j], q_current[j])), max(qmax[j], q_current[j]))
         q_out[j] = qj
         finite = finite and math.isfinite(qj)
         moved = max(moved, abs(qj - q[j]))

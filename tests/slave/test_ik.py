@@ -1,5 +1,7 @@
 """PSM IK: reaches reachable poses, respects joint and rate limits."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -37,6 +39,28 @@ def test_rate_and_joint_limits(ik):
     far = ik.solve(q0, np.array([0.0, 0.0, -1.0]), R, dt_s=1.0)  # beyond the insertion limit
     assert np.all(far.q >= ik.qmin - 1e-12) and np.all(far.q <= ik.qmax + 1e-12)
     assert far.position_error_m > 0.1
+
+
+@pytest.mark.parametrize(("joint", "beyond"), [(0, 0.2), (2, -0.02), (5, -0.15)])
+def test_a_joint_measured_beyond_its_limit_walks_back_at_its_rate_limit(joint, beyond):
+    # Review finding: a start beyond a limit (the decoder accepts 10 % of the range past
+    # it) was clamped onto the limit in one tick: yaw 1.8 rad jumped 0.21 rad, 106× its
+    # rate limit. Every tick now moves each joint by at most its step (1e-12 of round-off)
+    # and the joint comes back monotonically, never further out.
+    slow = PsmIK(load_arm("psm"), max_joint_speed=SPEED)
+    q = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
+    q[joint] = (slow.qmax if beyond > 0 else slow.qmin)[joint] + beyond
+    p, R = slow.forward(q)
+    step = SPEED * 0.001
+    outside = [abs(beyond)]
+    for _ in range(20):
+        res = slow.solve(q, p + np.array([0.0, 0.0, 1e-5]), R, dt_s=0.001)
+        assert np.all(np.abs(res.q - q) <= step + 1e-12)
+        q = res.q
+        limit = slow.qmax[joint] if beyond > 0 else slow.qmin[joint]
+        outside.append(abs(q[joint] - limit) if (q[joint] - limit) * beyond > 0 else 0.0)
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(outside))
+    assert outside[-1] < outside[0] - 10 * step[joint]  # it is coming back
 
 
 def test_the_jacobian_call_places_the_tool_frame_the_solver_reads(ik):
