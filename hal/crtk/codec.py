@@ -250,6 +250,28 @@ def decode_joy(data: Bytes) -> JoyData:
     return JoyData(stamp_ns, buttons, vector(msg.axes, "axes"), frame_id)
 
 
+PEDAL_BUTTON_VALUES: Final = (0, 1, 2)  # dVRK pedal events: released, pressed, quick tap
+
+
+def decode_pedal(data: Bytes) -> JoyData:
+    """Decode a dVRK pedal event: a ``sensor_msgs/Joy`` whose ``buttons[0]`` is one of
+    :data:`PEDAL_BUTTON_VALUES`.
+
+    Any other Joy is refused rather than read as released: for the clutch or the
+    operator-present pedal, "released" starts motion.
+
+    Raises:
+        InvalidFieldError: no buttons, or ``buttons[0]`` outside the valid values.
+    """
+    joy = decode_joy(data)
+    if len(joy.buttons) == 0 or int(joy.buttons[0]) not in PEDAL_BUTTON_VALUES:
+        raise InvalidFieldError(
+            f"pedal buttons = {joy.buttons.tolist()}; valid: buttons[0] in "
+            f"{PEDAL_BUTTON_VALUES} (released, pressed, quick tap)"
+        )
+    return joy
+
+
 def decode_operating_state(data: Bytes) -> OperatingStateData:
     """Decode a ``crtk_msgs/OperatingState``."""
     msg = _deserialize(data, t.OPERATING_STATE)

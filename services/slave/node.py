@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
     JointStateData,
-    decode_joy,
+    decode_pedal,
     encode_joint_state,
     pedal_pressed,
 )
@@ -109,9 +109,9 @@ class SlaveService:
         )
         # Pedal events in order, by stamp: in lockstep each is taken at the tick its stamp
         # falls in (the simulator may already have sent the next ticks' events).
-        self.clutch_in = node.inbox(keys.footpedals.clutch, decode_joy, crtk_stamp_s, fifo=True)
+        self.clutch_in = node.inbox(keys.footpedals.clutch, decode_pedal, crtk_stamp_s, fifo=True)
         self.present_in = node.inbox(
-            keys.footpedals.operator_present, decode_joy, crtk_stamp_s, fifo=True
+            keys.footpedals.operator_present, decode_pedal, crtk_stamp_s, fifo=True
         )
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from hal.crtk.codec import decode_joy, pedal_pressed
+from hal.crtk.codec import decode_pedal, pedal_pressed
 from pvf.messages import (
     FixtureCommandMsg,
     FixtureGeometry,
@@ -104,7 +104,7 @@ class EngineService:
             keys.pvf.trocar_state, lambda b: decode(TrocarState, b), msg_stamp_s
         )
         self.mode_in = node.inbox(keys.pvf.mode, lambda b: decode(ModeCommand, b))
-        self.coag_in = node.inbox(keys.footpedals.coag, decode_joy, crtk_stamp_s, fifo=True)
+        self.coag_in = node.inbox(keys.footpedals.coag, decode_pedal, crtk_stamp_s, fifo=True)
         self.cmd_pub = node.control_publisher(keys.pvf.vf_command, lockstep)
         self.state_pub = node.data_publisher(keys.pvf.vf_state)
         self.pacer = StatePacer(lockstep)

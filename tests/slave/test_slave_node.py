@@ -75,11 +75,13 @@ def _moving_mtm_commands(
     missing: range = range(0),
     rate_rad: float = 0.001,
     wait_s: float = TIMEOUT_S,
+    garbled_clutch: tuple[int, ...] = (),
 ) -> list[np.ndarray]:
     """servo_jp of a lockstep slave (restarted or not) over ``ticks`` ticks, the operator
     present and the MTM turning ``rate_rad`` per tick on joint 1; a clutch release heard
     at ``release_at``; the MTM samples of the ticks in ``missing`` never sent (the slave
-    waits ``wait_s`` [s] for each)."""
+    waits ``wait_s`` [s] for each); at the ticks in ``garbled_clutch``, a clutch Joy
+    that is no pedal event (no buttons, or an unknown value)."""
     from services.slave.node import SlaveConfig
 
     keys = Keys(namespace="test_slave_moving")
@@ -98,6 +100,9 @@ def _moving_mtm_commands(
                 if k == release_at:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.RELEASED]])
                     session.put(keys.footpedals.clutch, joy)
+                if k in garbled_clutch:
+                    bad = [] if k % 2 else [7]
+                    session.put(keys.footpedals.clutch, codec.encode_joy(ns, bad))
                 if k not in missing:
                     q_mtm = np.array([rate_rad * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
                     session.put(
@@ -122,6 +127,15 @@ def test_a_restarted_slave_holds_until_it_hears_the_clutch() -> None:
     again = _moving_mtm_commands(40, restarted=True, release_at=20)
     assert np.abs(np.array(again[:19]) - again[0]).max() < 1e-12  # held, MTM moving
     assert np.abs(again[-1] - again[19]).max() > 1e-4  # follows once the release is heard
+
+
+def test_a_garbled_clutch_event_is_no_release() -> None:
+    # Review finding: a Joy with no buttons, or buttons[0] = 7, decoded and read as
+    # "released", so a restarted slave holding for the clutch followed the MTM. Such a
+    # message is now refused (and counted); the slave holds until a real release.
+    again = _moving_mtm_commands(40, restarted=True, release_at=30, garbled_clutch=(10, 16))
+    assert np.abs(np.array(again[:29]) - again[0]).max() < 1e-12  # held, MTM moving
+    assert np.abs(again[-1] - again[29]).max() > 1e-4  # follows once the release is heard
 
 
 def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:

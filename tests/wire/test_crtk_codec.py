@@ -338,3 +338,16 @@ def test_encoders_reject_bad_inputs_without_freezing_callers_arrays() -> None:
     for error, call in cases:
         with pytest.raises(error):
             call()
+
+
+@pytest.mark.parametrize("buttons", [[0], [1], [2], [1, 5]])
+def test_a_pedal_event_decodes(buttons):
+    joy = c.decode_pedal(c.encode_joy(7, buttons))
+    assert joy.buttons.tolist() == buttons
+
+
+@pytest.mark.parametrize("buttons", [[], [7], [-1], [3, 1]])
+def test_a_joy_that_is_no_pedal_event_is_refused_naming_the_valid_values(buttons):
+    # Read as "released" before (review): for the clutch, that starts motion.
+    with pytest.raises(c.InvalidFieldError, match=r"valid: buttons\[0\] in \(0, 1, 2\)"):
+        c.decode_pedal(c.encode_joy(7, buttons))
