@@ -78,7 +78,7 @@ class VFEngineCore:
         self._withheld = ""  # why the last command was withheld (zero), if it was
         self._origin_cache: tuple[Fixture, Vec3] | None = None
         self.pose = PoseTracking(c)
-        self._beta_s_prev = 0.0  # β_space of the last tick: was the tool outside the fixture
+        self._outside_prev = False  # last tick: a fixture, and the tool beyond its reach
         self._cap = SaturationCap()  # while the master's joints cut the fixture
         # Now, not at the first query on a curve fitted while running, or the first
         # pose-mode tick.
@@ -120,7 +120,7 @@ class VFEngineCore:
         self._withheld = ""
         x_m: F3 = last.x_m.tolist()  # the 200 Hz path runs on floats (see candidate.py)
         life, c = self.life, self.config
-        life.record(inp, outside=self._beta_s_prev == 0.0)
+        life.record(inp, outside=self._outside_prev)
         if life.update(inp, self._k):
             self._near_prev = None
             life.pose_lock.release()
@@ -129,7 +129,9 @@ class VFEngineCore:
         beta_s = (
             0.0 if cand is None else spatial_beta(cand.rho_m, c.full_radius_m, c.vanish_radius_m)
         )
-        self._beta_s_prev = beta_s
+        # With no fixture at all, no contact is "outside" it: pose mode without a
+        # predefined line would otherwise drop its points at every touch, never fitting.
+        self._outside_prev = cand is not None and beta_s == 0.0
         beta_t = life.beta_time(inp.t_s)
         if cand is not None and fx is not None:
             beta_t *= self._engagement.beta(inp.t_s, self._may_render(fx, cand, inp))

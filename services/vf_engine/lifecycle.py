@@ -50,6 +50,10 @@ class FixtureLifecycle:
         self._t_fade_in = -math.inf
         self._t_fade_out = math.inf
         self._coag_prev = False
+        # What a drawing that fits nothing falls back to: the fixture fading back in (it
+        # was active at the press), or the switch the press interrupted, with its pending
+        # fixture (None: the fixture was on its way out, e.g. pose mode being left).
+        self._resume_switch: tuple[bool, Fixture | None] = (False, None)
         self.last_error = ""
         self.pose_target: tuple[Vec3, Mat3] | None = None
         self._pose_fit_count = -1  # recorder count at the last pose fit
@@ -120,6 +124,9 @@ class FixtureLifecycle:
                 self.pose_lock.release()
             self._pending = self._initial_line_fixture() if inp.mode is Mode.POSE else None
             self._begin_switch(t, k_applied, beta)
+            # A coag pedal already held on entering geometry mode starts a drawing, as a
+            # press there would (else the held pedal recorded nothing).
+            self._coag_prev = False
         if self._mode is Mode.GEOMETRY:
             self._pedal(inp.coag_pressed, t, k_applied)
         self._coag_prev = inp.coag_pressed
@@ -149,12 +156,18 @@ class FixtureLifecycle:
     def _pedal(self, pressed: bool, t: float, k_applied: float) -> None:
         if pressed and not self._coag_prev:
             self.drawing.clear()
+            self._resume_switch = (self._phase is Phase.SWITCHING, self._pending)
             self._pending = None
             self._begin_switch(t, k_applied, self.beta_time(t))
             self._phase = Phase.RECORDING
         elif not pressed and self._coag_prev and self._phase is Phase.RECORDING:
             self._pending = self._fit_drawing()
-            if self._pending is None and self._fixture is not None:
+            switching, pending = self._resume_switch
+            if self._pending is None and switching:
+                # No new fixture, and the press came during a switch: that switch goes on
+                # (a fixture being removed is not brought back by a tap).
+                self._pending, self._phase = pending, Phase.SWITCHING
+            elif self._pending is None and self._fixture is not None:
                 # No new fixture (a tap, too few points, a failed fit): the old one fades
                 # back in from where its fade-out stands, not from zero.
                 beta = self.beta_time(t)
@@ -200,10 +213,19 @@ class FixtureLifecycle:
             self.pose_target = None
             return
         pts = self.pose_points.points(last=c.pose_points)
-        fx = self._fixture
-        prev = None if fx is None else fx.geometry.d1(0.0)
-        line = None if fx is None else fx.geometry
-        prev_normal = line.R[:, 2] if isinstance(line, LineFixture) else None
+        # The fit's signs follow the line it will move: the rendered one, or, while a
+        # curve of geometry mode still fades out, the predefined line waiting for it (a
+        # curve's Γ'(0) could flip the target, turning the line the long way round).
+        line = next(
+            (
+                f.geometry
+                for f in (self._fixture, self._pending)
+                if f is not None and isinstance(f.geometry, LineFixture)
+            ),
+            None,
+        )
+        prev = None if line is None else line.d1(0.0)
+        prev_normal = None if line is None else line.R[:, 2]
         try:
             origin, R = fit_line_pose(
                 pts, self.pose_points.mean_normal(last=c.pose_points), prev, prev_normal

@@ -148,3 +148,66 @@ def test_the_fitted_normal_takes_the_sign_of_the_rendered_line():
     _, R = fit_line_pose(pts, [0.0, 0.0, -1.0], previous_normal=[0.0, 0.0, 1.0])
     assert R[2, 2] == 1.0 and np.allclose(R.T @ R, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) > 0.0
+
+
+def test_a_coag_tap_while_pose_mode_is_left_does_not_bring_its_line_back():
+    # Review finding: pose → geometry fades the line out with nothing pending; a tap
+    # (too few points) "faded the old fixture back in", making the pose line geometry
+    # mode's fixture. The switch the press interrupted goes on instead.
+    loop = Loop(EngineConfig(pose_engage_on_fit=False), LineFixture(np.zeros(3), np.eye(3), 0.1))
+    x = np.array([0.006, 0.0, 0.0])  # 1.2 mm off the line in the slave frame
+    for _ in range(1000):
+        loop.tick(x, Mode.POSE, False)
+    assert loop.k[-1] > 400.0  # rendered stiff
+    for _ in range(100):  # 0.5 s into the 2.5 s fade-out
+        loop.tick(x, Mode.GEOMETRY, False)
+    loop.tick(x, Mode.GEOMETRY, True)
+    for _ in range(2000):
+        out = loop.tick(x, Mode.GEOMETRY, False)
+    assert loop.core.fixture is None and out.state.phase == "no_fixture"
+    assert max(loop.k[-1500:]) == 0.0  # the 2.5 s fade-out ended 2 s after the tap
+    assert loop.largest_rise(1000) < STEP_K  # the fade-out went on, without a step
+
+
+def test_a_coag_pedal_held_on_entering_geometry_mode_starts_a_drawing():
+    # Review finding: the press, made one tick before the mode arrived, was never seen
+    # as a press, so holding the pedal recorded nothing.
+    loop = Loop()
+    loop.tick(HOLD, Mode.OFF, True)
+    for _ in range(199):
+        out = loop.tick(HOLD, Mode.GEOMETRY, True, contact=True)
+    assert out.state.phase == "recording"
+
+
+def test_pose_mode_without_a_predefined_line_fits_from_intermittent_contact():
+    # Review finding: with no fixture, every contact onset counted as "outside" it and
+    # dropped the pose points; a stroke lifting 25 % of the time never gave a first fit.
+    loop = Loop()
+    for i in range(2000):
+        tip = np.array([0.0, -0.03 + i * 3e-5, -0.001])  # 6 mm/s along y [m], slave
+        loop.tick(np.zeros(3), Mode.POSE, False, contact=i % 40 < 30, tip=tip)
+    assert loop.core.fixture is not None
+    assert len(loop.core.life.pose_points) == loop.core.config.pose_points  # a full fit
+
+
+def test_a_pose_fit_during_a_curves_fade_out_takes_its_sign_from_the_line():
+    # Review finding: the sign reference of the first pose fit was the fading curve's
+    # Γ'(0) (drawn along −y): the target was the line's 180° twin, and the line, once
+    # swapped in, turned the long way round. It now keeps to within 10° of +y.
+    th = math.radians(10.0)
+    loop = Loop(line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    for y in np.linspace(0.05, -0.05, 300):
+        loop.tick(np.array([0.0, y, 0.0]), Mode.GEOMETRY, True, contact=True)
+    for _ in range(700):
+        loop.tick(np.zeros(3), Mode.GEOMETRY, False)
+    assert loop.core.fixture.kind == "curve"
+    for u in np.linspace(-0.03, 0.03, 200):
+        tip = np.array([u * math.sin(th), u * math.cos(th), -0.001])
+        loop.tick(loop.tm.to_master(tip), Mode.POSE, False, contact=True, tip=tip)
+    worst = 0.0
+    for _ in range(1000):
+        loop.tick(np.zeros(3), Mode.POSE, False)
+        fx = loop.core.fixture
+        if fx is not None and fx.kind == "line":
+            worst = max(worst, math.degrees(math.acos(min(1.0, float(fx.geometry.R[1, 1])))))
+    assert loop.core.fixture.kind == "line" and worst < 10.5
