@@ -126,7 +126,12 @@ class SlaveService:
         if js is None:
             return False
         cfg, ik = self.cfg, self.ik
-        t = self.last_t = crtk_stamp_s(js)
+        t_prev, t = self.last_t, crtk_stamp_s(js)
+        self.last_t = t
+        # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
+        # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
+        # no licence for a longer one.
+        dt = TICK_S if t_prev < 0.0 else min(TICK_S, t - t_prev)
         q = np.asarray(js.position)
         if self.q_hold is None:
             self.q_hold = q.copy()
@@ -170,9 +175,7 @@ class SlaveService:
             and out.target_position_m is not None
             and out.target_rotation is not None
         ):
-            self.q_hold = ik.solve(
-                self.q_hold, out.target_position_m, out.target_rotation, TICK_S
-            ).q
+            self.q_hold = ik.solve(self.q_hold, out.target_position_m, out.target_rotation, dt).q
         self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])

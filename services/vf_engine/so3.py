@@ -129,7 +129,12 @@ def track_pose_xyz(
     gain_orientation_per_s: float,
     dt_s: float,
 ) -> tuple[F3, F9]:
-    """:func:`track_pose` on floats: origins (3,) in [m], rotations row-major (9,)."""
+    """:func:`track_pose` on floats: origins (3,) in [m], rotations row-major (9,).
+
+    A step that would not be finite (a non-finite target or gain) is not taken: the pose
+    comes back unchanged. Taken, it would be the line the next step starts from, and a
+    pose-mode fixture would stay without force until the mode changed.
+    """
     decay = 1.0 - math.exp(-gain_position_per_s * dt_s)
     origin = (
         o[0] + decay * (o_d[0] - o[0]),
@@ -153,7 +158,11 @@ def track_pose_xyz(
         e20 * r01 + e21 * r11 + e22 * r21,
         e20 * r02 + e21 * r12 + e22 * r22,
     )
-    return origin, orthonormalize_xyz(m)
+    out = orthonormalize_xyz(m)
+    # One NaN anywhere reaches the diagonal through the normalisations.
+    if not math.isfinite(origin[0] + origin[1] + origin[2] + out[0] + out[4] + out[8]):
+        return (o[0], o[1], o[2]), r
+    return origin, out
 
 
 def orthonormalize(R: Mat3) -> Mat3:

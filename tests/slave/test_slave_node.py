@@ -76,12 +76,14 @@ def _moving_mtm_commands(
     rate_rad: float = 0.001,
     wait_s: float = TIMEOUT_S,
     garbled_clutch: tuple[int, ...] = (),
+    period_ns: int = 1_000_000,
 ) -> list[np.ndarray]:
     """servo_jp of a lockstep slave (restarted or not) over ``ticks`` ticks, the operator
     present and the MTM turning ``rate_rad`` per tick on joint 1; a clutch release heard
     at ``release_at``; the MTM samples of the ticks in ``missing`` never sent (the slave
     waits ``wait_s`` [s] for each); at the ticks in ``garbled_clutch``, a clutch Joy
-    that is no pedal event (no buttons, or an unknown value)."""
+    that is no pedal event (no buttons, or an unknown value); samples ``period_ns``
+    apart."""
     from services.slave.node import SlaveConfig
 
     keys = Keys(namespace="test_slave_moving")
@@ -93,7 +95,7 @@ def _moving_mtm_commands(
             cfg = SlaveConfig(restarted=restarted)
             slave = SlaveService(node, cfg, lockstep=True, wait_s=wait_s)
             for k in range(1, ticks + 1):
-                ns = k * 1_000_000
+                ns = k * period_ns
                 if k == 1:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
                     session.put(keys.footpedals.operator_present, joy)
@@ -136,6 +138,21 @@ def test_a_garbled_clutch_event_is_no_release() -> None:
     again = _moving_mtm_commands(40, restarted=True, release_at=30, garbled_clutch=(10, 16))
     assert np.abs(np.array(again[:29]) - again[0]).max() < 1e-12  # held, MTM moving
     assert np.abs(again[-1] - again[29]).max() > 1e-4  # follows once the release is heard
+
+
+def test_the_rate_limits_hold_for_a_psm_publishing_faster_than_1_khz() -> None:
+    # Review finding: every served sample was allowed 1 ms of motion, so at the dVRK's
+    # 1.5 kHz the joints could reach 1.5× their rate limits. The MTM turns fast enough
+    # (20 mrad per sample) for the IK to be rate-limited. Tolerance 1e-12 rad.
+    from services.slave.node import SlaveConfig
+
+    period_ns = round(1e9 / 1500.0)  # stamps in whole ns, as on the wire
+    period_s = period_ns * 1e-9
+    speed = np.asarray(SlaveConfig().max_joint_speed)
+    commands = _moving_mtm_commands(40, rate_rad=0.02, period_ns=period_ns)
+    steps = np.abs(np.diff(np.array(commands), axis=0))
+    assert np.all(steps <= speed * period_s + 1e-12)
+    assert steps.max(axis=0)[0] > 0.9 * speed[0] * period_s  # it was rate-limited
 
 
 def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:

@@ -81,3 +81,20 @@ def test_line_nearest_is_the_projection_clamped_to_the_segment():
     assert np.allclose(near.point, [0, 0.02, 0]) and near.s == pytest.approx(0.7)
     end = line.nearest(np.array([0.0, 0.2, 0.0]))
     assert np.allclose(end.point, [0, 0.05, 0]) and end.s == 1.0
+
+
+@pytest.mark.parametrize("bad", ["origin", "rotation", "gain"])
+def test_a_step_that_would_not_be_finite_is_not_taken(bad):
+    # Review finding: a NaN pose, once stepped to, was the line the next step started
+    # from: pose mode stayed without a fixture force until the mode changed.
+    o, R = np.array([0.01, 0.0, 0.0]), exp_so3(np.array([0.0, 0.0, 0.2]))
+    o_d, R_d = np.zeros(3), np.eye(3)
+    gain = 2.0
+    if bad == "origin":
+        o_d = np.array([np.nan, 0.0, 0.0])
+    elif bad == "rotation":
+        R_d = np.full((3, 3), np.inf)
+    else:
+        gain = np.inf
+    o_new, R_new = track_pose(o, R, o_d, R_d, gain, gain, 0.005)
+    assert np.array_equal(o_new, o) and np.array_equal(R_new, R)
