@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 import threading
 
 import pytest
@@ -27,9 +28,12 @@ def test_pinned_holds_the_thread_and_the_threads_it_starts_then_restores() -> No
     assert os.sched_getaffinity(0) == before
 
 
-def test_two_systems_at_once_take_different_cpus() -> None:
+def test_two_systems_at_once_take_different_cpus(tmp_path, monkeypatch) -> None:
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("needs two CPUs")
+    # Lock files of this test only: a system running elsewhere on the machine holds its
+    # own CPU's lock in the shared temporary directory.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     with one_free_cpu() as a, one_free_cpu() as b:
         assert a is not None and b is not None and a != b
         assert os.sched_getaffinity(0) == {b}
