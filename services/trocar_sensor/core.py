@@ -78,6 +78,17 @@ class TrocarConfig(BaseModel):
                 f"contact_off_n ({self.contact_off_n}) must be below contact_on_n "
                 f"({self.contact_on_n})"
             )
+        if not self.tare_tolerance_n < self.contact_off_n:
+            # Else an accepted tare could learn a touch the detector would call contact.
+            raise ValueError(
+                f"tare_tolerance_n ({self.tare_tolerance_n}) must be below contact_off_n "
+                f"({self.contact_off_n})"
+            )
+        if not self.max_force_n > self.contact_on_n:
+            raise ValueError(
+                f"max_force_n ({self.max_force_n}) must be above contact_on_n "
+                f"({self.contact_on_n}): no contact could be detected"
+            )
         return self
 
 
@@ -119,6 +130,7 @@ class TrocarCore:
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
     _norm: float = field(default=0.0, init=False, repr=False)  # last filtered ‖f‖ [N]
+    _raw_norm: float = field(default=0.0, init=False, repr=False)  # last tared raw ‖f‖ [N]
 
     @property
     def in_contact(self) -> bool:
@@ -139,11 +151,13 @@ class TrocarCore:
         """Start collecting ``tare_samples`` raw samples, whose mean becomes the bias if
         they stay steady; return whether it started (a tare in progress starts again).
 
-        Refused (and counted) while contact is detected or pending, or the filtered force
-        is at the release threshold: the bias would absorb the tissue force.
+        Refused (and counted) while contact is detected or pending, or the filtered or
+        the last raw (tared) force is at the release threshold: the bias would absorb the
+        tissue force (the filter lags a touch that has just begun).
         """
         pending = self._since != -math.inf
-        if self._contact or pending or self._norm >= self.config.contact_off_n:
+        near = max(self._norm, self._raw_norm) >= self.config.contact_off_n
+        if self._contact or pending or near:
             self.tares_refused += 1
             return False
         self._tare_buf = []
@@ -179,6 +193,8 @@ class TrocarCore:
             self._norm = 0.0
             return TrocarOutput(t_s, np.zeros(3), 0.0, False, True)
         f = raw - self._bias
+        self._raw_norm = _vnorm(f)
+        gap_s = math.inf if self._t_prev is None else t_s - self._t_prev
         if self._filtered is None or self._t_prev is None:
             self._filtered = f
         else:
@@ -187,16 +203,20 @@ class TrocarCore:
             self._filtered = self._filtered + a * (f - self._filtered)
         self._t_prev = t_s
         norm = self._norm = _vnorm(self._filtered)
-        self._detect(t_s, norm)
+        self._detect(t_s, norm, gap_s)
         return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
 
     def reject(self, reason: str) -> None:
-        """Count a sample rejected for ``reason``."""
+        """Count a sample rejected for ``reason``.
+
+        The detector's pending state is kept: rejected samples interleaved with valid ones
+        (a second publisher in another frame, a bridge delivering each sample twice)
+        restarted it at every rejection, and a release that never completed left contact
+        on in free air. A gap between two accepted samples longer than the debounce
+        restarts it instead (see :meth:`_detect`).
+        """
         self.rejected += 1
         self.last_error = reason
-        # A debounce spans consecutive valid samples only: a state pending across a gap
-        # of rejected ones would be confirmed by time, not by the force.
-        self._since = -math.inf
 
     def _rejection(self, t_s: float, raw: Vec3) -> str:
         """Why a sample at ``t_s`` [s] reading ``raw`` [N] is rejected, in words ("": it
@@ -223,7 +243,12 @@ class TrocarCore:
         mean = samples.mean(axis=0)  # (3,)
         blocks = np.array([b.mean(axis=0) for b in np.array_split(samples, TARE_BLOCKS)])
         wander = float(np.sqrt(((blocks - mean) ** 2).sum(axis=1)).max())
-        if wander <= self.config.tare_tolerance_n:
+        # A commanded tare (there is a bias) whose steady window moves the bias by as much
+        # as a contact saw one: a touch begun with the window, or a clock restart that
+        # began it again while the tool pressed. (A drift that large was refused at the
+        # command: the tared force was at the release threshold then.)
+        moved = float(_vnorm(mean - self._bias)) if self.tares_taken else 0.0
+        if wander <= self.config.tare_tolerance_n and moved < self.config.contact_off_n:
             self._bias = mean
             self.tares_taken += 1
             self._tare_buf = None
@@ -242,13 +267,16 @@ class TrocarCore:
         if self._tare_buf is not None:
             self._tare_buf = []
 
-    def _detect(self, t_s: float, norm_n: float) -> None:
+    def _detect(self, t_s: float, norm_n: float, gap_s: float) -> None:
+        """Debounced hysteresis on ``norm_n`` [N]; ``gap_s`` [s]: since the last accepted
+        sample. A state pending across a gap longer than the debounce starts again: it
+        would be confirmed by the clock, not by the force."""
         c = self.config
         wants = norm_n > c.contact_on_n if not self._contact else norm_n >= c.contact_off_n
         if wants == self._contact:
             self._since = -math.inf
             return
-        if self._since == -math.inf:
+        if self._since == -math.inf or gap_s > c.debounce_s:
             self._since = t_s
         if t_s - self._since >= c.debounce_s:
             self._contact = wants

@@ -196,3 +196,59 @@ def test_a_sample_in_another_frame_is_rejected_and_counted_by_the_core():
     assert core.update(1.002, np.zeros(3)) is not None  # frame not known: not checked
     assert core.wrong_frame == 1
     assert TrocarCore(TrocarConfig(frame_id=None)).update(0.0, np.zeros(3), "ati") is not None
+
+
+@pytest.mark.parametrize("kind", ["wrong frame", "duplicate stamp"])
+def test_rejections_interleaved_with_valid_samples_do_not_hold_contact_on(kind):
+    # Review finding: each rejection restarted the debounce, so a rejected sample every
+    # < 10 ms (a second publisher in another frame, a bridge delivering each sample twice)
+    # kept contact on at 0 N for good, and kept it from ever being detected.
+    core = tared(np.zeros(3))
+
+    def tick(t, f):
+        out = core.update(t, f)
+        if kind == "wrong frame":
+            core.update(t + 0.5 * DT, [0.0, 0.0, 0.0], frame_id="camera")
+        else:
+            core.update(t, f)  # the same stamp again: rejected
+        return out
+
+    outs = [tick(0.2 + i * DT, PRESS_2N) for i in range(50)]
+    assert outs[-1].contact  # detected through the rejections
+    outs = [tick(0.25 + i * DT, np.zeros(3)) for i in range(100)]
+    assert not outs[-1].contact  # and released
+    assert core.rejected >= 150
+
+
+def test_a_tare_at_the_first_sample_of_a_touch_is_refused():
+    # Review finding: the filtered force lags (0.34 N after one 2 N sample at 30 Hz, below
+    # the 0.35 N release threshold), so a tare commanded then learnt the tissue force.
+    core = tared(np.zeros(3), TrocarConfig(cutoff_hz=30.0))
+    feed(core, 0.2, [np.zeros(3)] * 50)
+    core.update(0.25, PRESS_2N)
+    assert core.tare() is False and core.tares_refused == 1
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_a_commanded_tare_whose_window_is_a_steady_touch_is_aborted(restart):
+    # Review finding: a touch begun with the window (or a clock restart that began the
+    # window again while the tool pressed) is steady, and was taken as the bias: 2 N,
+    # then "contact" at 2 N in free air after lift-off.
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [np.zeros(3)] * 50)
+    assert core.tare() is True
+    t0 = 0.25
+    if restart:
+        feed(core, t0, [np.zeros(3)] * 50)
+        t0 = 3.0  # the clock jumps 2.7 s: the window starts again
+    feed(core, t0, [PRESS_2N] * 300)
+    assert core.tares_aborted == 1 and np.array_equal(core.bias_n, np.zeros(3))
+    outs = feed(core, t0 + 0.3, [np.zeros(3)] * 100)  # lift-off
+    assert not outs[-1].contact and outs[-1].norm_n < 1e-12
+
+
+def test_settings_under_which_a_tare_learns_contact_or_none_is_seen_are_rejected():
+    with pytest.raises(ValidationError, match=r"tare_tolerance_n \(0.4\) must be below"):
+        TrocarConfig(tare_tolerance_n=0.4)
+    with pytest.raises(ValidationError, match=r"max_force_n \(0.3\) must be above"):
+        TrocarConfig(max_force_n=0.3)
