@@ -66,6 +66,12 @@ class TeleopMap:
         # is rebuilt from every slave state the engine receives (200 Hz).
         if R.shape != (3, 3) or not bool((np.abs(R.T @ R - _I3) <= _ORTHO_TOL).all()):
             raise InvalidInputError("rotation_slave_from_master must be a (3, 3) rotation matrix")
+        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0.0:
+            # Orthogonal but a mirror: the slave would move left when the master moves right.
+            raise InvalidInputError(
+                "rotation_slave_from_master must be a rotation (det +1); got a reflection"
+            )
         object.__setattr__(self, "scale", float(self.scale))
         object.__setattr__(self, "rotation_slave_from_master", _frozen_copy(R))
         for name in ("master_anchor_m", "slave_anchor_m"):

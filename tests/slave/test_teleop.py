@@ -113,3 +113,10 @@ def test_teleop_map_is_immutable_and_its_floats_mirror_its_arrays():
 def test_teleop_map_rejects_an_anchor_that_is_no_finite_position(name, bad):
     with pytest.raises(InvalidInputError, match=f"{name} must be a finite \\(3,\\) position"):
         TeleopMap(**{name: np.array(bad)})
+
+
+def test_teleop_map_rejects_a_reflection():
+    # Review finding: RᵀR = I passed for diag(1, 1, −1); a slave state carrying it was
+    # accepted by the engine, while the slave's own config refused it.
+    with pytest.raises(InvalidInputError, match=r"det \+1"):
+        TeleopMap(rotation_slave_from_master=np.diag([1.0, 1.0, -1.0]))
