@@ -7,6 +7,7 @@ counts what it rejects, so a malformed or non-finite sample never reaches a core
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -95,12 +96,16 @@ class Inbox(Generic[T]):
             raise TypeError(f"inbox {self.key!r} has no stamp function")
         return self.wait(lambda v: stamp(v) >= at_least_s, timeout_s)
 
-    def wait_newer(self, than_s: float, timeout_s: float) -> T | None:
-        """Wait for a value stamped strictly after ``than_s`` [s] (needs ``stamp_s``)."""
+    def wait_newer(
+        self, than_s: float, timeout_s: float, restart_gap_s: float = math.inf
+    ) -> T | None:
+        """Wait for a value stamped strictly after ``than_s`` [s], or more than
+        ``restart_gap_s`` [s] before it (a restarted clock; needs ``stamp_s``)."""
         stamp = self.stamp_s
         if stamp is None:
             raise TypeError(f"inbox {self.key!r} has no stamp function")
-        return self.wait(lambda v: stamp(v) > than_s, timeout_s)
+        oldest_s = than_s - restart_gap_s
+        return self.wait(lambda v: not oldest_s <= stamp(v) <= than_s, timeout_s)
 
     def poll_through(self, t_s: float, same_clock_s: float) -> T | None:
         """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the

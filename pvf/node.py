@@ -52,6 +52,11 @@ def is_fresh(now_s: float, stamp_s: float, timeout_s: float) -> bool:
 
 STATE_PERIOD_TICKS = 5  # master/slave/trocar states go out at the VF rate (200 Hz)
 TICK_S = 0.001
+# A stamp this far behind the last one served is a clock that restarted (a simulator
+# reset, a robot's clock set back), or the last one was a glitch stamped in the future:
+# the stream is served from there on, where waiting for "newer than the last" would stop
+# the service for good (trocar_sensor/core.py's restart_gap_s, for the same reason).
+CLOCK_RESTART_GAP_S = 0.5
 
 
 # A pedal event stamped up to this far after a lockstep tick is the simulator running

@@ -179,6 +179,12 @@ class MasterCore:
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
         )
 
+    def restart_clock(self) -> None:
+        """The measurement clock restarted: the next tick is a first tick again (the
+        nominal period, and nothing rendered that was computed before it: a command
+        stamped on the old clock would otherwise read as one from the future, or as fresh)."""
+        self._t_prev = None
+
     def within_limits(self, tau: Vec) -> Vec:
         """``tau`` (n,) [N m] clipped to the joints' limits (±ftmax)."""
         return np.minimum(np.maximum(tau, self._neg_ftmax), self._ftmax)

@@ -14,6 +14,7 @@ from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
+    CLOCK_RESTART_GAP_S,
     MEASURED_SPEED_LIMIT,
     STATE_PERIOD_TICKS,
     TICK_S,
@@ -108,6 +109,7 @@ class MasterService:
         self.pacer = StatePacer(lockstep)
         self.names = list(desc.joint_names)
         self.last_t, self.seq = -1.0, 0
+        self.clock_restarts = 0  # the MTM's stamps went back (see CLOCK_RESTART_GAP_S)
         self.cmd: FixtureCommand | None = None
         self._share_min = 1.0  # least fixture share since the last state (1 kHz → 200 Hz)
         # The engine's tank as of its last command: kept here, where it outlives an engine
@@ -118,10 +120,14 @@ class MasterService:
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
         whether a tick was served."""
-        js: JointStateData | None = self.js_in.wait_newer(self.last_t, timeout_s=wait_s)
+        js: JointStateData | None = self.js_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
         if js is None:
             return False
-        t = self.last_t = crtk_stamp_s(js)
+        t = crtk_stamp_s(js)
+        if t < self.last_t:
+            self.clock_restarts += 1
+            self.core.restart_clock()
+        self.last_t = t
         tick = round(t / TICK_S)
         if not self.lockstep:
             msg = self.cmd_in.poll()

@@ -19,6 +19,7 @@ from hal.crtk.codec import (
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
+    CLOCK_RESTART_GAP_S,
     TICK_S,
     Node,
     crtk_stamp_s,
@@ -117,21 +118,24 @@ class SlaveService:
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
         self.last_t, self.seq = -1.0, 0
+        self.clock_restarts = 0  # the PSM's stamps went back (see CLOCK_RESTART_GAP_S)
         self.q_hold: np.ndarray | None = None
 
     def step(self, wait_s: float) -> bool:
         """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
         whether a tick was served."""
-        js = self.psm_in.wait_newer(self.last_t, timeout_s=wait_s)
+        js = self.psm_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
         if js is None:
             return False
         cfg, ik = self.cfg, self.ik
         t_prev, t = self.last_t, crtk_stamp_s(js)
         self.last_t = t
+        if t < t_prev:
+            self.clock_restarts += 1
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
-        # no licence for a longer one.
-        dt = TICK_S if t_prev < 0.0 else min(TICK_S, t - t_prev)
+        # no licence for a longer one (nor a restarted clock for any).
+        dt = TICK_S if t_prev < 0.0 or t < t_prev else min(TICK_S, t - t_prev)
         q = np.asarray(js.position)
         if self.q_hold is None:
             self.q_hold = q.copy()

@@ -27,7 +27,14 @@ from pvf.messages import (
     mat3,
     vec3,
 )
-from pvf.node import Node, crtk_stamp_s, is_fresh, msg_stamp_s, pedal_window_s
+from pvf.node import (
+    CLOCK_RESTART_GAP_S,
+    Node,
+    crtk_stamp_s,
+    is_fresh,
+    msg_stamp_s,
+    pedal_window_s,
+)
 from pvf.state_pacer import StatePacer
 from services.config_types import IDENTITY_ROW_MAJOR, Position3, RotationRowMajor
 from services.slave.teleop_map import TeleopMap
@@ -111,15 +118,18 @@ class EngineService:
         self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         self.mode = cfg.initial_mode
         self.last_t, self.seq = -1.0, 0
+        self.clock_restarts = 0  # the master's stamps went back (CLOCK_RESTART_GAP_S)
         self._published: Fixture | None = None  # the fixture object last published
         self._t_published, self._geom_seq = -math.inf, 0
 
     def step(self, wait_s: float) -> bool:
         """Serve the next master state, waiting up to ``wait_s`` [s] for one; return
         whether a VF tick was served (every STATE_PERIOD_TICKS master ticks)."""
-        ms = self.master_in.wait_newer(self.last_t, timeout_s=wait_s)
+        ms = self.master_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
         if ms is None:
             return False
+        if ms.t_s < self.last_t:
+            self.clock_restarts += 1
         self.last_t = ms.t_s
         if not self.pacer.due(ms.t_s):
             return False
