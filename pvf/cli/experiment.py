@@ -49,21 +49,33 @@ def _run(
     name: str, out: Path, duration: float | None, jobs: int, variants: str, seed: int | None
 ) -> dict[str, object]:
     from pvf.experiments.report import run_experiment
-    from pvf.experiments.spec import EXPERIMENTS
+    from pvf.experiments.spec import EXPERIMENTS, Variant
 
     chosen = _variants(variants)
     folder = out / name
     typer.echo(f"{name}: {len(chosen)} runs of the whole system (lockstep, over Zenoh) → {folder}")
     summary = run_experiment(EXPERIMENTS[name].with_seed(seed), folder, duration, chosen, jobs)
-    _print_summary(summary, folder)
+    _print_summary(summary, folder, with_ours=Variant.OURS in chosen)
     return summary
 
 
-def _print_summary(summary: dict[str, object], folder: Path) -> None:
+def _print_summary(summary: dict[str, object], folder: Path, with_ours: bool = True) -> None:
     from pvf.experiments.compare import compare_table
 
     typer.echo(compare_table([summary]))
-    typer.echo(f"wrote {folder / 'summary.json'}, {folder / 'figure.png'}, {folder / 'run.mcap'}")
+    if with_ours:
+        typer.echo(
+            f"wrote {folder / 'summary.json'}, {folder / 'figure.png'}, {folder / 'run.mcap'}"
+        )
+        return
+    # The figure and run.mcap are ours'; the variants' logs are under logs/.
+    typer.echo(f"wrote {folder / 'summary.json'} and the runs' logs in {folder / 'logs'}")
+    stale = [p.name for p in (folder / "figure.png", folder / "run.mcap") if p.exists()]
+    if stale:
+        typer.echo(
+            f"note: {' and '.join(stale)} in {folder} are from an earlier run: this one had "
+            "no 'ours' variant"
+        )
 
 
 @experiment_app.command("pose-adaptation")
@@ -156,10 +168,34 @@ def _compare(out: Path) -> None:
     found = sorted(out.glob("*/summary.json"))
     if not found:
         raise CLIError(f"no summary.json under {out}; run `pvf experiment all --out {out}` first")
-    table = compare_table([json.loads(p.read_text()) for p in found])
+    table = compare_table([_summary(p) for p in found])
     (out / "compare.md").write_text(table + "\n")
     typer.echo(table)
     typer.echo(f"wrote {out / 'compare.md'}")
+
+
+SUMMARY_KEYS = ("experiment", "duration_s", "seed", "runs")
+
+
+def _summary(path: Path) -> dict[str, object]:
+    """A summary.json written by `pvf experiment`, or a CLIError naming the file."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CLIError(f"{path}: not a readable summary ({e})") from None
+    missing = [k for k in SUMMARY_KEYS if not isinstance(summary, dict) or k not in summary]
+    runs = summary.get("runs") if isinstance(summary, dict) else None
+    if (
+        missing
+        or not isinstance(runs, dict)
+        or not all(
+            isinstance(r, dict) and {"metrics", "real_time_factor"} <= r.keys()
+            for r in runs.values()
+        )
+    ):
+        what = f"no {', '.join(missing)}" if missing else "runs without metrics"
+        raise CLIError(f"{path}: not a summary of `pvf experiment` ({what})")
+    return summary
 
 
 def register(app: typer.Typer) -> None:
@@ -206,6 +242,9 @@ def _plot(log: Path, out: Path | None) -> None:
     spec = EXPERIMENTS[name]
     scenario = spec.load()
     run = read_run(log)
+    empty = [name for name in ("master", "vf", "trocar", "slave") if not len(getattr(run, name))]
+    if empty:
+        raise CLIError(f"{log} holds no {', '.join(empty)} states: nothing to draw")
     cfg = EngineConfig()
     target = out or log.with_name("figure.png")
     draw = pose_figure if spec.mode is Mode.POSE else geometry_figure

@@ -45,9 +45,12 @@ class StatusProbe:
                 self._trocar = payload
 
     def reset(self) -> None:
+        """Start a new window: counts, latencies and the states shown are of it only (a
+        state kept from an earlier window showed services that had gone as running)."""
         with self._lock:
             self._counts.clear()
             self._latency.clear()
+            self._vf = self._trocar = None
 
     def close(self) -> None:
         self._sub.undeclare()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,20 +87,33 @@ def read_run(path: Path, keys: Keys | None = None) -> RunLog:
                 rows[name].append(m.decode(_FIELDS[name][0], message.data))
             elif channel.topic == fixture_topic:
                 fixtures.append(m.decode(m.FixtureGeometry, message.data))
-    series = {name: _columns(rows[name], _FIELDS[name][1]) for name in _FIELDS}
+    series = {name: _columns(rows[name], _FIELDS[name][0], _FIELDS[name][1]) for name in _FIELDS}
     return RunLog(fixtures=fixtures, **series)
 
 
-def _columns(msgs: list[m._Msg], fields: tuple[str, ...]) -> Series:
+def _columns(msgs: list[m._Msg], model: type[m._Msg], fields: tuple[str, ...]) -> Series:
     msgs = sorted(msgs, key=lambda x: x.t_s)
     t = np.array([x.t_s for x in msgs], dtype=np.float64)
     cols: dict[str, Arr] = {}
     for name in fields:
         values = [getattr(x, name) for x in msgs]
-        if values and any(isinstance(v, tuple) for v in values):
+        if _is_vec3(model, name):
+            # (N, 3) whatever the values: a field that is None throughout (a pose run's
+            # fixture origin without a fixture) or an empty topic is still (N, 3), NaN.
             cols[name] = np.array(
                 [v if v is not None else (np.nan,) * 3 for v in values], dtype=np.float64
-            )
+            ).reshape(len(values), 3)
         else:
             cols[name] = np.array(values, dtype=np.float64)
     return Series(t, cols)
+
+
+def _is_vec3(model: type[m._Msg], name: str) -> bool:
+    """Whether ``model.name`` is a :data:`pvf.messages.Vec3` (optional or not)."""
+    annotation = model.model_fields[name].annotation
+    # Vec3 | None keeps the alias (Annotated) inside the Optional.
+    return (
+        annotation == m.Vec3
+        or m.Vec3 in typing.get_args(annotation)
+        or (annotation == typing.get_args(m.Vec3)[0])
+    )

@@ -171,14 +171,22 @@ def summarise(
     }
     ours, off = metrics.get("ours"), metrics.get("no_fixture")
     if ours is not None and off is not None:
-        summary["path_error_rms_reduction"] = (
-            1.0 - ours.lateral_error_rms_m / off.lateral_error_rms_m
+        summary["path_error_rms_reduction"] = reduction(
+            ours.lateral_error_rms_m, off.lateral_error_rms_m
         )
-        summary["path_error_rms_reduction_whole"] = (
-            1.0 - ours.lateral_error_rms_whole_m / off.lateral_error_rms_whole_m
+        summary["path_error_rms_reduction_whole"] = reduction(
+            ours.lateral_error_rms_whole_m, off.lateral_error_rms_whole_m
         )
     (out / "summary.json").write_text(json_text(summary))
     return summary
+
+
+def reduction(with_fixture: float, without: float) -> float | None:
+    """1 − with/without, or None when there is nothing to compare (a run too short to
+    reach a guided window gives NaN errors; written as null, never printed as "nan %")."""
+    if not (math.isfinite(with_fixture) and math.isfinite(without) and without > 0.0):
+        return None
+    return 1.0 - with_fixture / without
 
 
 def json_text(obj: object) -> str:
