@@ -16,6 +16,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from deploy.substitute import SubstitutionError, resolve_vars, substitute_tree
+from pvf.config_errors import describe
 from pvf.keys import Keys, validate_chunk, validate_namespace
 from pvf.zenoh_session import ZenohSettings, parse_endpoint
 
@@ -276,18 +277,10 @@ def parse_compose(
 
 
 def format_errors(exc: ValidationError) -> str:
-    """Each error as ``field.path: message (got value)``, joined by ``; ``."""
-    parts = []
+    """Each error as ``field.path: message (got value; valid: range)``, joined by ``; ``
+    (the path goes on into a field whose validator names a part of it: FieldError)."""
+    inner = []
     for e in exc.errors():
-        inner = (e.get("ctx") or {}).get("error")
-        path = (*e["loc"], *(inner.loc if isinstance(inner, FieldError) else ()))
-        loc = ".".join(str(p) for p in path) or "<root>"
-        msg = e["msg"].removeprefix("Value error, ")
-        got = e.get("input")
-        shown = (
-            f" (got {got!r})"
-            if isinstance(got, str | int | float) and e["type"] != "missing"
-            else ""
-        )
-        parts.append(f"{loc}: {msg}{shown}")
-    return "; ".join(parts)
+        err = (e.get("ctx") or {}).get("error")
+        inner.append(err.loc if isinstance(err, FieldError) else ())
+    return describe(exc, ComposeConfig, inner)

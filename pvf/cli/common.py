@@ -11,10 +11,11 @@ from typing import TypeVar
 
 import typer
 import yaml
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 from hal.config_io import load_yaml
 from pvf.cli.errors import CLIError
+from pvf.config_errors import describe
 from pvf.keys import Keys
 from pvf.zenoh_session import ZenohSettings
 
@@ -84,7 +85,10 @@ def load_config(model: type[M], path: Path | None) -> M:
         data = load_yaml(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise CLIError(f"cannot read config {path}: {exc}") from None
-    return model.model_validate(data)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise CLIError(f"invalid configuration {path}: {describe(exc, model)}") from None
 
 
 def keys_for(namespace: str) -> Keys:

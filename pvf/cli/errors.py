@@ -10,6 +10,7 @@ from typing import TypeVar
 import typer
 from pydantic import ValidationError
 
+from pvf.config_errors import describe
 from pvf.interrupt import Terminated
 
 T = TypeVar("T")
@@ -38,10 +39,6 @@ def run_guarded(fn: Callable[[], T]) -> T:
 
 
 def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, ValidationError):
-        parts = []
-        for e in exc.errors():
-            loc = ".".join(str(p) for p in e["loc"]) or "<root>"
-            parts.append(f"{loc}: {e['msg']}")
-        return "invalid configuration: " + "; ".join(parts)
+    if isinstance(exc, ValidationError):  # one not caught where its model was known
+        return "invalid configuration: " + describe(exc)
     return " ".join(str(exc).split()) or type(exc).__name__

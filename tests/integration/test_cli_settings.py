@@ -59,3 +59,28 @@ def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
     assert served["slave"].restarted is again  # type: ignore[attr-defined]
     assert ("starts at 2.05 mJ" in vf.output) is again
     assert ("the PSM holds until the clutch pedal" in slave.output) is again
+
+
+@pytest.mark.parametrize(
+    ("verb", "text", "expected"),
+    [
+        ("master", "mass_kg: 50\n", "mass_kg: Input should be less than or equal to 20 "
+         "(got 50; valid: (0.05, 20])"),
+        ("vf", "engine:\n  k_max_n_per_m: -1\n", "engine.k_max_n_per_m: Input should be "
+         "greater than 0 (got -1; valid: (0, 2000])"),
+    ],
+)  # fmt: skip
+def test_a_bad_config_file_names_itself_the_field_the_value_and_the_range(
+    tmp_path: Path, verb: str, text: str, expected: str
+) -> None:
+    # Review finding: the message named the field and one bound, not the file, the value
+    # given or the valid range.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
+    res = CliRunner().invoke(app, [verb, "--config", str(bad)])
+    assert res.exit_code == 2
+    assert f"error: invalid configuration {bad}: {expected}" in res.output, res.output
