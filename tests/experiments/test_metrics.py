@@ -57,3 +57,22 @@ def test_a_hold_lasts_as_many_vf_periods_as_it_has_flagged_ticks():
     held[80:81] = 1.0  # 1 tick: 5 ms, dropped
     runs = hold_runs(_log(tank_j=np.full(100, 0.002), work_j=np.zeros(100), held=held))
     assert runs == pytest.approx([0.025, 0.020], abs=1e-12)
+
+
+def test_the_distance_to_a_polyline_is_exact_between_its_vertices():
+    # Review finding: measuring to every 4th vertex overstated the path error. Points
+    # off a circle of radius 10 mm sampled by 2001 vertices (as the planned paths are):
+    # the distance to the polyline is the distance to the circle to within the sagitta
+    # of a segment, r (1 − cos(Δθ/2)) = 3.08e-9 m here (+ 1e-12 m of round-off). Seed 4.
+    from pvf.experiments.metrics import distance_to_polyline
+
+    th = np.linspace(0.0, np.pi, 2001)
+    r = 0.01
+    poly = r * np.column_stack([np.cos(th), np.sin(th)])
+    rng = np.random.default_rng(4)
+    phi = rng.uniform(0.1, np.pi - 0.1, 500)
+    off = rng.uniform(-1e-3, 1e-3, 500)
+    pts = (r + off)[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
+    d = distance_to_polyline(pts, poly)
+    sagitta = r * (1.0 - np.cos(0.5 * (th[1] - th[0])))
+    assert np.abs(d - np.abs(off)).max() <= sagitta + 1e-12
