@@ -116,6 +116,7 @@ class MasterService:
         # restart, so that a new engine does not start with a full tank again.
         self._engine_tank_j: float | None = None
         self.cmd_seq = -1
+        self._t_first: float | None = None  # this master's first tick (per clock) [s]
 
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -127,12 +128,19 @@ class MasterService:
         if t < self.last_t:
             self.clock_restarts += 1
             self.core.restart_clock()
+            self._t_first = t
+        if self._t_first is None:
+            self._t_first = t
         self.last_t = t
         tick = round(t / TICK_S)
-        if not self.lockstep:
+        need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
+        if not self.lockstep or need_t < self._t_first - 0.5 * TICK_S:
+            # Lockstep: a command scheduled for before this master's first tick was
+            # computed from a predecessor's report (a restart), and the core renders
+            # nothing of that time. Waiting for it deadlocked a restarted master with
+            # the engine, which waits for this master's state first.
             msg = self.cmd_in.poll()
         elif tick >= COMMAND_LATENCY_TICKS:
-            need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
             msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.wait_s)
         else:
             msg = None  # no command is scheduled yet

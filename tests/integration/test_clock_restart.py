@@ -44,3 +44,38 @@ def test_a_glitch_stamped_100_s_ahead_is_survived_and_counted(service: str) -> N
             assert all(served)
             assert svc.clock_restarts == 1
             assert svc.last_t == pytest.approx(0.015, abs=1e-12)
+
+
+@pytest.mark.parametrize("first_tick", [0, 5001])
+def test_a_lockstep_master_waits_only_for_commands_computed_from_its_own_reports(
+    first_tick: int,
+) -> None:
+    # Review finding: a master restarted by the supervisor in lockstep waited for the
+    # command scheduled from a report of its predecessor, while the engine waited for
+    # this master's state: each tick ran into the wait's timeout and the system stalled.
+    # A master started at tick 0 waits as before (the lockstep stays deterministic).
+    keys = Keys(namespace=f"test_restart_{first_tick}")
+    mtm = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("master", None, keys, session=session, ordered=True) as node:
+            svc = MasterService(node, lockstep=True, wait_s=0.0)
+            waited: list[float] = []
+            real_wait = svc.cmd_in.wait_stamp
+
+            def wait_stamp(at_least_s: float, timeout_s: float):  # type: ignore[no-untyped-def]
+                waited.append(at_least_s)
+                return real_wait(at_least_s, timeout_s)
+
+            svc.cmd_in.wait_stamp = wait_stamp  # type: ignore[method-assign]
+            for k in range(first_tick, first_tick + 12):
+                js = codec.encode_joint_state(
+                    k * 1_000_000, mtm.joint_names, np.zeros(7), np.zeros(7)
+                )
+                session.put(keys.mtm.measured_js, js)
+                assert svc.step(WAIT_S)
+    first_s = first_tick * 1e-3
+    assert waited, "it never waited for a scheduled command"
+    # Every wait is for a command computed from a report at or after its first tick.
+    assert min(waited) >= first_s - 0.5e-3 - 1e-12
+    if first_tick == 0:
+        assert len(waited) == 10  # ticks 2..11, as before
