@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
@@ -24,6 +26,7 @@ ENV_ENDPOINT = "PVF_ZENOH"  # e.g. tcp/127.0.0.1:7447 (comma-separated for sever
 ENV_NAMESPACE = "PVF_NAMESPACE"
 
 M = TypeVar("M", bound=BaseModel)
+T = TypeVar("T")
 
 
 def endpoint_default() -> str:
@@ -64,8 +67,26 @@ def _endpoints(text: str) -> tuple[str, ...]:
 
 
 def zenoh_reason(exc: BaseException) -> str:
-    """Zenoh's error message without the Rust source location it ends with."""
-    return " ".join(str(exc).split(" at /")[0].split()).rstrip("!")
+    """Zenoh's error message without the Rust source locations it carries (one at its
+    end, one per error it wraps, in brackets)."""
+    text = re.sub(r"\s+at /\S+?\.rs:\d+\.?", "", str(exc))
+    return " ".join(text.split()).rstrip("!.")
+
+
+def enter_listening(
+    stack: contextlib.ExitStack,
+    open_: Callable[[], contextlib.AbstractContextManager[T]],
+    listen: str,
+) -> T:
+    """Open (``open_()``) and enter, on ``stack``, a session listening on ``listen``; a
+    port that is taken, or an endpoint Zenoh refuses, is one error line, not Zenoh's own
+    message with its Rust source locations."""
+    try:
+        return stack.enter_context(open_())
+    except Exception as exc:  # zenoh raises its own error type on a failed open
+        if type(exc).__name__ == "ZError":
+            raise CLIError(f"cannot listen on {listen}: {zenoh_reason(exc)}") from None
+        raise
 
 
 def router_settings(listen: str) -> ZenohSettings:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from pvf.cli.common import (
     RT_PRIORITY,
     apply_rt_priority,
     client_settings,
+    enter_listening,
     keys_for,
     load_config,
     namespace_default,
@@ -146,7 +148,9 @@ def register(app: typer.Typer) -> None:
         from pvf.zenoh_session import build_config
 
         def body() -> None:
-            with zenoh.open(build_config(router_settings(listen))):
+            with contextlib.ExitStack() as stack:
+                config = build_config(router_settings(listen))
+                enter_listening(stack, lambda: zenoh.open(config), listen)
                 typer.echo(f"router listening on {listen}; Ctrl-C to stop")
                 serve_until_interrupted(lambda stop: stop.wait())
 

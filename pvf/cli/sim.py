@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import typer
 from pvf.cli.common import (
     RT_PRIORITY,
     apply_rt_priority,
+    enter_listening,
     keys_for,
     namespace_default,
     router_settings,
@@ -83,12 +85,15 @@ def _run(
     keys = keys_for(namespace if namespace is not None else namespace_default())
     wanted = tuple(s for s in require.split(",") if s)
     # With no controllers to wait for, a lockstep sim runs free (as fast as it steps).
-    with (
-        stop_on_signals() as stop,
-        SimServer(
-            runner, router_settings(listen), keys, lockstep=lockstep, wait_for_commands=bool(wanted)
-        ) as server,
-    ):
+    with stop_on_signals() as stop, contextlib.ExitStack() as stack:
+        server = enter_listening(
+            stack,
+            lambda: SimServer(
+                runner, router_settings(listen), keys, lockstep=lockstep,
+                wait_for_commands=bool(wanted),
+            ),
+            listen,
+        )  # fmt: skip
         typer.echo(
             f"sim: scenario {sc.name!r}, {'lockstep' if lockstep else 'real time'}, "
             f"{n_ticks} ticks, listening on {listen}; waiting for {', '.join(wanted) or 'nobody'}"
@@ -107,6 +112,10 @@ def _run(
         f"sim: {'stopped' if stop.is_set() else 'done'}, {stats.ticks} ticks, "
         f"{stats.lockstep_timeouts} lockstep timeouts, "
         f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
-        f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
+        + (
+            f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
+            if stats.ticks
+            else "no tick stepped"
+        )
         + (f"; last error: {stats.last_error}" if stats.last_error else "")
     )

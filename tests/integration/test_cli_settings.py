@@ -84,3 +84,21 @@ def test_a_bad_config_file_names_itself_the_field_the_value_and_the_range(
     res = CliRunner().invoke(app, [verb, "--config", str(bad)])
     assert res.exit_code == 2
     assert f"error: invalid configuration {bad}: {expected}" in res.output, res.output
+
+
+@pytest.mark.parametrize("verb", ["router", "sim"])
+def test_a_port_already_taken_is_one_line_without_rust_source_locations(verb: str) -> None:
+    # Review finding: `pvf sim` and `pvf router` printed Zenoh's own message, with two
+    # Rust source paths in it.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+    from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session
+
+    port = free_loopback_port()
+    with open_session(loopback_router_settings(port)):
+        endpoint = f"tcp/127.0.0.1:{port}"
+        res = CliRunner().invoke(app, [verb, "--listen", endpoint])
+    assert res.exit_code == 2
+    assert f"error: cannot listen on {endpoint}:" in res.output, res.output
+    assert "Address already in use" in res.output and ".rs:" not in res.output
