@@ -162,6 +162,23 @@ def test_joint_state_decoder_rejects_the_wrong_size():
         dec(encode_joint_state(1, [], np.zeros(7)))  # no velocity
 
 
+def test_joint_state_decoder_rejects_another_arms_or_reordered_joints():
+    # Review finding: positions are read by index, and the names were never looked at:
+    # a JointState of the right length with its joints in another order passed.
+    import pytest
+
+    from hal.crtk.codec import encode_joint_state
+    from pvf.node import joint_state_decoder
+
+    desc = load_arm("mtm")
+    dec = joint_state_decoder(7, desc)
+    names = list(desc.joint_names)
+    assert dec(encode_joint_state(1, names, np.zeros(7), np.zeros(7))).names == tuple(names)
+    assert dec(encode_joint_state(1, [], np.zeros(7), np.zeros(7))).names == ()  # by index
+    with pytest.raises(ValueError, match=r"JointState names .* expected"):
+        dec(encode_joint_state(1, names[::-1], np.zeros(7), np.zeros(7)))
+
+
 def test_joint_state_decoder_rejects_joints_far_outside_their_limits():
     # MTM shoulder_pitch: limits [−0.31416, 1.13446] rad, range 1.449 rad, margin 10 %:
     # 1.2 rad (past the limit, within the margin) is a measurement; 1.3 rad is a fault.
