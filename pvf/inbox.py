@@ -138,6 +138,17 @@ class Inbox(Generic[T]):
             self.value, self.pending = value, None
             self.received_mono_s = received_ns * 1e-9
 
+    def clear(self) -> int:
+        """Forget the value and drop what is queued, undecoded (a clock restart: what
+        was sent on the old clock means nothing on the new one); return how many queued
+        samples were dropped."""
+        dropped = 0
+        while self.channel.take() is not None:
+            dropped += 1
+        self.value, self.pending = None, None
+        self.received_mono_s = -float("inf")
+        return dropped
+
     def age_s(self, now_mono_s: float | None = None) -> float:
         """Seconds since the newest valid value arrived (inf before the first)."""
         now = time.monotonic() if now_mono_s is None else now_mono_s

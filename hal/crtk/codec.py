@@ -62,6 +62,7 @@ from hal.crtk.rotations import QUATERNION_NORM_TOLERANCE as QUATERNION_NORM_TOLE
 from hal.crtk.rotations import ROTATION_TOLERANCE as ROTATION_TOLERANCE
 from hal.crtk.rotations import quaternion_to_rotation as quaternion_to_rotation
 from hal.crtk.rotations import rotation_to_quaternion, unit_quaternion
+from hal.interfaces import PEDAL_BUTTON
 
 # CRTK meta-states (collaborative-robotics documentation, "Robot API status").
 OPERATING_STATES: Final = ("DISABLED", "ENABLED", "PAUSED", "FAULT")
@@ -250,7 +251,8 @@ def decode_joy(data: Bytes) -> JoyData:
     return JoyData(stamp_ns, buttons, vector(msg.axes, "axes"), frame_id)
 
 
-PEDAL_BUTTON_VALUES: Final = (0, 1, 2)  # dVRK pedal events: released, pressed, quick tap
+# dVRK pedal events: released, pressed, quick tap.
+PEDAL_BUTTON_VALUES: Final = tuple(sorted(PEDAL_BUTTON.values()))
 
 
 def decode_pedal(data: Bytes) -> JoyData:

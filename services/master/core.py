@@ -40,6 +40,9 @@ from services.vf_engine.render import SpringLimits, render_fixture_force
 Vec = NDArray[np.float64]
 
 
+MAX_METERED_DT_S = 0.005  # [s]: five 1 kHz periods; the dVRK's watchdog cuts at 30 ms
+
+
 class MasterConfig(BaseModel):
     """Master service parameters."""
 
@@ -174,7 +177,11 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
-        report = self.meter.add(PortSample(x_m, f_vf, v, p, dt))
+        # The damper's dissipation (which the paper's tank law harvests) is metered over
+        # at most MAX_METERED_DT_S: a stalled loop or a glitched stamp (100 s ahead)
+        # would credit dissipation over a period in which the device's watchdog had cut
+        # the torque. Metering less than was dissipated is always passive.
+        report = self.meter.add(PortSample(x_m, f_vf, v, p, min(dt, MAX_METERED_DT_S)))
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
         )

@@ -128,22 +128,28 @@ class MasterService:
         if t < self.last_t:
             self.clock_restarts += 1
             self.core.restart_clock()
+            # The commands of the old clock (one kept, more queued in lockstep) would
+            # satisfy every wait for a stamp on the new one.
+            self.cmd_in.clear()
+            self.cmd, self.cmd_seq = None, -1
             self._t_first = t
         if self._t_first is None:
             self._t_first = t
         self.last_t = t
         tick = round(t / TICK_S)
         need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
-        if not self.lockstep or need_t < self._t_first - 0.5 * TICK_S:
-            # Lockstep: a command scheduled for before this master's first tick was
-            # computed from a predecessor's report (a restart), and the core renders
-            # nothing of that time. Waiting for it deadlocked a restarted master with
-            # the engine, which waits for this master's state first.
+        if not self.lockstep:
             msg = self.cmd_in.poll()
-        elif tick >= COMMAND_LATENCY_TICKS:
-            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.wait_s)
-        else:
+        elif tick < COMMAND_LATENCY_TICKS:
             msg = None  # no command is scheduled yet
+        elif need_t < self._t_first - 0.5 * TICK_S:
+            # A command scheduled for before this master's first tick was computed from
+            # a predecessor's report (a restart), and the core renders nothing of that
+            # time. Waiting for it deadlocked a restarted master with the engine, which
+            # waits for this master's state first.
+            msg = self.cmd_in.poll()
+        else:
+            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.wait_s)
         if msg is not None and msg.seq != self.cmd_seq:
             self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
             self._engine_tank_j = msg.tank_energy_j

@@ -43,6 +43,14 @@ class TrocarConfig(BaseModel):
     # > 0: at 0 the release test (norm ≥ 0) always holds and contact would never end.
     contact_off_n: float = Field(0.35, gt=0.0, le=20.0, description="contact ends below [N]")
     debounce_s: float = Field(0.01, ge=0.0, le=1.0, description="state must hold this long [s]")
+    max_sample_gap_s: float = Field(
+        0.005,
+        gt=0.0,
+        le=1.0,
+        description="longest time between two accepted samples that a pending contact "
+        "change may span [s]; a longer gap (rejected samples, a pause) restarts it. Above "
+        "the sensor's period (1 ms at 1 kHz)",
+    )
     tare_samples: int = Field(
         200, ge=TARE_BLOCKS, le=100000, description="samples averaged by a tare"
     )
@@ -212,8 +220,8 @@ class TrocarCore:
         The detector's pending state is kept: rejected samples interleaved with valid ones
         (a second publisher in another frame, a bridge delivering each sample twice)
         restarted it at every rejection, and a release that never completed left contact
-        on in free air. A gap between two accepted samples longer than the debounce
-        restarts it instead (see :meth:`_detect`).
+        on in free air. A gap between two accepted samples longer than
+        ``max_sample_gap_s`` restarts it instead (see :meth:`_detect`).
         """
         self.rejected += 1
         self.last_error = reason
@@ -263,20 +271,20 @@ class TrocarCore:
         tare in progress starts its window again."""
         self.clock_restarts += 1
         self._filtered, self._t_prev = None, None
-        self._contact, self._since, self._norm = False, -math.inf, 0.0
+        self._contact, self._since, self._norm, self._raw_norm = False, -math.inf, 0.0, 0.0
         if self._tare_buf is not None:
             self._tare_buf = []
 
     def _detect(self, t_s: float, norm_n: float, gap_s: float) -> None:
         """Debounced hysteresis on ``norm_n`` [N]; ``gap_s`` [s]: since the last accepted
-        sample. A state pending across a gap longer than the debounce starts again: it
-        would be confirmed by the clock, not by the force."""
+        sample. A state pending across a gap longer than ``max_sample_gap_s`` starts again:
+        it would be confirmed by the clock, not by the force."""
         c = self.config
         wants = norm_n > c.contact_on_n if not self._contact else norm_n >= c.contact_off_n
         if wants == self._contact:
             self._since = -math.inf
             return
-        if self._since == -math.inf or gap_s > c.debounce_s:
+        if self._since == -math.inf or gap_s > c.max_sample_gap_s:
             self._since = t_s
         if t_s - self._since >= c.debounce_s:
             self._contact = wants

@@ -86,6 +86,16 @@ class VFEngineCore:
         so3.compile_kernels()
 
     # ------------------------------------------------------------------ public
+    def restart_clock(self, offset_s: float) -> None:
+        """The inputs' clock jumped by ``offset_s`` [s] (new − old: a simulator reset,
+        a robot's clock set back): every time the engine keeps (fades, engagement, the
+        saturation hold) moves with it, so each goes on from where it stood, where on
+        the old clock a fade-in would not resume until the new clock caught up."""
+        self._t_prev = None
+        self.life.shift_clock(offset_s)
+        self._engagement.t_engaged_s += offset_s
+        self._cap.shift_clock(offset_s)
+
     @property
     def fixture(self) -> Fixture | None:
         """The fixture currently rendered (slave frame), if any."""

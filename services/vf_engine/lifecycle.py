@@ -246,6 +246,11 @@ class FixtureLifecycle:
             self._fixture = Fixture(FixtureKind.LINE, line, R[:, 2], c.free_normal, self._versions)
             self._phase, self._t_fade_in = Phase.ACTIVE, t
 
+    def shift_clock(self, offset_s: float) -> None:
+        """Move the fades' times by ``offset_s`` [s] (the clock jumped; ±inf stay)."""
+        self._t_fade_in += offset_s
+        self._t_fade_out += offset_s
+
     def beta_time(self, t: float) -> float:
         """Temporal shaping now: fade-out (18) while switching or recording, fade-in (19)."""
         c = self.config

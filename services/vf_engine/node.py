@@ -130,6 +130,7 @@ class EngineService:
             return False
         if ms.t_s < self.last_t:
             self.clock_restarts += 1
+            self.core.restart_clock(ms.t_s - self.last_t)
         self.last_t = ms.t_s
         if not self.pacer.due(ms.t_s):
             return False

@@ -40,3 +40,7 @@ class SaturationCap:
         elif t_s >= self._until_s:
             self._ceiling = math.inf
         return min(k_cand, self._ceiling)
+
+    def shift_clock(self, offset_s: float) -> None:
+        """Move the hold's end by ``offset_s`` [s] (the clock jumped)."""
+        self._until_s += offset_s

@@ -79,3 +79,46 @@ def test_a_lockstep_master_waits_only_for_commands_computed_from_its_own_reports
     assert min(waited) >= first_s - 0.5e-3 - 1e-12
     if first_tick == 0:
         assert len(waited) == 10  # ticks 2..11, as before
+
+
+def test_a_lockstep_master_forgets_the_old_clocks_commands_at_a_restart() -> None:
+    # Diff review: the lockstep command inbox is in order; after a clock restart the old
+    # clock's command (stamped 30 s) satisfied every wait for a stamp on the new clock,
+    # and the new clock's commands stayed queued behind it.
+    from pvf.messages import FixtureCommandMsg, encode
+
+    keys = Keys(namespace="test_restart_commands")
+    mtm = load_arm("mtm")
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+    def command(t_s: float, seq: int) -> bytes:
+        return encode(
+            FixtureCommandMsg(
+                t_s=t_s, seq=seq, x_d_m=(0.0, 0.0, 0.0), projector=eye,
+                stiffness_n_per_m=100.0, damping_n_s_per_m=0.0,
+            )
+        )  # fmt: skip
+
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("master", None, keys, session=session, ordered=True) as node:
+            svc = MasterService(node, lockstep=True, wait_s=0.0)
+
+            def tick(k: int) -> None:
+                js = codec.encode_joint_state(
+                    k * 1_000_000, mtm.joint_names, np.zeros(7), np.zeros(7)
+                )
+                session.put(keys.mtm.measured_js, js)
+                assert svc.step(WAIT_S)
+
+            for seq, stamp in ((7, 30.0), (8, 30.005), (9, 30.010)):
+                session.put(keys.pvf.vf_command, command(stamp, seq))
+            for k in range(30_000, 30_008):
+                tick(k)
+            assert svc.cmd is not None and svc.cmd.t_s >= 30.0  # a command of the old clock
+            tick(0)  # the clock restarts
+            assert svc.clock_restarts == 1 and svc.cmd is None
+            # The engine's first command on the new clock, from the master's report at 0.
+            session.put(keys.pvf.vf_command, command(0.0, 1))
+            tick(1)
+            tick(2)  # schedules the command computed from the report at t = 0
+            assert svc.cmd_seq == 1 and svc.cmd is not None and svc.cmd.t_s == 0.0

@@ -149,3 +149,19 @@ def test_a_future_stamped_command_never_renders_when_the_clock_catches_up():
     own = FixtureCommand(0.600, ahead.x_d_m, np.eye(3), 300.0, 0.0)
     tick = master.step(0.601, Q, qd, own)
     assert tick.stiffness_n_per_m == 300.0 and tick.command_fresh
+
+
+def test_a_glitched_period_credits_no_dissipation_beyond_five_ticks():
+    # Diff review: one tick stamped 100 s ahead was metered as a 100 s period, crediting
+    # the damper's power over it to the tank (which then refills from nothing).
+    master = MasterCore(load_arm("mtm"))
+    x = master.dynamics.terms(Q, np.zeros(7)).x_m
+    qd = np.full(7, 0.2)  # moving: the damper dissipates
+    cmd = FixtureCommand(0.0, x + np.array([0.004, 0.0, 0.0]), np.eye(3), 600.0, 60.0)
+    for i in range(10):
+        tick = master.step(i * DT, Q, qd, cmd)
+    before, power_w = tick.report.dissipated_j, tick.damping_power_w  # held to the next tick
+    assert power_w > 0.1
+    tick = master.step(100.0, Q, qd, cmd)
+    credited = tick.report.dissipated_j - before
+    assert credited == pytest.approx(power_w * 0.005, rel=1e-12)  # not × 100 s

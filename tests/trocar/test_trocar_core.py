@@ -252,3 +252,18 @@ def test_settings_under_which_a_tare_learns_contact_or_none_is_seen_are_rejected
         TrocarConfig(tare_tolerance_n=0.4)
     with pytest.raises(ValidationError, match=r"max_force_n \(0.3\) must be above"):
         TrocarConfig(max_force_n=0.3)
+
+
+@pytest.mark.parametrize(
+    ("debounce_s", "period_s", "max_gap_s"), [(0.001, 0.001, 0.005), (0.01, 0.01, 0.015)]
+)
+def test_contact_is_confirmed_whatever_the_debounce_and_the_sensor_period(
+    debounce_s, period_s, max_gap_s
+):
+    # Diff review: a gap longer than the debounce restarted the pending state, so with a
+    # debounce at or below the sensor's period nothing was ever confirmed. The gap bound
+    # is its own setting (max_sample_gap_s, above the sensor's period).
+    cfg = TrocarConfig(cutoff_hz=200.0, debounce_s=debounce_s, max_sample_gap_s=max_gap_s)
+    core = tared(np.zeros(3), cfg)
+    outs = [core.update(0.5 + i * period_s, PRESS_2N) for i in range(10)]
+    assert outs[-1].contact

@@ -211,3 +211,18 @@ def test_a_pose_fit_during_a_curves_fade_out_takes_its_sign_from_the_line():
         if fx is not None and fx.kind == "line":
             worst = max(worst, math.degrees(math.acos(min(1.0, float(fx.geometry.R[1, 1])))))
     assert loop.core.fixture.kind == "line" and worst < 10.5
+
+
+def test_a_clock_restart_keeps_a_faded_in_fixture_on():
+    # Diff review: after a clock set back, the fades' times stayed on the old clock and
+    # β_time was 0 until the new clock caught up with them: the fixture went off for as
+    # long as the run had lasted. restart_clock moves them with the clock.
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=700)
+    assert loop.k[-1] > 590.0
+    t_old = loop.ticks * 0.001
+    loop.ticks = 0  # the clock restarts at 0
+    loop.core.restart_clock(0.005 - t_old)
+    for _ in range(100):
+        loop.tick(HOLD, Mode.GEOMETRY, False)
+    assert min(loop.k[-100:]) > 590.0
