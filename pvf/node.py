@@ -108,6 +108,7 @@ def joint_state_decoder(
     """
     bounds: list[tuple[str, float, float]] = []
     names = () if desc is None else tuple(desc.joint_names)
+    console = None if desc is None else desc.console_joint_names
     if desc is not None:
         for name, lo, hi in zip(desc.joint_names, desc.qmin, desc.qmax, strict=True):
             pad = MEASURED_LIMIT_MARGIN * (float(hi) - float(lo))
@@ -120,10 +121,11 @@ def joint_state_decoder(
                 f"JointState needs {n_joints} positions and velocities, got "
                 f"{js.position.shape[0]} and {js.velocity.shape[0]}"
             )
-        if names and js.names and js.names != names:
+        if names and js.names and js.names != names and js.names != console:
             # Positions are read by index: another arm's joints, or these in another
             # order, would be taken for this arm's (a message without names is by index).
-            raise ValueError(f"JointState names {list(js.names)[:8]}; expected {list(names)}")
+            expected = list(names) if console is None else f"{list(names)} or {list(console)}"
+            raise ValueError(f"JointState names {list(js.names)[:8]}; expected {expected}")
         if max_speed is not None:
             fastest = max(map(abs, js.velocity.tolist()), default=0.0)
             if fastest > max_speed:

@@ -137,6 +137,9 @@ class ArmDescription(_Frozen):
     tool_rotation: Matrix3 = IDENTITY3
     tool_translation: Vector3 = (0.0, 0.0, 0.0)
     jaw: JawDescription | None = None
+    # The names a dVRK console publishes for these joints where they differ from the
+    # description's (dVRK 2.x PSMs: outer_yaw, ...): a measured_js under either is this arm.
+    console_joint_names: tuple[str, ...] | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> ArmDescription:
@@ -144,6 +147,12 @@ class ArmDescription(_Frozen):
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
             raise ValueError(f"joint names must be unique; duplicated: {duplicates}")
+        console = self.console_joint_names
+        if console is not None and (len(console) != len(names) or len(set(console)) != len(names)):
+            raise ValueError(
+                f"console_joint_names must be {len(names)} unique names, one per joint; "
+                f"got {list(console)}"
+            )
         R = np.array(self.tool_rotation)
         if (
             np.abs(R.T @ R - np.eye(3)).max() > _ROTATION_TOLERANCE

@@ -22,6 +22,9 @@ parameters_source: plausible lumped values in the spirit of Wang et al. RA-L 201
 tool_rotation: [[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]
 tool_translation: [0.0, 0.0, 0.0]
 jaw: {qmin: -0.698132, qmax: 1.39626}
+# dVRK 2.x consoles publish the PSM's joints under these names (dvrk_model psm.urdf.xacro).
+console_joint_names: [outer_yaw, outer_pitch, outer_insertion, outer_roll, outer_wrist_pitch,
+                      outer_wrist_yaw]
 joints:
   - {name: yaw, type: revolute, alpha: 1.5708, a: 0.0, d: 0.0, offset: 1.5708,
      qmin: -1.588, qmax: 1.588, ftmax: 3.316101,

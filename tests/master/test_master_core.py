@@ -177,6 +177,15 @@ def test_joint_state_decoder_rejects_another_arms_or_reordered_joints():
     assert dec(encode_joint_state(1, [], np.zeros(7), np.zeros(7))).names == ()  # by index
     with pytest.raises(ValueError, match=r"JointState names .* expected"):
         dec(encode_joint_state(1, names[::-1], np.zeros(7), np.zeros(7)))
+    # A dVRK 2.x console names the PSM's joints outer_yaw, ...: the same arm.
+    psm = load_arm("psm")
+    dec = joint_state_decoder(6, psm)
+    q = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])
+    console = list(psm.console_joint_names or ())
+    assert console[0] == "outer_yaw"
+    assert dec(encode_joint_state(1, console, q, np.zeros(6))).names == tuple(console)
+    with pytest.raises(ValueError, match="outer_yaw"):  # the message names both lists
+        dec(encode_joint_state(1, console[::-1], q, np.zeros(6)))
 
 
 def test_joint_state_decoder_rejects_joints_far_outside_their_limits():
