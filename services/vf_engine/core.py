@@ -30,7 +30,7 @@ from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_tracking import PoseTracking
-from services.vf_engine.render import damping_gain
+from services.vf_engine.render import damping_gain, spring_energy
 from services.vf_engine.saturation_cap import SaturationCap
 from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.tank import EnergyTank, Report, TankLaw
@@ -310,8 +310,20 @@ class VFEngineCore:
                 "n_points": len(life.drawing if mode is Mode.GEOMETRY else life.pose_points),
                 "last_error": self._withheld or life.last_error,
                 "fixture_origin_m": self._fixture_origin(fx),
+                "tank_committed_j": self._committed_j(cand, inp),
             }
         )
+
+    def _committed_j(self, cand: Candidate | None, inp: EngineInputs) -> float:
+        """The tank less what the command just made will cost it: the rise of the spring
+        energy from what the master last reported to the commanded spring at the
+        candidate's stretch [J]. A successor engine inheriting the tank itself would
+        inherit the energy of that rise as well, and render it a second time."""
+        last = self.tank.last_report
+        if cand is None or self._k <= 0.0 or last is None or self.tank.law is not TankLaw.PORT:
+            return self.tank.energy_j  # (the paper's law pays for its changes at once)
+        v_new = spring_energy(self._k, cand.rho_m, self.config.max_spring_force_n)
+        return self.tank.energy_j - max(0.0, v_new - last.spring_energy_j)
 
 
 _ZERO_P = (0.0,) * 9  # no constrained axis

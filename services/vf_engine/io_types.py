@@ -129,6 +129,9 @@ class EngineState:
     n_points: int
     last_error: str
     fixture_origin_m: Vec3 | None = None  # line: its centre; curve: Γ(½); slave frame
+    # The tank once this tick's command has paid for the spring it renders, [J]: what a
+    # restarted engine inherits (the tank itself is charged when the master reports it).
+    tank_committed_j: float | None = None
 
     @classmethod
     def from_fields(cls, fields: dict[str, Any]) -> EngineState:

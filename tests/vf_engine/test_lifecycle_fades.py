@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
@@ -226,3 +227,21 @@ def test_a_clock_restart_keeps_a_faded_in_fixture_on():
     for _ in range(100):
         loop.tick(HOLD, Mode.GEOMETRY, False)
     assert min(loop.k[-100:]) > 590.0
+
+
+def test_the_tank_a_successor_inherits_is_net_of_the_spring_just_commanded():
+    # Review suspicion, confirmed: the tank sent with each command (kept by the master
+    # for a restarted engine) was taken before the master reported the spring that
+    # command renders, so a successor inherited that energy as well. The committed tank
+    # is the tank less the rise from the reported spring to the commanded one.
+    # Tolerance 1e-15 J.
+    from services.vf_engine.render import spring_energy
+
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=200)  # fading in: the stiffness rises every tick
+    out = loop.tick(HOLD, Mode.GEOMETRY, False)
+    s, c = out.state, out.command
+    v_reported = loop.core.tank.last_report.spring_energy_j
+    v_new = spring_energy(c.stiffness_n_per_m, s.distance_m, loop.core.config.max_spring_force_n)
+    assert v_new > v_reported  # the command raises the spring
+    assert s.tank_committed_j == pytest.approx(s.tank_energy_j - (v_new - v_reported), abs=1e-15)
