@@ -76,7 +76,7 @@ class VFEngineCore:
         self._command: FixtureCommand | None = None
         self._dt = NOMINAL_DT_S
         self._withheld = ""  # why the last command was withheld (zero), if it was
-        self._origin_cache: tuple[Fixture, Vec3] | None = None
+        self._origin_cache: tuple[Fixture, F3] | None = None
         self.pose = PoseTracking(c)
         self._outside_prev = False  # last tick: a fixture, and the tool beyond its reach
         self._cap = SaturationCap()  # while the master's joints cut the fixture
@@ -270,7 +270,7 @@ class VFEngineCore:
         state = self._state(inp, self.life.fixture, None, 0.0, 0.0, 0.0, 0.0, 0.0)
         return EngineOutput(self._command, state)
 
-    def _fixture_origin(self, fx: Fixture | None) -> Vec3 | None:
+    def _fixture_origin(self, fx: Fixture | None) -> F3 | None:
         """Γ(½) of the rendered fixture ``fx``, cached per fixture object (telemetry only)."""
         if fx is None:
             return None
@@ -329,10 +329,11 @@ class VFEngineCore:
 _ZERO_P = (0.0,) * 9  # no constrained axis
 
 
-def _origin_of(fixture: Fixture) -> Vec3:
+def _origin_of(fixture: Fixture) -> F3:
     g = fixture.geometry
     if isinstance(g, LineFixture):
         # Γ(½) is the centre; a pose-tracked line is a new fixture every tick, so skip the
         # evaluation (it only differs in the sign of a zero: O + 0·s).
-        return np.array(g.origin_xyz)
-    return np.asarray(g.position(0.5), dtype=np.float64).reshape(3)
+        return g.origin_xyz
+    x, y, z = np.asarray(g.position(0.5), dtype=np.float64).reshape(3).tolist()
+    return (x, y, z)

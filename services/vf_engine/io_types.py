@@ -128,7 +128,8 @@ class EngineState:
     tank_underflows: int
     n_points: int
     last_error: str
-    fixture_origin_m: Vec3 | None = None  # line: its centre; curve: Γ(½); slave frame
+    # Line: its centre; curve: Γ(½); slave frame, [m] (floats: telemetry, sent as they are).
+    fixture_origin_m: tuple[float, float, float] | None = None
     # The tank once this tick's command has paid for the spring it renders, [J]: what a
     # restarted engine inherits (the tank itself is charged when the master reports it).
     tank_committed_j: float | None = None
