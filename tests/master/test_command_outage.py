@@ -100,17 +100,25 @@ def test_the_tank_stays_within_its_bounds_through_the_outage(outage):
     assert engine.tank.stats.underflows == 0
 
 
-def test_a_command_computed_before_the_fade_began_does_not_raise_the_stiffness():
-    # Master alone: a stale episode begins at 40 ms; a command stamped 20 ms (fresh by its
-    # age when it lands at 45 ms, but computed before the engine could have seen the
-    # fade) is rendered no stiffer than the last tick; one stamped 45 ms is trusted.
+def _fading_master(ticks: int) -> tuple[MasterCore, FixtureCommand, list[float]]:
+    """A master alone, the handle still 4 mm off a lateral spring of 600 N/m commanded at
+    t = 0 and never again: its stiffness over ``ticks`` ticks (stale after 30 ms)."""
     master = MasterCore(load_arm("mtm"))
     qd = np.zeros(7)
     x = master.dynamics.terms(Q, qd).x_m
     P = np.diag([1.0, 0.0, 0.0])
     first = FixtureCommand(0.0, x + np.array([0.004, 0.0, 0.0]), P, 600.0, 0.0)
-    ks = [master.step(i * DT, Q, qd, first).stiffness_n_per_m for i in range(45)]
+    ks = [master.step(i * DT, Q, qd, first).stiffness_n_per_m for i in range(ticks)]
+    return master, first, ks
+
+
+def test_a_command_computed_before_the_fade_began_does_not_raise_the_stiffness():
+    # Master alone: a stale episode begins at 40 ms; a command stamped 20 ms (fresh by its
+    # age when it lands at 45 ms, but computed before the engine could have seen the
+    # fade) is rendered no stiffer than the last tick; one stamped 45 ms is trusted.
+    master, first, ks = _fading_master(45)
     assert ks[30] == 600.0 and ks[44] < 600.0  # stale after 30 ms, fading
+    qd, P = np.zeros(7), first.projector
     early = FixtureCommand(0.020, first.x_d_m, P, 600.0, 0.0)
     tick = master.step(0.045, Q, qd, early)
     assert tick.stiffness_n_per_m <= ks[44] and not tick.command_fresh
@@ -123,15 +131,10 @@ def test_a_late_stale_command_from_before_the_episode_only_fades():
     # Review finding: a command stamped before the episode, arriving late and itself
     # stale, was less aged than the one fading, so its fade rendered stiffer (410 N/m
     # after 300). A command that is not fresh never renders stiffer than the last tick.
-    master = MasterCore(load_arm("mtm"))
-    qd = np.zeros(7)
-    x = master.dynamics.terms(Q, qd).x_m
-    P = np.diag([1.0, 0.0, 0.0])
-    first = FixtureCommand(0.0, x + np.array([0.004, 0.0, 0.0]), P, 600.0, 0.0)
-    ks = [master.step(i * DT, Q, qd, first).stiffness_n_per_m for i in range(131)]
+    master, first, ks = _fading_master(131)
     assert 0.0 < ks[130] < 600.0  # fading since 31 ms
-    late = FixtureCommand(0.025, first.x_d_m, P, 600.0, 0.0)
-    tick = master.step(0.131, Q, qd, late)
+    late = FixtureCommand(0.025, first.x_d_m, first.projector, 600.0, 0.0)
+    tick = master.step(0.131, Q, np.zeros(7), late)
     assert tick.stiffness_n_per_m <= ks[130] and not tick.command_fresh
 
 
