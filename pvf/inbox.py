@@ -138,16 +138,13 @@ class Inbox(Generic[T]):
             self.value, self.pending = value, None
             self.received_mono_s = received_ns * 1e-9
 
-    def clear(self) -> int:
+    def clear(self) -> None:
         """Forget the value and drop what is queued, undecoded (a clock restart: what
-        was sent on the old clock means nothing on the new one); return how many queued
-        samples were dropped."""
-        dropped = 0
+        was sent on the old clock means nothing on the new one)."""
         while self.channel.take() is not None:
-            dropped += 1
+            pass
         self.value, self.pending = None, None
         self.received_mono_s = -float("inf")
-        return dropped
 
     def age_s(self, now_mono_s: float | None = None) -> float:
         """Seconds since the newest valid value arrived (inf before the first)."""

@@ -51,11 +51,11 @@ def compare_table(summaries: list[dict[str, object]]) -> str:
         rtf = [f"{runs[c]['real_time_factor']:.2f}×" for c in cols]
         out.append("| real-time factor | " + " | ".join(rtf) + " |")
         red = s.get("path_error_rms_reduction")
-        if isinstance(red, float) and math.isfinite(red):
+        if isinstance(red, float):
             whole = s.get("path_error_rms_reduction_whole")
             tail = (
                 f" ({whole * 100:.0f} % over the whole dissections)"
-                if isinstance(whole, float) and math.isfinite(whole)
+                if isinstance(whole, float)
                 else ""
             )
             out.append(f"\nThe fixture cuts the RMS path error by {red * 100:.0f} %{tail}.\n")

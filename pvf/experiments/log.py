@@ -111,9 +111,5 @@ def _columns(msgs: list[m._Msg], model: type[m._Msg], fields: tuple[str, ...]) -
 def _is_vec3(model: type[m._Msg], name: str) -> bool:
     """Whether ``model.name`` is a :data:`pvf.messages.Vec3` (optional or not)."""
     annotation = model.model_fields[name].annotation
-    # Vec3 | None keeps the alias (Annotated) inside the Optional.
-    return (
-        annotation == m.Vec3
-        or m.Vec3 in typing.get_args(annotation)
-        or (annotation == typing.get_args(m.Vec3)[0])
-    )
+    # pydantic unwraps the alias (Annotated) of a plain Vec3 field, not inside Optional.
+    return annotation == typing.get_args(m.Vec3)[0] or m.Vec3 in typing.get_args(annotation)

@@ -89,7 +89,7 @@ def sweep_summary(name: str, summaries: Sequence[dict[str, object]]) -> dict[str
         if "ours" in runs:  # the evidence the gate works: the margin alone is an identity
             row["tank_min_ours_j"] = runs["ours"]["metrics"].get("tank_min_j")
         rows.append(row)
-    cuts = [c for r in rows if isinstance(c := r["cut"], float) and math.isfinite(c)]
+    cuts = [float(r["cut"]) for r in rows if isinstance(r["cut"], float)]
     stats: dict[str, object] = {}
     if cuts:
         stats = {

@@ -75,12 +75,12 @@ class TeleopMap:
         object.__setattr__(self, "scale", float(self.scale))
         object.__setattr__(self, "rotation_slave_from_master", _frozen_copy(R))
         for name in ("master_anchor_m", "slave_anchor_m"):
-            a = np.asarray(getattr(self, name), dtype=np.float64)
-            if a.shape != (3,) or not math.isfinite(float(a.sum())):
+            anchor = np.asarray(getattr(self, name), dtype=np.float64)
+            if anchor.shape != (3,) or not math.isfinite(float(anchor.sum())):
                 raise InvalidInputError(f"{name} must be a finite (3,) position [m]")
             # Copies, read-only: floats() is taken once, and the map must not change
             # under a fixture rendered through it.
-            object.__setattr__(self, name, _frozen_copy(a))
+            object.__setattr__(self, name, _frozen_copy(anchor))
 
     @cached_property
     def floats(self) -> MapFloats:

@@ -255,7 +255,7 @@ class TrocarCore:
         # as a contact saw one: a touch begun with the window, or a clock restart that
         # began it again while the tool pressed. (A drift that large was refused at the
         # command: the tared force was at the release threshold then.)
-        moved = float(_vnorm(mean - self._bias)) if self.tares_taken else 0.0
+        moved = _vnorm(mean - self._bias) if self.tares_taken else 0.0
         if wander <= self.config.tare_tolerance_n and moved < self.config.contact_off_n:
             self._bias = mean
             self.tares_taken += 1

@@ -310,11 +310,11 @@ class VFEngineCore:
                 "n_points": len(life.drawing if mode is Mode.GEOMETRY else life.pose_points),
                 "last_error": self._withheld or life.last_error,
                 "fixture_origin_m": self._fixture_origin(fx),
-                "tank_committed_j": self._committed_j(cand, inp),
+                "tank_committed_j": self._committed_j(cand),
             }
         )
 
-    def _committed_j(self, cand: Candidate | None, inp: EngineInputs) -> float:
+    def _committed_j(self, cand: Candidate | None) -> float:
         """The tank less what the command just made will cost it: the rise of the spring
         energy from what the master last reported to the commanded spring at the
         candidate's stretch [J]. A successor engine inheriting the tank itself would

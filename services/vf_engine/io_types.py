@@ -128,11 +128,11 @@ class EngineState:
     tank_underflows: int
     n_points: int
     last_error: str
-    # Line: its centre; curve: Γ(½); slave frame, [m] (floats: telemetry, sent as they are).
-    fixture_origin_m: tuple[float, float, float] | None = None
     # The tank once this tick's command has paid for the spring it renders, [J]: what a
     # restarted engine inherits (the tank itself is charged when the master reports it).
-    tank_committed_j: float | None = None
+    tank_committed_j: float
+    # Line: its centre; curve: Γ(½); slave frame, [m] (floats: telemetry, sent as they are).
+    fixture_origin_m: tuple[float, float, float] | None = None
 
     @classmethod
     def from_fields(cls, fields: dict[str, Any]) -> EngineState:

@@ -267,11 +267,7 @@ def _command_msg(out: EngineOutput, seq: int) -> FixtureCommandMsg:
         projector=mat3(c.projector),
         stiffness_n_per_m=c.stiffness_n_per_m,
         damping_n_s_per_m=c.damping_n_s_per_m,
-        tank_energy_j=(
-            out.state.tank_energy_j
-            if out.state.tank_committed_j is None
-            else out.state.tank_committed_j
-        ),
+        tank_energy_j=out.state.tank_committed_j,
     )
 
 
