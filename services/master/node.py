@@ -132,7 +132,7 @@ class MasterService:
             # satisfy every wait for a stamp on the new one.
             self.cmd_in.clear()
             self.cmd, self.cmd_seq = None, -1
-            self._t_first = t
+            self._t_first = None
         if self._t_first is None:
             self._t_first = t
         self.last_t = t
