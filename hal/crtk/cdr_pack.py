@@ -92,6 +92,17 @@ class JointStateLayout:
                 self.offsets.append((0, 0))
         self._struct = struct.Struct("".join(fmt))
         self._head = (_ENCAPSULATION, block)
+        # The arrays are views of one float64 span (every offset is 4 mod 8, so they fall
+        # on its grid, separated by the count and padding between them): one frombuffer
+        # per payload, then three slices.
+        used = [(o, n) for o, n in self.offsets if n]
+        self._span = (
+            (used[0][0], (used[-1][0] + 8 * used[-1][1] - used[0][0]) // 8) if used else None
+        )
+        self._slices = tuple(
+            slice((o - used[0][0]) // 8, (o - used[0][0]) // 8 + n) if n else None
+            for o, n in self.offsets
+        )
 
     def pack(self, sec: int, nanosec: int, values: Sequence[Sequence[float]]) -> bytes:
         """CDR bytes for stamp (``sec`` int32, ``nanosec`` uint32) and the (position,
@@ -106,9 +117,11 @@ class JointStateLayout:
         """The (position, velocity, effort) of ``payload`` (packed with this layout) as
         read-only views into it (bytes are immutable: nothing can change them), each
         little-endian and 4 bytes off 8-byte alignment, as CDR places them."""
-        return tuple(
-            np.frombuffer(payload, _F8, n, offset) if n else _EMPTY for offset, n in self.offsets
-        )
+        if self._span is None:
+            return _EMPTY, _EMPTY, _EMPTY
+        offset, count = self._span
+        span = np.frombuffer(payload, _F8, count, offset)
+        return tuple(_EMPTY if s is None else span[s] for s in self._slices)
 
 
 def joint_state_layout(

@@ -20,6 +20,7 @@ Time stamps are integers in [ns] (``builtin_interfaces/Time`` is int32 sec + uin
 
 from __future__ import annotations
 
+import math
 import operator
 from collections.abc import Sequence
 from typing import Any, Final
@@ -99,6 +100,9 @@ def encode_joint_state(
     ``names`` may be empty (CRTK clients send ``servo_jp`` without names); the non-empty
     arrays must then agree with each other.
     """
+    payload = _joint_state_fast(stamp_ns, names, position, velocity, effort, frame_id)
+    if payload is not None:
+        return payload
     names_t = strings(names, "names")
     fast = vectors_to_send((position, velocity, effort))
     if fast is None:  # not plain finite vectors: the full checks say which is wrong
@@ -115,11 +119,62 @@ def encode_joint_state(
     frame = strings((frame_id,), "frame_id")[0]
     lengths = (len(lists[0]), len(lists[1]), len(lists[2]))
     layout = joint_state_layout(frame, names_t, lengths)
-    payload = layout.pack(sec, nanosec, lists)
+    if type(names) is tuple and len(_SENT_LAYOUTS) < _SENT_LAYOUTS_MAX:
+        # names: the caller's very tuple, kept alive here, so its id is never reused.
+        _SENT_LAYOUTS[id(names)] = (names, frame, lengths, layout)
+    return _pack_joint_state(layout, stamp_ns, sec, nanosec, names_t, lists, frame_id)
+
+
+# Joint-state layouts by the id of the names tuple a sender passes (each sender passes the
+# same tuple at every tick): (that tuple, frame_id, array lengths, layout), all checked
+# once. The 1 kHz streams then skip re-checking names and hashing them into the layout.
+_SENT_LAYOUTS: dict[int, tuple[tuple[str, ...], str, tuple[int, int, int], Any]] = {}
+_SENT_LAYOUTS_MAX: Final = 64
+_F64: Final = np.dtype(np.float64)
+
+
+def _joint_state_fast(
+    stamp_ns: object,
+    names: object,
+    position: object,
+    velocity: object,
+    effort: object,
+    frame_id: str,
+) -> bytes | None:
+    """:func:`encode_joint_state` for what a sender passes at every tick (the names tuple
+    of an earlier message, 1-D float64 arrays, finite values, an int stamp within int32
+    seconds), or None: then the full checks run."""
+    entry = _SENT_LAYOUTS.get(id(names))
+    if entry is None or entry[0] is not names or entry[1] != frame_id:
+        return None
+    for a in (position, velocity, effort):
+        if type(a) is not np.ndarray or a.dtype != _F64 or a.ndim != 1:
+            return None
+    p, v, e = position.tolist(), velocity.tolist(), effort.tolist()  # type: ignore[attr-defined]
+    if (len(p), len(v), len(e)) != entry[2] or not math.isfinite(sum(p) + sum(v) + sum(e)):
+        return None
+    if type(stamp_ns) is not int:
+        return None
+    sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+    if not _INT32_MIN <= sec <= _INT32_MAX:
+        return None
+    return _pack_joint_state(entry[3], stamp_ns, sec, nanosec, entry[0], (p, v, e), frame_id)
+
+
+def _pack_joint_state(
+    layout: Any,
+    stamp_ns: int,
+    sec: int,
+    nanosec: int,
+    names: tuple[str, ...],
+    lists: Sequence[Sequence[float]],
+    frame_id: str,
+) -> bytes:
+    payload: bytes = layout.pack(sec, nanosec, lists)
     if recent.active():
         # Views into the payload: read-only, and the caller may reuse its own arrays.
         p, v, e = layout.arrays(payload)
-        value = JointStateData(operator.index(stamp_ns), names_t, p, v, e, frame_id)
+        value = JointStateData(operator.index(stamp_ns), names, p, v, e, frame_id)
         _JOINT_STATES.remember(payload, value)
     return payload
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hal.crtk import codec
+from hal.crtk import codec, recent
 from hal.crtk import types as t
 from hal.crtk.cdr_pack import joint_state_layout, pack_wrench_stamped
+from hal.crtk.errors import InvalidFieldError, NonFiniteError
 
 SEED = 11
 
@@ -44,6 +45,44 @@ def test_the_encoder_round_trips_through_rosbags_decoding(names: list[str]) -> N
     assert msg.header.frame_id == "PSM1" and list(msg.name) == names
     np.testing.assert_array_equal(msg.position, q)
     assert msg.velocity.size == 0 and msg.effort.size == 0
+
+
+def test_a_sender_repeating_its_names_tuple_gets_rosbags_bytes_and_the_same_checks() -> None:
+    # The second send of a names tuple takes the encoder's remembered layout (no re-check
+    # of the names): its bytes, decoded views and rejections must be the first send's.
+    rng = np.random.default_rng(SEED + 2)
+    names = ("outer_yaw", "outer_pitch", "insertion")
+    with recent.sharing():
+        for _ in range(50):
+            arrays = [rng.normal(size=3) for _ in range(3)]
+            stamp_ns = int(rng.integers(0, 2**31)) * 10**9 + int(rng.integers(0, 10**9))
+            sec, nanosec = divmod(stamp_ns, 10**9)
+            payload = codec.encode_joint_state(stamp_ns, names, *arrays, frame_id="PSM1")
+            assert payload == _rosbags(sec, nanosec, "PSM1", list(names), arrays)
+            js = codec.decode_joint_state(payload)
+            assert js.stamp_ns == stamp_ns and js.names == names and js.frame_id == "PSM1"
+            for got, want in zip((js.position, js.velocity, js.effort), arrays, strict=True):
+                np.testing.assert_array_equal(got, want)
+                assert not got.flags.writeable
+    q = np.zeros(3)
+    codec.encode_joint_state(0, names, q, q, q)  # remembered, with no frame
+    nan = np.array([0.0, np.nan, 0.0])
+    with pytest.raises(NonFiniteError):
+        codec.encode_joint_state(0, names, nan, q, q)
+    big = np.array([1e308, 1e308, 0.0])  # finite entries whose sum overflows: sent as is
+    assert codec.encode_joint_state(0, names, big, q, q) == _rosbags(
+        0, 0, "", list(names), [big, q, q]
+    )
+    with pytest.raises(InvalidFieldError):
+        codec.encode_joint_state(0, names, np.zeros(4), q, q)
+    with pytest.raises(InvalidFieldError):
+        codec.encode_joint_state(2**31 * 10**9, names, q, q, q)  # seconds beyond int32
+    # Other dtypes and stamp types take the full path: the same bytes as float64 / int.
+    want = codec.encode_joint_state(5, names, q + 1.0, q, q)
+    assert codec.encode_joint_state(np.int64(5), names, q + 1.0, q, q) == want
+    assert codec.encode_joint_state(5, names, np.ones(3, np.float32), q, q) == want
+    assert codec.encode_joint_state(5, list(names), q + 1.0, q, q) == want
+    assert codec.encode_joint_state(5, names, q + 1.0, q, q, frame_id="x") != want
 
 
 def test_random_wrenches_pack_as_rosbags_serializes_them() -> None:
