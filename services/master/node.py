@@ -8,6 +8,8 @@ command, and the core's watchdog fades a stale one out.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from hal.crtk.codec import JointStateData, encode_joint_state
@@ -49,16 +51,27 @@ def decode_command(payload: bytes) -> FixtureCommandMsg:
     eigenvalues in [0, 1] (1e-6); anything else is no constrained-axes projector and
     would render a non-conservative force, so the sample is rejected and counted."""
     msg = decode(FixtureCommandMsg, payload)
-    P = np.array(msg.projector).reshape(3, 3)
-    if not (_close(P, P.T) and _close(P @ P, P)):
+    if not is_projector(msg.projector):
         raise ValueError("FixtureCommandMsg.projector is not a symmetric idempotent projector")
     return msg
 
 
-def _close(a: np.ndarray, b: np.ndarray, atol: float = 1e-6, rtol: float = 1e-5) -> bool:
-    """``np.allclose(a, b, rtol, atol)`` for finite arrays (the schema admits no others),
-    without its generic-input overhead."""
-    return bool((np.abs(a - b) <= atol + rtol * np.abs(b)).all())
+def is_projector(p: Sequence[float], atol: float = 1e-6, rtol: float = 1e-5) -> bool:
+    """Whether the row-major 3×3 ``p`` (9,) is symmetric and idempotent as
+    ``np.allclose(P, Pᵀ, rtol, atol) and np.allclose(P P, P, rtol, atol)`` says (False
+    for NaN). Plain floats: through numpy this cost ~10 µs, for each command at 200 Hz."""
+    for i in range(3):
+        r0, r1, r2 = p[3 * i], p[3 * i + 1], p[3 * i + 2]
+        for j in range(3):
+            pij = p[3 * i + j]
+            pji = p[3 * j + i]
+            pp_ij = r0 * p[j] + r1 * p[3 + j] + r2 * p[6 + j]
+            if not (
+                abs(pji - pij) <= atol + rtol * abs(pij)
+                and abs(pp_ij - pij) <= atol + rtol * abs(pij)
+            ):
+                return False
+    return True
 
 
 def required_command_tick(tick: int) -> int:

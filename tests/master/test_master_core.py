@@ -148,6 +148,33 @@ def test_decode_command_rejects_what_is_not_a_projector():
         decode_command(msg(2.0 * np.eye(3)))  # not idempotent
 
 
+def test_the_projector_check_decides_as_numpy_allclose_does():
+    # Seed 5: random rank-0..3 projectors (accepted), each perturbed by one entry on a
+    # log scale around the tolerances (1e-9 .. 1e-3), symmetrically or not; the plain-
+    # float check must decide as np.allclose on P, Pᵀ and P P does, for every one.
+    from services.master.node import is_projector
+
+    def reference(P):
+        return np.allclose(P, P.T, 1e-5, 1e-6) and np.allclose(P @ P, P, 1e-5, 1e-6)
+
+    rng = np.random.default_rng(5)
+    decided = {True: 0, False: 0}
+    for _ in range(2000):
+        basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, : int(rng.integers(0, 4))]
+        P = basis @ basis.T
+        i, j = rng.integers(0, 3, 2)
+        dP = np.zeros((3, 3))
+        dP[i, j] = 10.0 ** rng.uniform(-9, -3) * rng.choice([-1.0, 1.0])
+        if rng.random() < 0.5:
+            dP[j, i] = dP[i, j]
+        for Q in (P, P + dP):
+            want = reference(Q)
+            assert is_projector(tuple(Q.ravel().tolist())) is want
+            decided[want] += 1
+    assert min(decided.values()) > 100  # both outcomes were exercised
+    assert not is_projector((np.nan,) + (0.0,) * 8)
+
+
 def test_joint_state_decoder_rejects_the_wrong_size():
     import pytest
 
