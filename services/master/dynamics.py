@@ -57,6 +57,12 @@ class ArmDynamics:
         self.model = build_model(desc)
         self.data = self.model.createData()
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
+        # Views into pinocchio's data, taken once: its storage is allocated with the data
+        # and every call in terms() writes into it in place, while each attribute access
+        # builds a new view (~0.4 µs, ~1 µs for the frame placement) at 1 kHz.
+        d = self.data
+        self._M, self._nle, self._g, self._C = d.M, d.nle, d.g, d.C
+        self._tool_placement = d.oMf[self.tool_id]
 
     @property
     def n(self) -> int:
@@ -69,14 +75,16 @@ class ArmDynamics:
         pin.computeAllTerms(m, d, q, qd)  # B (upper triangle), nle, g, J, kinematics
         pin.computeCoriolisMatrix(m, d, q, qd)
         J6 = pin.getFrameJacobian(m, d, self.tool_id, LWA)
-        B, nle, g, coriolis_T_qd, J = _joint_terms(d.M, d.nle, d.g, d.C, kernel_array(qd), J6)
+        B, nle, g, coriolis_T_qd, J = _joint_terms(
+            self._M, self._nle, self._g, self._C, kernel_array(qd), J6
+        )
         # computeAllTerms already left the joint velocities and the accelerations at
         # q̈ = 0 in data (a second forwardKinematics(q, q̇, 0) gave identical numbers):
         # only the frame placements are missing.
         pin.updateFramePlacements(m, d)
         a_bias = pin.getFrameClassicalAcceleration(m, d, self.tool_id, LWA).linear  # J̇ q̇
         v = pin.getFrameVelocity(m, d, self.tool_id, LWA).linear
-        oMf = d.oMf[self.tool_id]
+        oMf = self._tool_placement
         return DynamicsTerms(
             B=B,
             nle=nle,

@@ -44,8 +44,11 @@ def test_joint_terms_equal_pinocchio_and_numpy(seed):
         pin.updateFramePlacements(m, d)
         J6 = pin.getFrameJacobian(m, d, dyn.tool_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         np.testing.assert_array_equal(terms.J, J6[:3])
+        tool = d.oMf[dyn.tool_id]  # the engine's cached view of its placement: current
+        _close(terms.x_m, tool.translation)
+        _close(terms.R, tool.rotation)
         # Fresh arrays: a later evaluation must not change these.
-        fields = (terms.B, terms.nle, terms.g, terms.coriolis_T_qd, terms.J)
+        fields = (terms.B, terms.nle, terms.g, terms.coriolis_T_qd, terms.J, terms.x_m, terms.R)
         before = [a.copy() for a in fields]
         dyn.terms(q + 0.1, qd)
         for a, b in zip(before, fields, strict=True):
