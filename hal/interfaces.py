@@ -8,10 +8,9 @@ actually sent after clamping to the device limits, so a caller can account for i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
-from typing import Protocol, Self
+from typing import NamedTuple, Protocol, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,8 +43,7 @@ PEDAL_BUTTON: dict[PedalState, int] = {
 }
 
 
-@dataclass(frozen=True)
-class JointMeasurement:
+class JointMeasurement(NamedTuple):
     """measured_js: joint position (n,) [rad | m], velocity (n,), effort (n,) [N m | N]."""
 
     t_s: float
@@ -54,8 +52,7 @@ class JointMeasurement:
     effort: Vec
 
 
-@dataclass(frozen=True)
-class CartesianPose:
+class CartesianPose(NamedTuple):
     """measured_cp: position (3,) [m] and rotation (3, 3) in the arm's base frame."""
 
     t_s: float
@@ -63,8 +60,7 @@ class CartesianPose:
     rotation: NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class Sent:
+class Sent(NamedTuple):
     """What a command actually sent: the clamped vector, in the device's ``joint_names``
     order (whatever order the command named), and whether clamping happened."""
 

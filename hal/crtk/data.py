@@ -1,9 +1,13 @@
-"""The typed values the CRTK decoders return (:mod:`hal.crtk.codec`): frozen, with
-read-only arrays, so one decoded value may be shared between threads."""
+"""The typed values the CRTK decoders return (:mod:`hal.crtk.codec`): immutable, with
+read-only arrays, so one decoded value may be shared between threads.
+
+Named tuples rather than frozen dataclasses, as every record built at each 1 kHz tick in
+this project: a frozen dataclass sets each field through ``object.__setattr__``, ~1 µs
+more per record, and the in-process system builds about twenty per tick."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -11,8 +15,7 @@ from numpy.typing import NDArray
 from hal.crtk.rotations import quaternion_to_rotation
 
 
-@dataclass(frozen=True)
-class JointStateData:
+class JointStateData(NamedTuple):
     """``sensor_msgs/JointState``; each array is empty or of ``len(names)`` (if any names)."""
 
     stamp_ns: int
@@ -23,8 +26,7 @@ class JointStateData:
     frame_id: str = ""
 
 
-@dataclass(frozen=True)
-class PoseData:
+class PoseData(NamedTuple):
     """``geometry_msgs/PoseStamped``: a pose expressed in ``frame_id``."""
 
     stamp_ns: int
@@ -38,8 +40,7 @@ class PoseData:
         return quaternion_to_rotation(self.quaternion_xyzw)
 
 
-@dataclass(frozen=True)
-class TwistData:
+class TwistData(NamedTuple):
     """``geometry_msgs/TwistStamped``."""
 
     stamp_ns: int
@@ -48,8 +49,7 @@ class TwistData:
     frame_id: str = ""
 
 
-@dataclass(frozen=True)
-class WrenchData:
+class WrenchData(NamedTuple):
     """``geometry_msgs/WrenchStamped``."""
 
     stamp_ns: int
@@ -58,8 +58,7 @@ class WrenchData:
     frame_id: str = ""
 
 
-@dataclass(frozen=True)
-class JoyData:
+class JoyData(NamedTuple):
     """``sensor_msgs/Joy``; CRTK pedals use ``buttons[0]`` (0 released, 1 pressed, 2 tap)."""
 
     stamp_ns: int
@@ -68,8 +67,7 @@ class JoyData:
     frame_id: str = ""
 
 
-@dataclass(frozen=True)
-class OperatingStateData:
+class OperatingStateData(NamedTuple):
     """``crtk_msgs/OperatingState``; ``state`` is one of :data:`OPERATING_STATES`."""
 
     stamp_ns: int

@@ -6,7 +6,7 @@ service runs in one process (``pvf.system``'s shared session) each 1 kHz joint s
 encoded once and then parsed again by up to two services, and each parse costs more than
 the whole control law of a service. Inside :func:`sharing`, encoders therefore remember
 their last payloads with the value they stand for, and a decoder handed one of those very
-bytes returns that value (immutable: read-only arrays in a frozen dataclass, safe to share
+bytes returns that value (immutable: read-only arrays in a named tuple, safe to share
 between threads) instead of parsing them.
 
 Anything else (bytes from another process, a test, garbage, or a payload that fell out of

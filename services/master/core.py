@@ -22,7 +22,7 @@ of this master), and any command that is not fresh: a stale command only ever fa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,8 +66,7 @@ class MasterConfig(BaseModel):
         )
 
 
-@dataclass(frozen=True)
-class MasterTick:
+class MasterTick(NamedTuple):
     """What one tick produced.
 
     Attributes:

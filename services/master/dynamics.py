@@ -6,7 +6,7 @@ description leaves out on purpose (joint friction, which the observer then sees)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -22,8 +22,7 @@ Mat = NDArray[np.float64]
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-@dataclass(frozen=True)
-class DynamicsTerms:
+class DynamicsTerms(NamedTuple):
     """Everything one control tick needs, at (q, q̇), in the arm base frame.
 
     Attributes:

@@ -17,7 +17,7 @@ arm. The arithmetic of an iteration and of the limits is compiled
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -34,8 +34,7 @@ Mat3 = NDArray[np.float64]
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-@dataclass(frozen=True)
-class IKResult:
+class IKResult(NamedTuple):
     """Joint solution and how good it is.
 
     Attributes:

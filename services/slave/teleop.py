@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,8 +48,7 @@ class TeleopConfig(BaseModel):
     )
 
 
-@dataclass(frozen=True)
-class TeleopOutput:
+class TeleopOutput(NamedTuple):
     """What the slave should do this tick.
 
     Attributes:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,8 +101,7 @@ class TrocarConfig(BaseModel):
         return self
 
 
-@dataclass(frozen=True)
-class TrocarOutput:
+class TrocarOutput(NamedTuple):
     """One processed sample.
 
     Attributes:

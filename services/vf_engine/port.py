@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import secrets
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,8 +19,7 @@ from numpy.typing import NDArray
 Vec3 = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class PortSample:
+class PortSample(NamedTuple):
     """One master tick, master base frame.
 
     Attributes:
@@ -37,8 +37,7 @@ class PortSample:
     dt_s: float
 
 
-@dataclass(frozen=True)
-class PortReport:
+class PortReport(NamedTuple):
     """Running totals at the newest tick.
 
     Attributes:
