@@ -124,6 +124,12 @@ class LatestSample:
         """Samples replaced before anyone took them (dropped as stale)."""
         return self._overwritten
 
+    @property
+    def dropped(self) -> int:
+        """Samples lost: none. Only the newest is wanted here; an overwritten one was
+        stale (see :attr:`overwritten`)."""
+        return 0
+
 
 class FifoChannel:
     """Every sample in order (bounded): for streams a filter must see whole, unlike the
@@ -160,6 +166,11 @@ class FifoChannel:
     def __len__(self) -> int:
         """Samples queued."""
         return len(self._items)
+
+    @property
+    def dropped(self) -> int:
+        """Samples lost unread: the oldest, dropped when the queue was full."""
+        return self.overwritten
 
     def wait_take(self, timeout_s: float) -> ReceivedSample | None:
         """The oldest sample not yet taken, waiting up to ``timeout_s`` [s] for one."""

@@ -146,6 +146,11 @@ class Inbox(Generic[T]):
         self.value, self.pending = None, None
         self.received_mono_s = -float("inf")
 
+    @property
+    def dropped(self) -> int:
+        """In-order samples lost unread (a full queue dropped its oldest)."""
+        return self.channel.dropped
+
     def age_s(self, now_mono_s: float | None = None) -> float:
         """Seconds since the newest valid value arrived (inf before the first)."""
         now = time.monotonic() if now_mono_s is None else now_mono_s

@@ -44,7 +44,21 @@ class _Msg(BaseModel):
     seq: Int64 = Field(ge=0, description="per-publisher sequence number")
 
 
-class MasterState(_Msg):
+class _ServiceState(_Msg):
+    """A service's state, with what its inputs rejected and lost (:mod:`pvf.input_health`)."""
+
+    inputs_rejected: Int64 = Field(
+        0, ge=0, description="samples its inboxes rejected (malformed, non-finite, out of range)"
+    )
+    inputs_dropped: Int64 = Field(
+        0, ge=0, description="in-order samples its queues dropped unread (full)"
+    )
+    inputs_last_error: str = Field(
+        "", max_length=MAX_ERROR_CHARS, description="the newest rejection: '<key>: <reason>'"
+    )
+
+
+class MasterState(_ServiceState):
     """Master → VF engine, every master tick (1 kHz), master base frame."""
 
     x_m: Vec3
@@ -106,12 +120,15 @@ class TrocarState(_Msg):
     tares_aborted: Int64 = Field(0, ge=0, description="a touch during the tare window")
     clock_restarts: Int64 = Field(0, ge=0, description="jumps of the sample clock")
     wrong_frame: Int64 = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
+    inputs_dropped: Int64 = Field(
+        0, ge=0, description="raw samples its queue dropped unread (full): the filter missed them"
+    )
     last_error: str = Field(
         "", max_length=MAX_ERROR_CHARS, description="why the last rejected sample was"
     )
 
 
-class SlaveState(_Msg):
+class SlaveState(_ServiceState):
     """Slave → VF engine: teleoperation state, tool tip and the master ↔ slave map."""
 
     teleop_state: Literal["disabled", "aligning", "following", "clutched"]
@@ -133,7 +150,7 @@ class TareCommand(_Msg):
     tool is in contact: the bias would absorb the tissue force)."""
 
 
-class VFState(_Msg):
+class VFState(_ServiceState):
     """VF engine telemetry (200 Hz)."""
 
     mode: Literal["off", "pose", "geometry"]

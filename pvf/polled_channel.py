@@ -37,7 +37,11 @@ class PolledChannel:
         )
         self._subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._key = ""
-        self.received = 0  # samples taken (the ring drops silently: no overwrite count)
+        self.received = 0  # samples taken
+        # Zenoh's ring drops its oldest silently, uncounted. In the one-thread lockstep
+        # every in-order stream is drained at each tick of its consumer, ~1 sample per
+        # tick against IN_ORDER_CAPACITY, so it does not fill.
+        self.dropped = 0
 
     def attach(self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]], key: str) -> None:
         """The subscriber declared with :attr:`handler`, and its key expression."""

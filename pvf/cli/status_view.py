@@ -9,7 +9,7 @@ from collections import defaultdict
 import zenoh
 
 from pvf.keys import Keys
-from pvf.messages import MessageError, TrocarState, VFState, decode
+from pvf.messages import MasterState, MessageError, SlaveState, TrocarState, VFState, decode
 from pvf.stamp_latency import StampLatency, sample_stamp_ns
 from pvf.topics import topic_types
 
@@ -24,6 +24,12 @@ class StatusProbe:
         self._counts: dict[str, int] = defaultdict(int)
         self._vf: bytes | None = None
         self._trocar: bytes | None = None
+        self._states: dict[str, bytes] = {}  # service → its newest state (input health)
+        self._state_keys = {
+            keys.pvf.master_state: "master",
+            keys.pvf.slave_state: "slave",
+            keys.pvf.vf_state: "vf",
+        }
         self._types = topic_types(keys)
         self._latency = StampLatency(keys.mtm.measured_js)
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
@@ -43,6 +49,9 @@ class StatusProbe:
                 self._vf = payload
             elif key == self.keys.pvf.trocar_state:
                 self._trocar = payload
+            service = self._state_keys.get(key)
+            if service is not None:
+                self._states[service] = payload
 
     def reset(self) -> None:
         """Start a new window: counts, latencies and the states shown are of it only (a
@@ -51,6 +60,7 @@ class StatusProbe:
             self._counts.clear()
             self._latency.clear()
             self._vf = self._trocar = None
+            self._states.clear()
 
     def close(self) -> None:
         self._sub.undeclare()
@@ -60,6 +70,7 @@ class StatusProbe:
         with self._lock:
             counts = dict(self._counts)
             vf_raw, trocar_raw = self._vf, self._trocar
+            states = dict(self._states)
             lat = {k: self._latency.percentiles_s(k) for k in counts}
         lines = [
             f"passive-vf at {endpoint}: services alive: {', '.join(alive) or 'none'}",
@@ -86,6 +97,8 @@ class StatusProbe:
                 lines.append(f"  VF state unreadable: {exc}")
         if trocar_raw is not None:
             lines.append(_trocar_line(trocar_raw))
+        if states:
+            lines.append(_inputs_line(states))
         return "\n".join(lines)
 
 
@@ -102,5 +115,32 @@ def _trocar_line(raw: bytes) -> str:
         + (f", values {age_ms:.0f} ms old" if age_ms != 0.0 else "")  # < 0: another clock
         + f", rejected {s.rejected}"
         + (f" ({s.wrong_frame} in a wrong frame)" if s.wrong_frame else "")
+        + (f", {s.inputs_dropped} dropped unread" if s.inputs_dropped else "")
         + (f", last: {s.last_error}" if s.last_error else "")
     )
+
+
+_STATE_TYPES: dict[str, type[MasterState] | type[SlaveState] | type[VFState]] = {
+    "master": MasterState,
+    "slave": SlaveState,
+    "vf": VFState,
+}
+
+
+def _inputs_line(states: dict[str, bytes]) -> str:
+    """What each service's inboxes rejected and dropped, and the newest reason, one line."""
+    parts, reasons = [], []
+    for service in sorted(states):
+        try:
+            s = decode(_STATE_TYPES[service], states[service])
+        except MessageError as exc:
+            parts.append(f"{service} unreadable ({exc})")
+            continue
+        parts.append(
+            f"{service} {s.inputs_rejected}"
+            + (f" (+{s.inputs_dropped} dropped)" if s.inputs_dropped else "")
+        )
+        if s.inputs_last_error:
+            reasons.append(f"{service}: {s.inputs_last_error}")
+    last = f"; last: {' | '.join(reasons)}" if reasons else ""
+    return f"  inputs rejected: {', '.join(parts)}{last}"

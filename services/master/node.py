@@ -103,6 +103,7 @@ class MasterService:
         lockstep: bool = False,
         wait_s: float = 2.0,
     ) -> None:
+        self.node = node
         keys = node.keys
         self.desc = desc = load_arm("mtm")
         self.core = MasterCore(desc, config)
@@ -190,7 +191,7 @@ class MasterService:
         self.jf_pub.put(encode_joint_state(js.stamp_ns + 1000, self.names, [], [], tau))
 
     def _publish_state(self, t: float, out: MasterTick) -> None:
-        r = out.report
+        r, inputs = out.report, self.node.input_health()
         self.state_pub.put(
             encode(
                 MasterState(
@@ -212,6 +213,9 @@ class MasterService:
                     meter_id=r.meter_id,
                     fixture_share=self._share_min,
                     engine_tank_j=self._engine_tank_j,
+                    inputs_rejected=inputs.rejected,
+                    inputs_dropped=inputs.dropped,
+                    inputs_last_error=inputs.last_error,
                 )
             )
         )

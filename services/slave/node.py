@@ -80,6 +80,7 @@ class SlaveService:
         lockstep: bool = False,
         wait_s: float = 2.0,
     ) -> None:
+        self.node = node
         keys = node.keys
         self.cfg = cfg = config or SlaveConfig()
         desc = load_arm("psm")
@@ -187,6 +188,7 @@ class SlaveService:
 
     def _publish_state(self, t: float, out: TeleopOutput | None, p_psm: np.ndarray) -> None:
         m = teleop_map_or_identity(out, p_psm, self.R_sm, self.cfg.teleop.scale)
+        inputs = self.node.input_health()
         self.state_pub.put(
             encode(
                 SlaveState(
@@ -198,6 +200,9 @@ class SlaveService:
                     rotation_slave_from_master=mat3(m.rotation_slave_from_master),
                     master_anchor_m=vec3(m.master_anchor_m),
                     slave_anchor_m=vec3(m.slave_anchor_m),
+                    inputs_rejected=inputs.rejected,
+                    inputs_dropped=inputs.dropped,
+                    inputs_last_error=inputs.last_error,
                 )
             )
         )

@@ -101,6 +101,7 @@ class TrocarService:
             clock_restarts=core.clock_restarts,
             wrong_frame=core.wrong_frame,
             last_error=self.last_error,
+            inputs_dropped=self.raw.dropped,
         )
         self.pub.put(encode(msg))
         self.seq += 1

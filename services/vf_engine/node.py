@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import decode_pedal, pedal_pressed
+from pvf.input_health import InputHealth
 from pvf.messages import (
     FixtureCommandMsg,
     FixtureGeometry,
@@ -97,6 +98,7 @@ class EngineService:
         lockstep: bool = False,
         wait_s: float = 2.0,
     ) -> None:
+        self.node = node
         keys = node.keys
         self.cfg = cfg = config or EngineNodeConfig()
         self.core = VFEngineCore(cfg.engine, _initial_line(cfg), restarted=cfg.restarted)
@@ -144,7 +146,7 @@ class EngineService:
         coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, self.pedal_window_s))
         out = self.core.step(_inputs(ms, sl, tr, self.mode, coag, self.cfg))
         self.cmd_pub.put(encode(_command_msg(out, self.seq)))
-        self.state_pub.put(encode(_state_msg(out, self.seq)))
+        self.state_pub.put(encode(_state_msg(out, self.seq, self.node.input_health())))
         self._publish_new_fixture(ms.t_s)
         self.seq += 1
         return True
@@ -271,7 +273,7 @@ def _command_msg(out: EngineOutput, seq: int) -> FixtureCommandMsg:
     )
 
 
-def _state_msg(out: EngineOutput, seq: int) -> VFState:
+def _state_msg(out: EngineOutput, seq: int, inputs: InputHealth) -> VFState:
     s = out.state
     return VFState(
         t_s=s.t_s,
@@ -291,4 +293,7 @@ def _state_msg(out: EngineOutput, seq: int) -> VFState:
         distance_m=None if math.isnan(s.distance_m) else s.distance_m,
         last_error=s.last_error,
         fixture_origin_m=None if s.fixture_origin_m is None else vec3(s.fixture_origin_m),
+        inputs_rejected=inputs.rejected,
+        inputs_dropped=inputs.dropped,
+        inputs_last_error=inputs.last_error,
     )

@@ -167,6 +167,11 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
             assert any(s.taring for s in probe.trocar[n:])
             # The start-up tare and this one:
             assert wait_until(lambda: probe.trocar[-1].tares_taken == 2, 20.0)
+            # Bad input to the engine and the slave is counted in their states, with why.
+            session.put(keys.pvf.mode, b"pose!")
+            session.put(keys.footpedals.clutch, b"\x00\x01\x00\x00junk")
+            assert wait_until(lambda: probe.vf[-1].inputs_rejected == 1, 20.0)
+            assert probe.vf[-1].inputs_last_error.startswith(f"{keys.pvf.mode}: ModeCommand")
             res = cli.invoke(app, ["mode", "geometry", "--connect", endpoint, "--timeout", "20"])
             assert res.exit_code == 0, res.output
             assert "mode: geometry" in res.output
@@ -184,6 +189,9 @@ def test_cli_mode_and_pedal_change_the_running_system(transport):
             # The one bad tare payload above is the only rejection; no frame mismatch:
             assert f"rejected 1, last: {keys.pvf.trocar_tare}: TareCommand" in trocar, res.output
             assert "wrong frame" not in trocar
+            inputs = next(ln for ln in res.output.splitlines() if "inputs rejected" in ln)
+            assert "master 0, slave 1, vf 1; last: slave: " in inputs, res.output
+            assert f"vf: {keys.pvf.mode}: ModeCommand" in inputs, res.output
 
 
 def test_cli_says_clearly_when_nothing_answers():

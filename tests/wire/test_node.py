@@ -12,6 +12,7 @@ import zenoh
 
 from hal.crtk import codec
 from pvf.channels import FifoChannel, ReceivedSample
+from pvf.input_health import InputHealth, InputHealthMeter
 from pvf.keys import Keys
 from pvf.node import Inbox, Node, crtk_stamp_s
 from pvf.zenoh_session import (
@@ -84,6 +85,30 @@ def test_a_fifo_inbox_counts_a_bad_sample_and_waits_past_it() -> None:
     got = box.wait_stamp(0.001, TIMEOUT_S)
     assert got is not None and got.stamp_ns == 1_000_000
     assert box.rejected == 1
+
+
+def test_input_health_sums_rejections_and_drops_and_names_the_newest_rejection() -> None:
+    small, latest = _fifo_inbox([]), Inbox("j", codec.decode_joint_state, crtk_stamp_s)
+    small.channel = FifoChannel(capacity=2)
+    meter = InputHealthMeter([small, latest])
+    assert meter.read() == InputHealth(0, 0, "")
+    for ms in (1, 2, 3, 4, 5):  # three more than the queue holds: the oldest go
+        payload = codec.encode_joint_state(ms * 1_000_000, [], [float(ms)])
+        small.channel.put(ReceivedSample("k", payload, None, 0))
+        latest.channel.put(ReceivedSample("j", payload, None, 0))  # newest-only: no loss
+    assert small.dropped == 3 and latest.dropped == 0
+    got = small.wait_stamp(0.0, TIMEOUT_S)
+    assert got is not None and got.stamp_ns == 4_000_000  # what was kept, in order
+    latest.channel.put(ReceivedSample("j", b"\x00\x01\x00\x00bad", None, 0))
+    latest.poll()
+    health = meter.read()
+    assert (health.rejected, health.dropped) == (1, 3)
+    assert health.last_error.startswith("j: ") and "JointState" in health.last_error
+    small.channel.put(ReceivedSample("k", b"{}", None, 0))
+    small.poll()  # the 5 ms sample, still queued
+    small.poll()
+    assert meter.read().last_error.startswith("k: ")  # the newest rejection, now k's
+    assert meter.read().rejected == 2  # reading again changes nothing
 
 
 @pytest.mark.integration
