@@ -142,15 +142,20 @@ def _joint_state_fast(
     frame_id: str,
 ) -> bytes | None:
     """:func:`encode_joint_state` for what a sender passes at every tick (the names tuple
-    of an earlier message, 1-D float64 arrays, finite values, an int stamp within int32
-    seconds), or None: then the full checks run."""
+    of an earlier message, 1-D float64 arrays or empty sequences, finite values, an int
+    stamp within int32 seconds), or None: then the full checks run."""
     entry = _SENT_LAYOUTS.get(id(names))
     if entry is None or entry[0] is not names or entry[1] != frame_id:
         return None
+    lists: list[list[float]] = []
     for a in (position, velocity, effort):
-        if type(a) is not np.ndarray or a.dtype != _F64 or a.ndim != 1:
+        if type(a) is np.ndarray and a.dtype == _F64 and a.ndim == 1:
+            lists.append(a.tolist())
+        elif (type(a) is tuple or type(a) is list) and not a:  # an array not sent
+            lists.append([])
+        else:
             return None
-    p, v, e = position.tolist(), velocity.tolist(), effort.tolist()  # type: ignore[attr-defined]
+    p, v, e = lists
     if (len(p), len(v), len(e)) != entry[2] or not math.isfinite(sum(p) + sum(v) + sum(e)):
         return None
     if type(stamp_ns) is not int:

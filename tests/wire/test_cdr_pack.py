@@ -83,6 +83,13 @@ def test_a_sender_repeating_its_names_tuple_gets_rosbags_bytes_and_the_same_chec
     assert codec.encode_joint_state(5, names, np.ones(3, np.float32), q, q) == want
     assert codec.encode_joint_state(5, list(names), q + 1.0, q, q) == want
     assert codec.encode_joint_state(5, names, q + 1.0, q, q, frame_id="x") != want
+    # Arrays not sent, as the master's torque and the slave's setpoint streams send them:
+    codec.encode_joint_state(5, names, q + 1.0)  # remembered with these lengths
+    for empty in ((), []):
+        got = codec.encode_joint_state(5, names, q + 1.0, empty, empty)
+        assert got == _rosbags(0, 5, "", list(names), [q + 1.0, np.zeros(0), np.zeros(0)])
+    with pytest.raises(InvalidFieldError):  # a non-empty list is no array not sent
+        codec.encode_joint_state(5, names, q + 1.0, [0.0], ())
 
 
 def test_random_wrenches_pack_as_rosbags_serializes_them() -> None:
