@@ -119,6 +119,9 @@ class TrocarState(_Msg):
     tares_refused: Int64 = Field(0, ge=0, description="asked for while in or near contact")
     tares_aborted: Int64 = Field(0, ge=0, description="a touch during the tare window")
     clock_restarts: Int64 = Field(0, ge=0, description="jumps of the sample clock")
+    future_stamps: Int64 = Field(
+        0, ge=0, description="raw samples stamped ahead of the clock (the next came back)"
+    )
     wrong_frame: Int64 = Field(0, ge=0, description="raw wrenches in another frame (rejected)")
     inputs_dropped: Int64 = Field(
         0, ge=0, description="raw samples its queue dropped unread (full): the filter missed them"

@@ -56,7 +56,7 @@ TICK_S = 0.001
 # A stamp this far behind the last one served is a clock that restarted (a simulator
 # reset, a robot's clock set back), or the last one was a glitch stamped in the future:
 # the stream is served from there on, where waiting for "newer than the last" would stop
-# the service for good (trocar_sensor/core.py's restart_gap_s, for the same reason).
+# the service for good (trocar_sensor/config.py's restart_gap_s, for the same reason).
 CLOCK_RESTART_GAP_S = 0.5
 
 

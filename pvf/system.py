@@ -49,7 +49,7 @@ from pvf.zenoh_session import (
 from services.master.core import MasterConfig
 from services.master.node import MasterService
 from services.slave.node import SlaveConfig, SlaveService
-from services.trocar_sensor.core import TrocarConfig
+from services.trocar_sensor.config import TrocarConfig
 from services.trocar_sensor.node import TrocarService
 from services.vf_engine.node import EngineNodeConfig, EngineService
 

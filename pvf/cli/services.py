@@ -96,7 +96,7 @@ def register(app: typer.Typer) -> None:
         rt_priority: int | None = RT_PRIORITY,
     ) -> None:
         """Trocar force: tare, filter, contact detection."""
-        from services.trocar_sensor.core import TrocarConfig
+        from services.trocar_sensor.config import TrocarConfig
         from services.trocar_sensor.node import TrocarService
 
         run_guarded(

@@ -116,6 +116,7 @@ def _trocar_line(raw: bytes) -> str:
         + f", rejected {s.rejected}"
         + (f" ({s.wrong_frame} in a wrong frame)" if s.wrong_frame else "")
         + (f", {s.inputs_dropped} dropped unread" if s.inputs_dropped else "")
+        + (f", {s.future_stamps} stamped ahead" if s.future_stamps else "")
         + (f", last: {s.last_error}" if s.last_error else "")
     )
 

@@ -11,7 +11,9 @@ commanded tare keeps the old bias, the start-up tare, which has none, tries agai
 
 The sample clock may step (a robot's clock corrected, a simulator reset): a gap longer
 than ``restart_gap_s`` either way restarts the filter and the detector instead of
-rejecting every later sample as out of order.
+rejecting every later sample as out of order. One sample stamped ahead (by less than
+that) is recognised when the next comes back before it: it is counted in
+``future_stamps`` and the clock goes on from the sample before it.
 """
 
 from __future__ import annotations
@@ -22,83 +24,10 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from services.trocar_sensor.config import TARE_BLOCKS, TrocarConfig
 
 Vec3 = NDArray[np.float64]
-
-# A tare's window is checked for steadiness in this many blocks: each block's mean must
-# stay within tare_tolerance_n of the window's mean. A touch of F over a share p of the
-# window moves the blocks by max(p, 1 − p) F ≥ F / 2 from the mean and the bias by p F, so
-# an accepted tare has learnt at most tare_tolerance_n of a touch (at the simulator's
-# 0.02 N noise a block of 10 samples wanders by ~0.01 N).
-TARE_BLOCKS = 20
-
-
-class TrocarConfig(BaseModel):
-    """Filter and detector parameters."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    cutoff_hz: float = Field(30.0, gt=0.0, le=500.0, description="first-order low-pass [Hz]")
-    contact_on_n: float = Field(0.5, gt=0.0, le=20.0, description="δ: contact above [N]")
-    # > 0: at 0 the release test (norm ≥ 0) always holds and contact would never end.
-    contact_off_n: float = Field(0.35, gt=0.0, le=20.0, description="contact ends below [N]")
-    debounce_s: float = Field(0.01, ge=0.0, le=1.0, description="state must hold this long [s]")
-    max_sample_gap_s: float = Field(
-        0.005,
-        gt=0.0,
-        le=1.0,
-        description="longest time between two accepted samples that a pending contact "
-        "change may span [s]; a longer gap (rejected samples, a pause) restarts it. Above "
-        "the sensor's period (1 ms at 1 kHz)",
-    )
-    tare_samples: int = Field(
-        200, ge=TARE_BLOCKS, le=100000, description="samples averaged by a tare"
-    )
-    tare_tolerance_n: float = Field(
-        0.1,
-        gt=0.0,
-        le=5.0,
-        description="how far a block of a tare's window may wander from its mean [N]: the "
-        "most of a touch an accepted tare can learn; above the sensor's noise, below δ",
-    )
-    max_force_n: float = Field(
-        50.0, gt=0.0, le=1000.0, description="raw readings (bias included) beyond: rejected [N]"
-    )
-    frame_id: str | None = Field(
-        "PSM1",
-        max_length=256,
-        description="the frame the raw wrench must be expressed in (the slave's base frame, "
-        "where the engine reads the contact force); a wrench in another frame is rejected "
-        "and counted; None accepts any",
-    )
-    restart_gap_s: float = Field(
-        0.5,
-        gt=0.0,
-        le=60.0,
-        description="a jump of the sample clock longer than this, either way, restarts the "
-        "filter and the contact detector [s]; shorter backward steps are rejected",
-    )
-
-    @model_validator(mode="after")
-    def _hysteresis(self) -> TrocarConfig:
-        if not self.contact_off_n < self.contact_on_n:
-            raise ValueError(
-                f"contact_off_n ({self.contact_off_n}) must be below contact_on_n "
-                f"({self.contact_on_n})"
-            )
-        if not self.tare_tolerance_n < self.contact_off_n:
-            # Else an accepted tare could learn a touch the detector would call contact.
-            raise ValueError(
-                f"tare_tolerance_n ({self.tare_tolerance_n}) must be below contact_off_n "
-                f"({self.contact_off_n})"
-            )
-        if not self.max_force_n > self.contact_on_n:
-            raise ValueError(
-                f"max_force_n ({self.max_force_n}) must be above contact_on_n "
-                f"({self.contact_on_n}): no contact could be detected"
-            )
-        return self
 
 
 class TrocarOutput(NamedTuple):
@@ -130,10 +59,14 @@ class TrocarCore:
     tares_refused: int = 0  # asked for while in (or near) contact
     tares_aborted: int = 0  # the window was not steady (the tool touched something)
     clock_restarts: int = 0  # jumps of the sample clock beyond restart_gap_s
+    future_stamps: int = 0  # samples stamped ahead, seen as such when the next came back
     wrong_frame: int = 0  # samples in a frame other than config.frame_id (rejected)
     _bias: Vec3 = field(default_factory=lambda: np.zeros(3), init=False, repr=False)
     _filtered: Vec3 | None = field(default=None, init=False, repr=False)
     _t_prev: float | None = field(default=None, init=False, repr=False)
+    # The stamp before _t_prev, while the sample at _t_prev jumped ahead of it by more
+    # than max_sample_gap_s (within restart_gap_s): the next sample may show it an outlier.
+    _t_before_jump: float | None = field(default=None, init=False, repr=False)
     _contact: bool = field(default=False, init=False, repr=False)
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
@@ -190,8 +123,15 @@ class TrocarCore:
             self.reject(why)
             return None
         prev = self._t_prev
+        before = self._t_before_jump
+        if prev is not None and before is not None and before < t_s < prev:
+            self._discount_jump()  # accepted, back before a sample that was stamped ahead
+            prev = self._t_prev
         if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
             self._restart()
+            prev = None
+        jumped = prev is not None and t_s - prev > self.config.max_sample_gap_s
+        self._t_before_jump = prev if jumped else None
         if self._tare_buf is not None:
             self._tare_buf.append(raw)
             if len(self._tare_buf) >= self.config.tare_samples:
@@ -241,8 +181,22 @@ class TrocarCore:
             return f"|f| = {norm:.1f} N beyond max_force_n = {c.max_force_n:g} N"
         prev = self._t_prev
         if prev is not None and prev - c.restart_gap_s <= t_s <= prev:
+            before = self._t_before_jump
+            if before is not None and before < t_s < prev:  # (t_s = prev: a duplicate)
+                # After the last sample, which had jumped ahead: that one was stamped
+                # ahead (an outlier), not this one; rejecting this would reject every
+                # sample until the clock caught up with it (up to restart_gap_s).
+                return ""
             return f"stamp {t_s:.6f} s not after the last ({prev:.6f} s)"
         return ""
+
+    def _discount_jump(self) -> None:
+        """The last sample was stamped ahead (see :meth:`_rejection`): go on from the one
+        before it; a contact change pending since then starts again (it was timed on the
+        outlier's clock)."""
+        self.future_stamps += 1
+        self._t_prev, self._t_before_jump = self._t_before_jump, None
+        self._since = -math.inf
 
     def _finish_tare(self) -> None:
         """Take the window's mean as the bias if every block of it stayed near the mean;
@@ -270,7 +224,7 @@ class TrocarCore:
         """The sample clock jumped: forget the filter and the detector (not the bias); a
         tare in progress starts its window again."""
         self.clock_restarts += 1
-        self._filtered, self._t_prev = None, None
+        self._filtered, self._t_prev, self._t_before_jump = None, None, None
         self._contact, self._since, self._norm, self._raw_norm = False, -math.inf, 0.0, 0.0
         if self._tare_buf is not None:
             self._tare_buf = []

@@ -12,7 +12,8 @@ from pvf.inbox import Inbox
 from pvf.messages import MAX_ERROR_CHARS, TareCommand, TrocarState, decode, encode, vec3
 from pvf.node import Node, crtk_stamp_s
 from pvf.state_pacer import StatePacer
-from services.trocar_sensor.core import TrocarConfig, TrocarCore, TrocarOutput
+from services.trocar_sensor.config import TrocarConfig
+from services.trocar_sensor.core import TrocarCore, TrocarOutput
 
 SERVICE = "trocar_sensor"
 
@@ -99,6 +100,7 @@ class TrocarService:
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,
             clock_restarts=core.clock_restarts,
+            future_stamps=core.future_stamps,
             wrong_frame=core.wrong_frame,
             last_error=self.last_error,
             inputs_dropped=self.raw.dropped,

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from services.trocar_sensor.core import TrocarConfig, TrocarCore
+from services.trocar_sensor.config import TrocarConfig
+from services.trocar_sensor.core import TrocarCore
 
 DT = 0.001
 PRESS_2N = np.array([0.0, 0.0, 2.0])  # [N]
@@ -267,3 +268,26 @@ def test_contact_is_confirmed_whatever_the_debounce_and_the_sensor_period(
     core = tared(np.zeros(3), cfg)
     outs = [core.update(0.5 + i * period_s, PRESS_2N) for i in range(10)]
     assert outs[-1].contact
+
+
+def test_one_sample_stamped_ahead_costs_that_sample_only():
+    # A sample stamped 0.3 s ahead (within restart_gap_s: no restart) used to make every
+    # later sample "not after the last" until the clock caught up: 300 rejected, contact
+    # unseen for 0.3 s. Now the next sample, back on the clock, shows it an outlier.
+    core = tared(np.zeros(3))
+    t0 = 0.2
+    feed(core, t0, [[0, 0, 0.0]] * 10)
+    assert core.update(t0 + 0.3, [0, 0, 0.0]) is not None  # the outlier
+    outs = feed(core, t0 + 10 * DT, [[0, 0, 2.0]] * 30)  # a press, on the right clock
+    assert all(o is not None for o in outs) and core.rejected == 0
+    assert core.future_stamps == 1 and core.clock_restarts == 0
+    first = next(i for i, o in enumerate(outs) if o.contact)
+    assert first * DT <= TrocarConfig().debounce_s + 3 * DT  # confirmed by its debounce
+    # A duplicate of the sample after a jump is no sign of an outlier: rejected.
+    core.update(t0 + 0.1, [0, 0, 2.0])  # a 61 ms gap forward (a pause)
+    rejected = core.rejected
+    assert core.update(t0 + 0.1, [0, 0, 2.0]) is None and core.rejected == rejected + 1
+    assert core.future_stamps == 1
+    # Nor is a sample stamped before the one preceding the jump: rejected as out of order.
+    core.update(t0 + 0.2, [0, 0, 2.0])  # jump again, from 0.3 to 0.4
+    assert core.update(t0 + 0.05, [0, 0, 2.0]) is None and core.future_stamps == 1

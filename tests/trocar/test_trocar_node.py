@@ -28,7 +28,7 @@ from pvf.zenoh_session import (
     open_session,
     wait_until,
 )
-from services.trocar_sensor.core import TrocarConfig
+from services.trocar_sensor.config import TrocarConfig
 from services.trocar_sensor.node import TrocarService
 
 TIMEOUT_S = 20.0
