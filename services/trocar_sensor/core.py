@@ -12,8 +12,10 @@ commanded tare keeps the old bias, the start-up tare, which has none, tries agai
 The sample clock may step (a robot's clock corrected, a simulator reset): a gap longer
 than ``restart_gap_s`` either way restarts the filter and the detector instead of
 rejecting every later sample as out of order. One sample stamped ahead (by less than
-that) is recognised when the next comes back before it: it is counted in
-``future_stamps`` and the clock goes on from the sample before it.
+that) is recognised when the next comes back before it, within ``max_sample_gap_s`` of
+the one before: it is counted in ``future_stamps``, and the clock, the filter and the
+detector go on from before it. A later jump to that outlier's clock is followed instead
+(a second publisher ahead of ours), as every forward jump was before.
 """
 
 from __future__ import annotations
@@ -48,6 +50,16 @@ class TrocarOutput(NamedTuple):
     taring: bool
 
 
+class _Detector(NamedTuple):
+    """The filter's and detector's state, kept across a sample that may be an outlier."""
+
+    filtered: Vec3 | None
+    since: float
+    contact: bool
+    norm: float
+    raw_norm: float
+
+
 @dataclass
 class TrocarCore:
     """Tare, filter, detect. Call :meth:`tare` at start and on command."""
@@ -67,6 +79,9 @@ class TrocarCore:
     # The stamp before _t_prev, while the sample at _t_prev jumped ahead of it by more
     # than max_sample_gap_s (within restart_gap_s): the next sample may show it an outlier.
     _t_before_jump: float | None = field(default=None, init=False, repr=False)
+    # The filter and detector as they were before that sample (None while taring).
+    _jump_snapshot: _Detector | None = field(default=None, init=False, repr=False)
+    _last_outlier_s: float = field(default=-math.inf, init=False, repr=False)
     _contact: bool = field(default=False, init=False, repr=False)
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
@@ -102,6 +117,7 @@ class TrocarCore:
             self.tares_refused += 1
             return False
         self._tare_buf = []
+        self._jump_snapshot = None  # a discount must not bring back the state before it
         self._since = -math.inf
         return True
 
@@ -122,16 +138,13 @@ class TrocarCore:
         if why:
             self.reject(why)
             return None
+        if self._back_after_outlier(t_s):
+            self._discount_jump()
         prev = self._t_prev
-        before = self._t_before_jump
-        if prev is not None and before is not None and before < t_s < prev:
-            self._discount_jump()  # accepted, back before a sample that was stamped ahead
-            prev = self._t_prev
         if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
             self._restart()
             prev = None
-        jumped = prev is not None and t_s - prev > self.config.max_sample_gap_s
-        self._t_before_jump = prev if jumped else None
+        self._note_jump(t_s, prev)
         if self._tare_buf is not None:
             self._tare_buf.append(raw)
             if len(self._tare_buf) >= self.config.tare_samples:
@@ -181,22 +194,50 @@ class TrocarCore:
             return f"|f| = {norm:.1f} N beyond max_force_n = {c.max_force_n:g} N"
         prev = self._t_prev
         if prev is not None and prev - c.restart_gap_s <= t_s <= prev:
-            before = self._t_before_jump
-            if before is not None and before < t_s < prev:  # (t_s = prev: a duplicate)
-                # After the last sample, which had jumped ahead: that one was stamped
-                # ahead (an outlier), not this one; rejecting this would reject every
-                # sample until the clock caught up with it (up to restart_gap_s).
+            if self._back_after_outlier(t_s):
+                # Rejecting this one would reject every sample until the clock caught up
+                # with the outlier before it (up to restart_gap_s).
                 return ""
             return f"stamp {t_s:.6f} s not after the last ({prev:.6f} s)"
         return ""
 
+    def _note_jump(self, t_s: float, prev: float | None) -> None:
+        """Remember the state before a sample at ``t_s`` [s] that jumps ahead of ``prev``,
+        unless the jump lands at or past an outlier this clock has not reached: that is
+        the outlier's clock again (a second publisher ahead of ours), which the core then
+        follows, as it did before it discounted outliers."""
+        c = self.config
+        if prev is None or t_s - prev <= c.max_sample_gap_s or prev < self._last_outlier_s <= t_s:
+            self._t_before_jump = self._jump_snapshot = None
+            return
+        self._t_before_jump = prev
+        self._jump_snapshot = (
+            None
+            if self._tare_buf is not None
+            else _Detector(self._filtered, self._since, self._contact, self._norm, self._raw_norm)
+        )
+
+    def _back_after_outlier(self, t_s: float) -> bool:
+        """Whether ``t_s`` [s] goes on from the sample before the last, which had jumped
+        ahead, within ``max_sample_gap_s`` of it: then the last was stamped ahead, not
+        this one (a duplicate of the last, or a sample late after a real pause, is not)."""
+        before, prev = self._t_before_jump, self._t_prev
+        return (
+            before is not None
+            and prev is not None
+            and before < t_s < prev
+            and t_s - before <= self.config.max_sample_gap_s
+        )
+
     def _discount_jump(self) -> None:
-        """The last sample was stamped ahead (see :meth:`_rejection`): go on from the one
-        before it; a contact change pending since then starts again (it was timed on the
-        outlier's clock)."""
+        """The last sample was stamped ahead: go on from the one before it, with the
+        filter and detector as they were then (the outlier costs its own sample only)."""
         self.future_stamps += 1
+        self._last_outlier_s = self._t_prev if self._t_prev is not None else -math.inf
         self._t_prev, self._t_before_jump = self._t_before_jump, None
-        self._since = -math.inf
+        if self._jump_snapshot is not None:
+            snapshot, self._jump_snapshot = self._jump_snapshot, None
+            self._filtered, self._since, self._contact, self._norm, self._raw_norm = snapshot
 
     def _finish_tare(self) -> None:
         """Take the window's mean as the bias if every block of it stayed near the mean;
@@ -225,6 +266,7 @@ class TrocarCore:
         tare in progress starts its window again."""
         self.clock_restarts += 1
         self._filtered, self._t_prev, self._t_before_jump = None, None, None
+        self._jump_snapshot, self._last_outlier_s = None, -math.inf
         self._contact, self._since, self._norm, self._raw_norm = False, -math.inf, 0.0, 0.0
         if self._tare_buf is not None:
             self._tare_buf = []

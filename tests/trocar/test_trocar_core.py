@@ -291,3 +291,46 @@ def test_one_sample_stamped_ahead_costs_that_sample_only():
     # Nor is a sample stamped before the one preceding the jump: rejected as out of order.
     core.update(t0 + 0.2, [0, 0, 2.0])  # jump again, from 0.3 to 0.4
     assert core.update(t0 + 0.05, [0, 0, 2.0]) is None and core.future_stamps == 1
+
+
+def test_an_outlier_during_a_pending_press_changes_nothing_after_it():
+    # The state before the outlier comes back with the next sample: the press is
+    # confirmed at the same sample, and every later output equals the run without it
+    # (before, the debounce restarted, confirming 9 samples late, and the filter took the
+    # outlier at full weight, its dt being the jump).
+    stamps, press = [0.2 + i * DT for i in range(30)], [0.0, 0.0, 2.0]
+    plain = tared(np.zeros(3))
+    want = [plain.update(t, press) for t in stamps]
+    core = tared(np.zeros(3))
+    got = [core.update(t, press) for t in stamps[:8]]
+    assert core.update(0.2 + 0.1, [0, 0, 3.0]) is not None  # stamped 0.1 s ahead
+    got += [core.update(t, press) for t in stamps[8:]]
+    assert core.future_stamps == 1 and core.rejected == 0
+    for a, b in zip(got, want, strict=True):
+        assert (a.t_s, a.contact, a.norm_n) == (b.t_s, b.contact, b.norm_n)
+        assert np.array_equal(a.force_n, b.force_n)
+
+
+def test_a_second_clock_ahead_of_ours_is_followed_not_discounted_at_every_sample():
+    # Review: two publishers in one frame, B's clock 0.1 s ahead of A's, interleaved.
+    # Discounting B at every A sample accepted stamps going back and forth, restarted the
+    # debounce at each, and held contact on at 0 N for good. After the first discount, a
+    # jump to B's clock again is B's clock: the core follows it (A is out of order).
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [[0, 0, 2.0]] * 30)
+    assert core.in_contact
+    t = 0.23
+    for i in range(500):  # lifted: both streams read 0 N
+        core.update(t + i * DT, [0, 0, 0.0])
+        core.update(t + i * DT + 0.1, [0, 0, 0.0])
+    assert not core.in_contact  # released, as before outliers were discounted
+    assert core.future_stamps == 1 and core.rejected >= 490
+
+
+def test_a_late_sample_after_a_real_pause_is_rejected_not_taken_for_the_clock():
+    # A pause of 0.1 s, then a sample reordered from within it: out of order, as before;
+    # the sample after the pause was on time, not stamped ahead.
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [[0, 0, 0.0]] * 10)
+    assert core.update(0.309 + 0.1, [0, 0, 0.0]) is not None
+    assert core.update(0.35, [0, 0, 0.0]) is None and core.future_stamps == 0
