@@ -119,7 +119,9 @@ def encode_joint_state(
     frame = strings((frame_id,), "frame_id")[0]
     lengths = (len(lists[0]), len(lists[1]), len(lists[2]))
     layout = joint_state_layout(frame, names_t, lengths)
-    if type(names) is tuple and len(_SENT_LAYOUTS) < _SENT_LAYOUTS_MAX:
+    if type(names) is tuple:
+        if len(_SENT_LAYOUTS) >= _SENT_LAYOUTS_MAX:  # the oldest makes room (a sender
+            _SENT_LAYOUTS.pop(next(iter(_SENT_LAYOUTS)), None)  # with a new tuple per call)
         # names: the caller's very tuple, kept alive here, so its id is never reused.
         _SENT_LAYOUTS[id(names)] = (names, frame, lengths, layout)
     return _pack_joint_state(layout, stamp_ns, sec, nanosec, names_t, lists, frame_id)

@@ -121,7 +121,7 @@ class MasterService:
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         self.pacer = StatePacer(lockstep)
-        self.names = list(desc.joint_names)
+        self.names = tuple(desc.joint_names)  # one tuple: the encoder's fast path
         self.last_t, self.seq = -1.0, 0
         self.clock_restarts = 0  # the MTM's stamps went back (see CLOCK_RESTART_GAP_S)
         self.cmd: FixtureCommand | None = None

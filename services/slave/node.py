@@ -89,7 +89,7 @@ class SlaveService:
         self.mtm_fk = ToolFK(mtm_desc)
         self.R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
         self.teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=self.R_sm)
-        self.names = list(desc.joint_names)
+        self.names = tuple(desc.joint_names)  # one tuple: the encoder's fast path
         self.lockstep = lockstep
         self.wait_s = wait_s
         self.pedal_window_s = pedal_window_s(lockstep)

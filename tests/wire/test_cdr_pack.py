@@ -90,6 +90,12 @@ def test_a_sender_repeating_its_names_tuple_gets_rosbags_bytes_and_the_same_chec
         assert got == _rosbags(0, 5, "", list(names), [q + 1.0, np.zeros(0), np.zeros(0)])
     with pytest.raises(InvalidFieldError):  # a non-empty list is no array not sent
         codec.encode_joint_state(5, names, q + 1.0, [0.0], ())
+    # A sender building a new tuple per call churns the remembered layouts, bounded, and
+    # the first sender's bytes stay right after its own layout made room for others.
+    for k in range(3 * codec._SENT_LAYOUTS_MAX):
+        codec.encode_joint_state(5, tuple(list(names)), q + k)  # (tuple(t) is t)
+    assert len(codec._SENT_LAYOUTS) <= codec._SENT_LAYOUTS_MAX
+    assert codec.encode_joint_state(5, names, q + 1.0, q, q) == want
 
 
 def test_random_wrenches_pack_as_rosbags_serializes_them() -> None:

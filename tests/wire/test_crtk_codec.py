@@ -251,7 +251,7 @@ def test_garbage_raises_typed_error_or_decodes_to_valid_data(
     except WireError:
         return
     # Never garbage: whatever decodes is finite and consistent.
-    for value in vars(out).values():
+    for value in out:  # the decoded record's fields (a named tuple)
         if isinstance(value, np.ndarray) and value.dtype.kind == "f":
             assert np.isfinite(value).all()
 
