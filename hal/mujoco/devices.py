@@ -127,7 +127,7 @@ class SimArm(_Device):
         q = self._checked(position, names, "servo_jp", self._q_reject_lo, self._q_reject_hi)
         sent = np.minimum(np.maximum(q, p.qmin), p.qmax)  # np.clip, minus its overhead
         p.command_position(sent, self._world.time_s)
-        return Sent(sent, bool((sent != q).any()))
+        return Sent(sent, sent.tolist() != q.tolist())  # clamped (lists: 1 kHz, no ufunc)
 
     def servo_jf(self, effort: ArrayLike, names: Sequence[str] | None = None) -> Sent:
         """Joint effort (n,) [N m | N], in `joint_names` order unless `names` gives the
@@ -136,7 +136,7 @@ class SimArm(_Device):
         tau = self._checked(effort, names, "servo_jf", self._tau_reject_lo, self._tau_reject_hi)
         sent = np.minimum(np.maximum(tau, -p.ftmax), p.ftmax)  # np.clip, minus its overhead
         p.command_effort(sent)
-        return Sent(sent, bool((sent != tau).any()))
+        return Sent(sent, sent.tolist() != tau.tolist())
 
     def hold(self) -> None:
         """CRTK ``hold``: the joints stay at the current position setpoint (where they are,

@@ -163,7 +163,7 @@ class PsmIK(ToolFK):
         finite, moved = kernel.limit_tick(q_start, q, self.max_speed * dt_s, qmin, qmax, q_lim)
         if not finite:  # finite inputs, overflowed arithmetic: hold as above
             return IKResult(q_start, math.inf, math.inf, True)
-        limited = bool(moved > 1e-12 or not free.all())
+        limited = moved > 1e-12 or not all(free.tolist())  # (ndarray.all: ~4 µs in the loop)
         if not (converged and moved == 0.0):  # else: errors are those at q_lim already
             pin.framesForwardKinematics(model, data, q_lim)
             T = data.oMf[tool]
