@@ -121,7 +121,12 @@ class JointStateLayout:
             return _EMPTY, _EMPTY, _EMPTY
         offset, count = self._span
         span = np.frombuffer(payload, _F8, count, offset)
-        return tuple(_EMPTY if s is None else span[s] for s in self._slices)
+        p, v, e = self._slices  # (unrolled: a generator costs ~3 µs a call in the loop)
+        return (
+            _EMPTY if p is None else span[p],
+            _EMPTY if v is None else span[v],
+            _EMPTY if e is None else span[e],
+        )
 
 
 def joint_state_layout(

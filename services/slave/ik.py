@@ -57,11 +57,14 @@ class ToolFK:
         self.model = build_model(desc)
         self.data = self.model.createData()
         _, self.tool_id = frame_ids(self.model, desc.n_joints)
+        # The tool frame's placement in pinocchio's data, taken once (every kinematics
+        # call writes it in place; indexing oMf builds a new reference, ~1 µs).
+        self.placement = self.data.oMf[self.tool_id]
 
     def forward(self, q: Vec) -> tuple[Vec, Mat3]:
         """Tool (position (3,) [m], rotation (3, 3)) in the arm base frame."""
         pin.framesForwardKinematics(self.model, self.data, q)
-        T = self.data.oMf[self.tool_id]
+        T = self.placement
         return T.translation.copy(), T.rotation.copy()
 
 
@@ -152,7 +155,7 @@ class PsmIK(ToolFK):
             # places the tool frame in data.oMf (tests/slave/test_ik.py checks it; WORLD and
             # LOCAL do not). Its translation and rotation are views into data.
             J = pin.computeFrameJacobian(model, data, q, tool, LWA)
-            T = data.oMf[tool]
+            T = self.placement
             converged = kernel.iterate(
                 J, T.translation, T.rotation, R_target, p_target, q, free, qmin, qmax,
                 damping, tol_m, tol_rad, ORIENTATION_STEP_RAD, ORIENTATION_DAMPING, errors,
@@ -166,7 +169,7 @@ class PsmIK(ToolFK):
         limited = moved > 1e-12 or not all(free.tolist())  # (ndarray.all: ~4 µs in the loop)
         if not (converged and moved == 0.0):  # else: errors are those at q_lim already
             pin.framesForwardKinematics(model, data, q_lim)
-            T = data.oMf[tool]
+            T = self.placement
             kernel.pose_errors(T.translation, T.rotation, p_target, R_target, errors)
         position_error, rotation_error = errors.tolist()
         return IKResult(q_lim, position_error, rotation_error, limited)
