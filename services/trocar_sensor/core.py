@@ -13,9 +13,13 @@ The sample clock may step (a robot's clock corrected, a simulator reset): a gap 
 than ``restart_gap_s`` either way restarts the filter and the detector instead of
 rejecting every later sample as out of order. One sample stamped ahead (by less than
 that) is recognised when the next comes back before it, within ``max_sample_gap_s`` of
-the one before: it is counted in ``future_stamps``, and the clock, the filter and the
-detector go on from before it. A later jump to that outlier's clock is followed instead
-(a second publisher ahead of ours), as every forward jump was before.
+the one before: it is counted in ``future_stamps``, and the clock, the filter, the
+detector and a tare's window go on as they were before it. So a second publisher in the
+same frame whose clock runs ahead of the sensor's costs its own samples only, each
+counted. Not recognised: an outlier followed by a gap longer than ``max_sample_gap_s``,
+or by another outlier further ahead; samples are then rejected until the clock catches
+up with it, as they all were before. A real forward step of the clock is followed (no
+later sample comes back before it).
 """
 
 from __future__ import annotations
@@ -81,7 +85,8 @@ class TrocarCore:
     _t_before_jump: float | None = field(default=None, init=False, repr=False)
     # The filter and detector as they were before that sample (None while taring).
     _jump_snapshot: _Detector | None = field(default=None, init=False, repr=False)
-    _last_outlier_s: float = field(default=-math.inf, init=False, repr=False)
+    # While taring: the window that sample went into, and its length then.
+    _jump_tare: tuple[list[Vec3], int] | None = field(default=None, init=False, repr=False)
     _contact: bool = field(default=False, init=False, repr=False)
     _since: float = field(default=-math.inf, init=False, repr=False)
     _tare_buf: list[Vec3] | None = field(default=None, init=False, repr=False)
@@ -111,15 +116,20 @@ class TrocarCore:
         the last raw (tared) force is at the release threshold: the bias would absorb the
         tissue force (the filter lags a touch that has just begun).
         """
-        pending = self._since != -math.inf
-        near = max(self._norm, self._raw_norm) >= self.config.contact_off_n
-        if self._contact or pending or near:
+        now = _Detector(self._filtered, self._since, self._contact, self._norm, self._raw_norm)
+        # The last sample may be an outlier stamped ahead: the state before it counts too.
+        if any(self._refuses_tare(d) for d in (now, self._jump_snapshot) if d is not None):
             self.tares_refused += 1
             return False
         self._tare_buf = []
-        self._jump_snapshot = None  # a discount must not bring back the state before it
+        self._jump_snapshot = self._jump_tare = None  # a discount must not undo the tare
         self._since = -math.inf
         return True
+
+    def _refuses_tare(self, d: _Detector) -> bool:
+        """Whether the detector state ``d`` is in contact, pending, or near release."""
+        near = max(d.norm, d.raw_norm) >= self.config.contact_off_n
+        return d.contact or d.since != -math.inf or near
 
     def update(
         self, t_s: float, raw_force_n: Vec3, frame_id: str | None = None
@@ -147,6 +157,8 @@ class TrocarCore:
         self._note_jump(t_s, prev)
         if self._tare_buf is not None:
             self._tare_buf.append(raw)
+            if self._t_before_jump is not None:  # it may be an outlier: it may leave again
+                self._jump_tare = (self._tare_buf, len(self._tare_buf))
             if len(self._tare_buf) >= self.config.tare_samples:
                 self._finish_tare()
             self._t_prev = t_s
@@ -202,15 +214,13 @@ class TrocarCore:
         return ""
 
     def _note_jump(self, t_s: float, prev: float | None) -> None:
-        """Remember the state before a sample at ``t_s`` [s] that jumps ahead of ``prev``,
-        unless the jump lands at or past an outlier this clock has not reached: that is
-        the outlier's clock again (a second publisher ahead of ours), which the core then
-        follows, as it did before it discounted outliers."""
+        """Remember the state before a sample at ``t_s`` [s] that jumps ahead of ``prev``:
+        the next sample may show it an outlier."""
         c = self.config
-        if prev is None or t_s - prev <= c.max_sample_gap_s or prev < self._last_outlier_s <= t_s:
-            self._t_before_jump = self._jump_snapshot = None
+        if prev is None or t_s - prev <= c.max_sample_gap_s:
+            self._t_before_jump = self._jump_snapshot = self._jump_tare = None
             return
-        self._t_before_jump = prev
+        self._t_before_jump, self._jump_tare = prev, None
         self._jump_snapshot = (
             None
             if self._tare_buf is not None
@@ -233,11 +243,13 @@ class TrocarCore:
         """The last sample was stamped ahead: go on from the one before it, with the
         filter and detector as they were then (the outlier costs its own sample only)."""
         self.future_stamps += 1
-        self._last_outlier_s = self._t_prev if self._t_prev is not None else -math.inf
         self._t_prev, self._t_before_jump = self._t_before_jump, None
         if self._jump_snapshot is not None:
             snapshot, self._jump_snapshot = self._jump_snapshot, None
             self._filtered, self._since, self._contact, self._norm, self._raw_norm = snapshot
+        taken, self._jump_tare = self._jump_tare, None
+        if taken is not None and taken[0] is self._tare_buf and len(taken[0]) == taken[1]:
+            taken[0].pop()  # the outlier's force leaves the same tare's window
 
     def _finish_tare(self) -> None:
         """Take the window's mean as the bias if every block of it stayed near the mean;
@@ -266,7 +278,7 @@ class TrocarCore:
         tare in progress starts its window again."""
         self.clock_restarts += 1
         self._filtered, self._t_prev, self._t_before_jump = None, None, None
-        self._jump_snapshot, self._last_outlier_s = None, -math.inf
+        self._jump_snapshot = self._jump_tare = None
         self._contact, self._since, self._norm, self._raw_norm = False, -math.inf, 0.0, 0.0
         if self._tare_buf is not None:
             self._tare_buf = []

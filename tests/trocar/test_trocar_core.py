@@ -311,11 +311,11 @@ def test_an_outlier_during_a_pending_press_changes_nothing_after_it():
         assert np.array_equal(a.force_n, b.force_n)
 
 
-def test_a_second_clock_ahead_of_ours_is_followed_not_discounted_at_every_sample():
+def test_a_second_clock_ahead_of_ours_costs_its_own_samples_only():
     # Review: two publishers in one frame, B's clock 0.1 s ahead of A's, interleaved.
-    # Discounting B at every A sample accepted stamps going back and forth, restarted the
-    # debounce at each, and held contact on at 0 N for good. After the first discount, a
-    # jump to B's clock again is B's clock: the core follows it (A is out of order).
+    # Discounting B at every A sample restarted the debounce at each and took B into the
+    # filter at full weight: contact held on at 0 N for good. Now each discount restores
+    # the state before B: A's samples alone decide, and every B sample is counted.
     core = tared(np.zeros(3))
     feed(core, 0.2, [[0, 0, 2.0]] * 30)
     assert core.in_contact
@@ -323,8 +323,8 @@ def test_a_second_clock_ahead_of_ours_is_followed_not_discounted_at_every_sample
     for i in range(500):  # lifted: both streams read 0 N
         core.update(t + i * DT, [0, 0, 0.0])
         core.update(t + i * DT + 0.1, [0, 0, 0.0])
-    assert not core.in_contact  # released, as before outliers were discounted
-    assert core.future_stamps == 1 and core.rejected >= 490
+    assert not core.in_contact  # released
+    assert core.future_stamps == 499 and core.rejected == 0  # the last B: no A after it yet
 
 
 def test_a_late_sample_after_a_real_pause_is_rejected_not_taken_for_the_clock():
@@ -334,3 +334,44 @@ def test_a_late_sample_after_a_real_pause_is_rejected_not_taken_for_the_clock():
     feed(core, 0.2, [[0, 0, 0.0]] * 10)
     assert core.update(0.309 + 0.1, [0, 0, 0.0]) is not None
     assert core.update(0.35, [0, 0, 0.0]) is None and core.future_stamps == 0
+
+
+@pytest.mark.parametrize("period_ms", [1, 7, 50])
+def test_a_second_publisher_ahead_at_any_rate_leaves_the_contact_state_to_the_force(period_ms):
+    # Second review: a publisher 0.1 s ahead sending less often than max_sample_gap_s
+    # (5 ms) was followed after its first discounted sample (a rule since dropped), and
+    # its sparse samples each restarted the debounce: contact stayed on at 0 N while it
+    # published. Every one of its samples is now discounted, restoring the state.
+    core = tared(np.zeros(3))
+    for phase, force, n in (("press", 2.0, 100), ("lift", 0.0, 100)):
+        for i in range(n):
+            t = 0.2 + (0 if phase == "press" else 0.1) + i * DT
+            core.update(t, [0, 0, force])
+            if i % period_ms == 0:
+                core.update(t + 0.1, [0, 0, force])
+        if phase == "press":
+            assert core.in_contact
+    assert not core.in_contact  # released within the lift's 100 ms
+
+
+def test_a_tare_asked_after_an_outlier_is_judged_on_the_state_before_it_too():
+    # A press pending, then an outlier reading 0 N (its dt: the jump, so the filter took
+    # it whole and the debounce restarted): a tare asked now was accepted, and forced
+    # contact off through a 2 N press. The state before the outlier refuses it.
+    core = tared(np.zeros(3))
+    feed(core, 0.2, [[0, 0, 2.0]] * 5)  # pending
+    core.update(0.3, [0, 0, 0.0])  # stamped ahead
+    assert core.tare() is False and core.tares_refused == 1
+
+
+def test_an_outlier_in_a_tare_window_leaves_it_with_the_next_sample():
+    # An outlier reading 3 N in a steady 0.2 N window aborted a commanded tare; it is
+    # taken out of the window when the next sample shows it an outlier.
+    core = tared(np.zeros(3))
+    assert core.tare()
+    n = core.config.tare_samples
+    feed(core, 1.0, [[0, 0, 0.2]] * (n // 2))
+    core.update(1.3, [0, 0, 3.0])  # stamped ahead
+    feed(core, 1.0 + (n // 2) * DT, [[0, 0, 0.2]] * (n - n // 2))
+    assert core.future_stamps == 1 and core.tares_taken == 2 and core.tares_aborted == 0
+    np.testing.assert_allclose(core.bias_n, [0, 0, 0.2], atol=1e-12)
