@@ -59,7 +59,7 @@ class _ServiceState(_Msg):
 
 
 class MasterState(_ServiceState):
-    """Master → VF engine, every master tick (1 kHz), master base frame."""
+    """Master → VF engine, every 5 ms (the master runs at 1 kHz), master base frame."""
 
     x_m: Vec3
     xdot_m_per_s: Vec3

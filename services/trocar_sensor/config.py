@@ -55,7 +55,8 @@ class TrocarConfig(BaseModel):
         gt=0.0,
         le=60.0,
         description="a jump of the sample clock longer than this, either way, restarts the "
-        "filter and the contact detector [s]; shorter backward steps are rejected",
+        "filter and the contact detector [s]; shorter backward steps are rejected, except one "
+        "that shows the sample before it stamped ahead (counted in future_stamps)",
     )
 
     @model_validator(mode="after")

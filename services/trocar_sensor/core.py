@@ -11,14 +11,16 @@ commanded tare keeps the old bias, the start-up tare, which has none, tries agai
 
 The sample clock may step (a robot's clock corrected, a simulator reset): a gap longer
 than ``restart_gap_s`` either way restarts the filter and the detector instead of
-rejecting every later sample as out of order. One sample stamped ahead (by less than
-that) is recognised when the next comes back before it, within ``max_sample_gap_s`` of
-the one before: it is counted in ``future_stamps``, and the clock, the filter, the
+rejecting every later sample as out of order. One sample stamped ahead by more than
+``max_sample_gap_s`` (and at most ``restart_gap_s``) is recognised when the next comes
+back before it, within ``max_sample_gap_s`` of the one before (a smaller lead costs the
+samples within it): it is counted in ``future_stamps``, and the clock, the filter, the
 detector and a tare's window go on as they were before it. So a second publisher in the
-same frame whose clock runs ahead of the sensor's costs its own samples only, each
-counted. Not recognised: an outlier followed by a gap longer than ``max_sample_gap_s``,
-or by another outlier further ahead; samples are then rejected until the clock catches
-up with it, as they all were before. A real forward step of the clock is followed (no
+same frame whose clock runs ahead of the sensor's, at up to the sensor's own rate, costs
+its own samples only, each counted (a faster one puts outliers in a row: see below).
+Not recognised: an outlier followed by a gap longer than ``max_sample_gap_s``, or by
+another outlier further ahead; samples are then rejected until the clock catches up with
+it, as they all were before. A real forward step of the clock is followed (no
 later sample comes back before it).
 """
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,8 +46,7 @@ class SpringLimits:
             object.__setattr__(self, name, float(getattr(self, name)))
 
 
-@dataclass(frozen=True)
-class RenderedForce:
+class RenderedForce(NamedTuple):
     """What one tick of fixture rendering produced.
 
     Attributes:

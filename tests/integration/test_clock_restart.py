@@ -44,6 +44,8 @@ def test_a_glitch_stamped_100_s_ahead_is_survived_and_counted(service: str) -> N
             assert all(served)
             assert svc.clock_restarts == 1
             assert svc.last_t == pytest.approx(0.015, abs=1e-12)
+            # Its 1 kHz command stream is on the encoder's fast path (a names list never was).
+            assert codec._SENT_LAYOUTS[id(svc.names)][0] is svc.names
 
 
 @pytest.mark.parametrize("first_tick", [0, 5001])

@@ -44,7 +44,7 @@ def test_joint_terms_equal_pinocchio_and_numpy(seed):
         pin.updateFramePlacements(m, d)
         J6 = pin.getFrameJacobian(m, d, dyn.tool_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         np.testing.assert_array_equal(terms.J, J6[:3])
-        tool = d.oMf[dyn.tool_id]  # the engine's cached view of its placement: current
+        tool = d.oMf[dyn.tool_id]  # fresh data: the cached view must agree with it
         _close(terms.x_m, tool.translation)
         _close(terms.R, tool.rotation)
         # Fresh arrays: a later evaluation must not change these.

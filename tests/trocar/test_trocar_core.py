@@ -328,7 +328,7 @@ def test_a_second_clock_ahead_of_ours_costs_its_own_samples_only():
 
 
 def test_a_late_sample_after_a_real_pause_is_rejected_not_taken_for_the_clock():
-    # A pause of 0.1 s, then a sample reordered from within it: out of order, as before;
+    # A pause of 0.2 s, then a sample reordered from within it: out of order, as before;
     # the sample after the pause was on time, not stamped ahead.
     core = tared(np.zeros(3))
     feed(core, 0.2, [[0, 0, 0.0]] * 10)
@@ -337,7 +337,9 @@ def test_a_late_sample_after_a_real_pause_is_rejected_not_taken_for_the_clock():
 
 
 @pytest.mark.parametrize("period_ms", [1, 7, 50])
-def test_a_second_publisher_ahead_at_any_rate_leaves_the_contact_state_to_the_force(period_ms):
+def test_a_second_publisher_ahead_at_up_to_the_sensor_rate_leaves_contact_to_the_force(
+    period_ms,
+):
     # Second review: a publisher 0.1 s ahead sending less often than max_sample_gap_s
     # (5 ms) was followed after its first discounted sample (a rule since dropped), and
     # its sparse samples each restarted the debounce: contact stayed on at 0 N while it

@@ -79,6 +79,7 @@ def test_a_sender_repeating_its_names_tuple_gets_rosbags_bytes_and_the_same_chec
         codec.encode_joint_state(2**31 * 10**9, names, q, q, q)  # seconds beyond int32
     # Other dtypes and stamp types take the full path: the same bytes as float64 / int.
     want = codec.encode_joint_state(5, names, q + 1.0, q, q)
+    assert codec._joint_state_fast(5, names, q + 1.0, q, q, "") == want  # taken: the bytes
     assert codec.encode_joint_state(np.int64(5), names, q + 1.0, q, q) == want
     assert codec.encode_joint_state(5, names, np.ones(3, np.float32), q, q) == want
     assert codec.encode_joint_state(5, list(names), q + 1.0, q, q) == want
@@ -88,6 +89,14 @@ def test_a_sender_repeating_its_names_tuple_gets_rosbags_bytes_and_the_same_chec
     for empty in ((), []):
         got = codec.encode_joint_state(5, names, q + 1.0, empty, empty)
         assert got == _rosbags(0, 5, "", list(names), [q + 1.0, np.zeros(0), np.zeros(0)])
+        assert codec._joint_state_fast(5, names, q + 1.0, empty, empty, "") == got
+    codec.encode_joint_state(5, names, [], [], q + 2.0)  # the master's torque layout
+    with recent.sharing():
+        for arrays in ((q + 1.0, (), ()), ((), (), q + 2.0)):
+            payload = codec.encode_joint_state(7, names, *arrays)
+            js = codec.decode_joint_state(payload)  # the views of the span, from memory
+            for got_a, sent in zip((js.position, js.velocity, js.effort), arrays, strict=True):
+                np.testing.assert_array_equal(got_a, np.asarray(sent, dtype=float))
     with pytest.raises(InvalidFieldError):  # a non-empty list is no array not sent
         codec.encode_joint_state(5, names, q + 1.0, [0.0], ())
     # A sender building a new tuple per call churns the remembered layouts, bounded, and

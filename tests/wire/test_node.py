@@ -108,7 +108,8 @@ def test_input_health_sums_rejections_and_drops_and_names_the_newest_rejection()
     small.poll()  # the 5 ms sample, still queued
     small.poll()
     assert meter.read().last_error.startswith("k: ")  # the newest rejection, now k's
-    assert meter.read().rejected == 2  # reading again changes nothing
+    health = meter.read()
+    assert health.rejected == 2 and meter.read() == health  # reading again changes nothing
 
 
 @pytest.mark.integration
