@@ -7,6 +7,7 @@ counts what it rejects, so a malformed or non-finite sample never reaches a core
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -17,6 +18,9 @@ from pvf.channels import FifoChannel, LatestSample
 from pvf.polled_channel import PolledChannel
 
 T = TypeVar("T")
+# Orders rejections across every inbox of the process (the newest has the highest number):
+# the newest reason among a node's inboxes is then read off, not tracked by its reader.
+_REJECTIONS = itertools.count(1)
 Decoder = Callable[[bytes], T]
 
 
@@ -31,6 +35,7 @@ class Inbox(Generic[T]):
         received_mono_s: ``time.monotonic()`` when ``value`` arrived, in [s].
         rejected: Samples that failed to decode.
         last_error: Message of the newest rejection.
+        rejected_order: When that was, among every inbox's rejections (0: never).
     """
 
     key: str
@@ -43,6 +48,7 @@ class Inbox(Generic[T]):
     rejected: int = 0
     accepted: int = 0
     last_error: str = ""
+    rejected_order: int = 0
 
     def poll(self) -> T | None:
         """Decode the newest pending sample, if any; return the newest valid value."""
@@ -169,6 +175,7 @@ class Inbox(Generic[T]):
         except ValueError as exc:
             self.rejected += 1
             self.last_error = str(exc)
+            self.rejected_order = next(_REJECTIONS)
             return None
         self.accepted += 1
         return value

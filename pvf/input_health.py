@@ -27,22 +27,15 @@ class InputHealth(NamedTuple):
     last_error: str = ""
 
 
-class InputHealthMeter:
-    """Sums a node's inbox counts; the newest rejection is the inbox whose count rose
-    since the last :meth:`read` (the last of them in declaration order, if several)."""
-
-    def __init__(self, inboxes: Sequence[Inbox[Any]]):
-        self._inboxes = inboxes  # the node's own list: inboxes declared later count too
-        self._seen: dict[int, int] = {}  # id(inbox) → rejected at the last read
-        self._last_error = ""
-
-    def read(self) -> InputHealth:
-        rejected = dropped = 0
-        for box in self._inboxes:
-            n = box.rejected
-            rejected += n
-            dropped += box.dropped
-            if n != self._seen.get(id(box), 0):
-                self._seen[id(box)] = n
-                self._last_error = f"{box.key}: {box.last_error}"[:MAX_ERROR_CHARS]
-        return InputHealth(rejected, dropped, self._last_error)
+def input_health(inboxes: Sequence[Inbox[Any]]) -> InputHealth:
+    """What ``inboxes`` rejected and lost so far, and the newest rejection's reason (read
+    off the inboxes: any number of readers see the same)."""
+    rejected = dropped = 0
+    newest: Inbox[Any] | None = None
+    for box in inboxes:
+        rejected += box.rejected
+        dropped += box.dropped
+        if box.rejected_order and (newest is None or box.rejected_order > newest.rejected_order):
+            newest = box
+    last = "" if newest is None else f"{newest.key}: {newest.last_error}"[:MAX_ERROR_CHARS]
+    return InputHealth(rejected, dropped, last)

@@ -21,7 +21,7 @@ from pvf.channels import FifoChannel, LatestSample
 # Re-exported: the inbox lives in pvf.inbox; services import it from here with the Node.
 from pvf.inbox import Decoder as Decoder
 from pvf.inbox import Inbox as Inbox
-from pvf.input_health import InputHealth, InputHealthMeter
+from pvf.input_health import InputHealth, input_health
 from pvf.keys import Keys
 from pvf.polled_channel import PolledChannel
 from pvf.zenoh_session import (
@@ -191,7 +191,6 @@ class Node(Lifecycle):
         self._subscribers: list[zenoh.Subscriber[None]] = []
         self._publishers: list[zenoh.Publisher] = []
         self.inboxes: list[Inbox[object]] = []
-        self._health = InputHealthMeter(self.inboxes)
 
     @property
     def borrowed(self) -> bool:
@@ -308,10 +307,6 @@ class Node(Lifecycle):
         self._publishers.append(pub)
         return pub
 
-    def rejected_total(self) -> int:
-        """Samples rejected by every inbox of this node."""
-        return sum(box.rejected for box in self.inboxes)
-
     def input_health(self) -> InputHealth:
         """What this node's inboxes rejected and lost so far, and the newest reason."""
-        return self._health.read()
+        return input_health(self.inboxes)

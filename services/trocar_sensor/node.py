@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from hal.crtk.codec import WrenchData, decode_wrench
-from pvf.inbox import Inbox
 from pvf.messages import MAX_ERROR_CHARS, TareCommand, TrocarState, decode, encode, vec3
 from pvf.node import Node, crtk_stamp_s
 from pvf.state_pacer import StatePacer
@@ -47,7 +45,7 @@ class TrocarService:
         self.last_t, self.seq = -1.0, 0
         self._served: WrenchData | None = None
         self.last_error = ""  # the newest rejection's reason
-        self._inbox_rejected = (0, 0)  # rejections named so far: (raw, tare) inboxes
+        self._inbox_rejected = 0  # rejections by the inboxes named so far
         self._t_first = math.nan  # stamp of the first sample served [s]
         self._accepted: TrocarOutput | None = None  # the core's last output
 
@@ -95,7 +93,7 @@ class TrocarService:
             norm_n=held.norm_n,
             contact=held.contact,
             taring=held.taring,
-            rejected=core.rejected + self.node.rejected_total(),
+            rejected=core.rejected + self._inbox_rejected,
             tares_taken=core.tares_taken,
             tares_refused=core.tares_refused,
             tares_aborted=core.tares_aborted,
@@ -112,11 +110,7 @@ class TrocarService:
     def _note_inbox_rejections(self) -> None:
         """Name the newest payload an inbox rejected (a raw wrench or a tare command that
         did not parse) as the last error, once per new rejection."""
-        counts = (self.raw.rejected, self.tare.rejected)
-        if counts == self._inbox_rejected:  # the 1 kHz case: nothing new
-            return
-        boxes: tuple[Inbox[Any], Inbox[Any]] = (self.raw, self.tare)
-        for box, seen, now in zip(boxes, self._inbox_rejected, counts, strict=True):
-            if now != seen:
-                self.last_error = f"{box.key}: {box.last_error}"[:MAX_ERROR_CHARS]
-        self._inbox_rejected = counts
+        n = self.raw.rejected + self.tare.rejected
+        if n != self._inbox_rejected:  # (the 1 kHz case: nothing new)
+            self._inbox_rejected = n
+            self.last_error = self.node.input_health().last_error

@@ -194,7 +194,7 @@ def test_a_long_frame_name_and_a_bad_tare_payload_are_named_not_fatal() -> None:
         def served_until(total: int) -> bool:  # one valid sample; the inboxes read as it serves
             k[0] += 1
             t.put(k[0], 0.0)
-            return t.node.rejected_total() == total
+            return t.node.input_health().rejected == total
 
         assert wait_until(lambda: served_until(1), TIMEOUT_S)
         assert t.svc.last_error.startswith(t.keys.pvf.trocar_tare)

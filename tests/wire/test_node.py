@@ -12,7 +12,7 @@ import zenoh
 
 from hal.crtk import codec
 from pvf.channels import FifoChannel, ReceivedSample
-from pvf.input_health import InputHealth, InputHealthMeter
+from pvf.input_health import InputHealth, input_health
 from pvf.keys import Keys
 from pvf.node import Inbox, Node, crtk_stamp_s
 from pvf.zenoh_session import (
@@ -90,8 +90,8 @@ def test_a_fifo_inbox_counts_a_bad_sample_and_waits_past_it() -> None:
 def test_input_health_sums_rejections_and_drops_and_names_the_newest_rejection() -> None:
     small, latest = _fifo_inbox([]), Inbox("j", codec.decode_joint_state, crtk_stamp_s)
     small.channel = FifoChannel(capacity=2)
-    meter = InputHealthMeter([small, latest])
-    assert meter.read() == InputHealth(0, 0, "")
+    boxes = [small, latest]
+    assert input_health(boxes) == InputHealth(0, 0, "")
     for ms in (1, 2, 3, 4, 5):  # three more than the queue holds: the oldest go
         payload = codec.encode_joint_state(ms * 1_000_000, [], [float(ms)])
         small.channel.put(ReceivedSample("k", payload, None, 0))
@@ -101,15 +101,19 @@ def test_input_health_sums_rejections_and_drops_and_names_the_newest_rejection()
     assert got is not None and got.stamp_ns == 4_000_000  # what was kept, in order
     latest.channel.put(ReceivedSample("j", b"\x00\x01\x00\x00bad", None, 0))
     latest.poll()
-    health = meter.read()
+    health = input_health(boxes)
     assert (health.rejected, health.dropped) == (1, 3)
     assert health.last_error.startswith("j: ") and "JointState" in health.last_error
     small.channel.put(ReceivedSample("k", b"{}", None, 0))
     small.poll()  # the 5 ms sample, still queued
     small.poll()
-    assert meter.read().last_error.startswith("k: ")  # the newest rejection, now k's
-    health = meter.read()
-    assert health.rejected == 2 and meter.read() == health  # reading again changes nothing
+    health = input_health(boxes)
+    assert health.rejected == 2 and health.last_error.startswith("k: ")  # now k's, newest
+    # The newest by when it happened, not by the inboxes' order: j rejects again.
+    latest.channel.put(ReceivedSample("j", b"\x00\x01\x00\x00bad", None, 0))
+    latest.poll()
+    assert input_health(boxes).last_error.startswith("j: ")
+    assert input_health(boxes[::-1]).last_error.startswith("j: ")
 
 
 @pytest.mark.integration
