@@ -16,20 +16,16 @@ from pvf.topics import topic_types
 
 class StatusProbe:
     """Counts messages per key, times each stream after the MTM joint state with the same
-    sample stamp (see :mod:`pvf.stamp_latency`), and keeps the newest VF state."""
+    sample stamp (see :mod:`pvf.stamp_latency`), and keeps each service's newest state."""
 
     def __init__(self, session: zenoh.Session, keys: Keys):
         self.keys = keys
         self._lock = threading.Lock()
         self._counts: dict[str, int] = defaultdict(int)
-        self._vf: bytes | None = None
-        self._trocar: bytes | None = None
-        self._states: dict[str, bytes] = {}  # service → its newest state (input health)
-        self._state_keys = {
-            keys.pvf.master_state: "master",
-            keys.pvf.slave_state: "slave",
-            keys.pvf.vf_state: "vf",
-        }
+        # The newest state of each service in the window, by its key.
+        self._states: dict[str, bytes] = {}
+        p = keys.pvf
+        self._state_keys = frozenset((p.master_state, p.slave_state, p.vf_state, p.trocar_state))
         self._types = topic_types(keys)
         self._latency = StampLatency(keys.mtm.measured_js)
         selector = f"{keys.namespace}/**" if keys.namespace else "**"
@@ -45,13 +41,8 @@ class StatusProbe:
             self._counts[key] += 1
             if stamp is not None:
                 self._latency.add(key, stamp, arrival_ns)
-            if key == self.keys.pvf.vf_state:
-                self._vf = payload
-            elif key == self.keys.pvf.trocar_state:
-                self._trocar = payload
-            service = self._state_keys.get(key)
-            if service is not None:
-                self._states[service] = payload
+            if key in self._state_keys:
+                self._states[key] = payload
 
     def reset(self) -> None:
         """Start a new window: counts, latencies and the states shown are of it only (a
@@ -59,7 +50,6 @@ class StatusProbe:
         with self._lock:
             self._counts.clear()
             self._latency.clear()
-            self._vf = self._trocar = None
             self._states.clear()
 
     def close(self) -> None:
@@ -69,7 +59,6 @@ class StatusProbe:
         """A plain-text snapshot of the last window."""
         with self._lock:
             counts = dict(self._counts)
-            vf_raw, trocar_raw = self._vf, self._trocar
             states = dict(self._states)
             lat = {k: self._latency.percentiles_s(k) for k in counts}
         lines = [
@@ -84,6 +73,8 @@ class StatusProbe:
         expected = [self.keys.mtm.measured_js, self.keys.pvf.master_state, self.keys.pvf.vf_command]
         stale = [k for k in expected if counts.get(k, 0) == 0]
         lines.append(f"  stale streams: {', '.join(stale) or 'none'}")
+        p = self.keys.pvf
+        vf_raw, trocar_raw = states.get(p.vf_state), states.get(p.trocar_state)
         if vf_raw is not None:
             try:
                 s = decode(VFState, vf_raw)
@@ -97,8 +88,14 @@ class StatusProbe:
                 lines.append(f"  VF state unreadable: {exc}")
         if trocar_raw is not None:
             lines.append(_trocar_line(trocar_raw))
-        if states:
-            lines.append(_inputs_line(states))
+        services = (
+            ("master", MasterState, p.master_state),
+            ("slave", SlaveState, p.slave_state),
+            ("vf", VFState, p.vf_state),
+        )
+        inputs = [(name, model, states[key]) for name, model, key in services if key in states]
+        if inputs:
+            lines.append(_inputs_line(inputs))
         return "\n".join(lines)
 
 
@@ -121,19 +118,15 @@ def _trocar_line(raw: bytes) -> str:
     )
 
 
-_STATE_TYPES: dict[str, type[MasterState] | type[SlaveState] | type[VFState]] = {
-    "master": MasterState,
-    "slave": SlaveState,
-    "vf": VFState,
-}
-
-
-def _inputs_line(states: dict[str, bytes]) -> str:
-    """What each service's inboxes rejected and dropped, and the newest reason, one line."""
+def _inputs_line(
+    states: list[tuple[str, type[MasterState] | type[SlaveState] | type[VFState], bytes]],
+) -> str:
+    """What each service's inboxes rejected and dropped, and the newest reason, one line;
+    ``states``: (service, its state's model, the payload)."""
     parts, reasons = [], []
-    for service in sorted(states):
+    for service, model, raw in states:
         try:
-            s = decode(_STATE_TYPES[service], states[service])
+            s = decode(model, raw)
         except MessageError as exc:
             parts.append(f"{service} unreadable ({exc})")
             continue
