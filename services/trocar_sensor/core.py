@@ -146,11 +146,12 @@ class TrocarCore:
             self.reject(f"wrench in frame {frame_id[:64]!r}; expected {expected!r}")
             return None
         raw = np.asarray(raw_force_n, dtype=np.float64)
-        why = self._rejection(t_s, raw)
+        back = self._back_after_outlier(t_s)  # the last sample was then an outlier
+        why = self._rejection(t_s, raw, back)
         if why:
             self.reject(why)
             return None
-        if self._back_after_outlier(t_s):
+        if back:
             self._discount_jump()
         prev = self._t_prev
         if prev is not None and abs(t_s - prev) > self.config.restart_gap_s:
@@ -193,9 +194,9 @@ class TrocarCore:
         self.rejected += 1
         self.last_error = reason
 
-    def _rejection(self, t_s: float, raw: Vec3) -> str:
+    def _rejection(self, t_s: float, raw: Vec3, back_after_outlier: bool) -> str:
         """Why a sample at ``t_s`` [s] reading ``raw`` [N] is rejected, in words ("": it
-        is accepted)."""
+        is accepted); ``back_after_outlier``: see :meth:`_back_after_outlier`."""
         c = self.config
         if raw.shape != (3,):
             return f"force of shape {raw.shape}; expected (3,)"
@@ -208,7 +209,7 @@ class TrocarCore:
             return f"|f| = {norm:.1f} N beyond max_force_n = {c.max_force_n:g} N"
         prev = self._t_prev
         if prev is not None and prev - c.restart_gap_s <= t_s <= prev:
-            if self._back_after_outlier(t_s):
+            if back_after_outlier:
                 # Rejecting this one would reject every sample until the clock caught up
                 # with the outlier before it (up to restart_gap_s).
                 return ""
