@@ -136,7 +136,7 @@ _F64: Final = np.dtype(np.float64)
 
 
 def _joint_state_fast(
-    stamp_ns: object,
+    stamp_ns: int,
     names: object,
     position: object,
     velocity: object,
@@ -144,8 +144,8 @@ def _joint_state_fast(
     frame_id: str,
 ) -> bytes | None:
     """:func:`encode_joint_state` for what a sender passes at every tick (the names tuple
-    of an earlier message, 1-D float64 arrays or empty sequences, finite values, an int
-    stamp within int32 seconds), or None: then the full checks run."""
+    of an earlier message, 1-D float64 arrays or empty sequences, finite values), or None:
+    then the full checks run. The stamp is checked as the full path checks it."""
     entry = _SENT_LAYOUTS.get(id(names))
     if entry is None or entry[0] is not names or entry[1] != frame_id:
         return None
@@ -160,11 +160,7 @@ def _joint_state_fast(
     p, v, e = lists
     if (len(p), len(v), len(e)) != entry[2] or not math.isfinite(sum(p) + sum(v) + sum(e)):
         return None
-    if type(stamp_ns) is not int:
-        return None
-    sec, nanosec = divmod(stamp_ns, _NS_PER_S)
-    if not _INT32_MIN <= sec <= _INT32_MAX:
-        return None
+    sec, nanosec = _stamp(stamp_ns)  # raises as the full path would: the rest is valid
     return _pack_joint_state(entry[3], stamp_ns, sec, nanosec, entry[0], (p, v, e), frame_id)
 
 
