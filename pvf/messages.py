@@ -6,7 +6,11 @@ lengths and finiteness (``allow_inf_nan=False``), so a subscriber that decodes w
 :func:`decode` never acts on a malformed or non-finite sample. The JSON Schema of each
 model is what the MCAP recorder registers, so Foxglove and the mcap CLI read the logs.
 
-Bump ``SCHEMA_VERSION`` on any incompatible change; decoders reject other versions.
+Bump ``SCHEMA_VERSION`` on any change to a message's wire form (a field added, removed,
+renamed, retyped or re-bounded; ``tests/wire/test_schema_version.py`` fails until it is
+bumped) and keep in :data:`READABLE_VERSIONS` the older versions whose messages still
+parse as the current models (a field added since has a default), so that older logs stay
+readable; decoders reject every other version, naming it.
 """
 
 from __future__ import annotations
@@ -17,7 +21,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hal.crtk import recent
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# Version 1 grew, unbumped, from its second form (e5df418) on by defaulted fields only
+# (the services' input health, the master's meter id, fixture share and engine tank, the
+# command's tank, the trocar's counters, the fixture origin): each of its messages parses
+# as version 2, which is its last form (a log of the very first form, dc1836e, does not).
+READABLE_VERSIONS = (1, 2)
 MAX_ERROR_CHARS = 256  # of a rejection's reason on the wire (TrocarState.last_error)
 
 # Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
@@ -39,7 +48,7 @@ class MessageError(ValueError):
 class _Msg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    v: Literal[1] = 1  # SCHEMA_VERSION
+    v: Literal[1, 2] = 2  # SCHEMA_VERSION; accepted: READABLE_VERSIONS
     t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
     seq: Int64 = Field(ge=0, description="per-publisher sequence number")
 

@@ -52,7 +52,7 @@ def test_round_trip():
         ("x_m", [0.1, 0.2], "x_m"),
         ("x_m", "NaN", "x_m"),
         ("spring_energy_j", -1.0, "spring_energy_j"),
-        ("v", 2, "v"),
+        ("v", 3, "v"),
         ("seq", -5, "seq"),
         ("bogus", 1, "bogus"),
     ],
