@@ -34,6 +34,9 @@ from pvf.zenoh_session import ZenohSettings, live_services
 
 SERVICE = "sim"
 NS_PER_S = 1_000_000_000
+# How far after the current tick a command may be stamped: the master's stop torque is
+# stamped 1 µs after the measurement it answers, so that the arm takes it as the newer.
+FUTURE_TOLERANCE_S = 1e-5
 
 
 @dataclass
@@ -202,9 +205,11 @@ class SimServer(Lifecycle):
         if t_wanted < 0.0 and msg is None:
             return  # first tick of a delayed stream: the arm keeps its initial setpoint
         stamp = -float("inf") if msg is None else crtk_stamp_s(msg)
-        if msg is not None and stamp > t + self.watchdog_s:
-            # Stamped in the future (another run's clock?): never applied, and it must not
-            # mask fresh commands by moving last_t ahead.
+        if msg is not None and stamp > t + FUTURE_TOLERANCE_S:
+            # A command answers a measurement this simulator published, stamped with its
+            # tick time: one stamped after this tick answers nothing yet (another run's
+            # clock, a glitch). Never applied, and it must not mask fresh commands by
+            # moving last_t ahead (a lead below the watchdog's once did: review finding).
             self._device_rejected += 1
             self.stats.last_error = f"{what}: stamp {stamp:.3f} s is in the future"
             msg = None

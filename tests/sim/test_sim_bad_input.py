@@ -136,3 +136,39 @@ def test_joint_names_reorder_a_command(static_scenario: Scenario) -> None:
     sent = runner.psm.servo_jf(effort[::-1].copy(), names=names[::-1])
     np.testing.assert_array_equal(sent.value, effort)
     np.testing.assert_array_equal(runner.world.psm.effort_command, effort)
+
+
+@pytest.mark.parametrize("lead_ms", [1, 25, 31, 5000])
+def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
+    static_scenario: Scenario, lead_ms: int
+) -> None:
+    # Review finding: a servo_jf stamped up to the watchdog (30 ms) ahead was applied and
+    # moved the stream's last stamp ahead, so every valid command after it was dropped,
+    # uncounted, for the whole lead: the glitched torque stayed on the arm for 26 ticks.
+    from hal.crtk import codec
+    from hal.mujoco.zenoh_server import SimServer, _Command
+    from pvf.channels import ReceivedSample
+    from pvf.inbox import Inbox
+    from pvf.keys import Keys
+    from pvf.node import crtk_stamp_s
+    from pvf.zenoh_session import loopback_router_settings
+
+    with SimRunner(static_scenario) as runner:
+        server = SimServer(runner, loopback_router_settings(7447), Keys(), lockstep=False)
+        server._jf = _Command(Inbox("MTMR/servo_jf", codec.decode_joint_state, crtk_stamp_s))
+        server._jp = _Command(Inbox("PSM1/servo_jp", codec.decode_joint_state, crtk_stamp_s))
+        arm, names = runner.mtm, runner.mtm.joint_names
+        ok, bad = np.zeros(7), np.zeros(7)
+        ok[1], bad[1] = 0.1, 3.0  # [N m], both within ftmax
+        applied = []
+        for k in range(1, 60):
+            glitch = k == 10
+            stamp_ns = k * 1_000_000 + (lead_ms * 1_000_000 if glitch else 0)
+            payload = codec.encode_joint_state(stamp_ns, names, [], [], bad if glitch else ok)
+            server._jf.inbox.channel.put(ReceivedSample("MTMR/servo_jf", payload, None, 0))
+            server._apply(server._jf, arm, k * 1e-3, k * 1e-3, "MTM servo_jf", effort=True)
+            applied.append(float(arm._plant.effort_command[1]))
+        assert 3.0 not in applied
+        assert applied[10:] == [0.1] * 49  # the next valid command at once, every tick
+        assert server.stats.rejected_commands == 1
+        assert "in the future" in server.stats.last_error
