@@ -8,7 +8,6 @@ counts what it rejects, so a malformed or non-finite sample never reaches a core
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ from typing import Generic, TypeVar
 
 from pvf.channels import FifoChannel, LatestSample
 from pvf.polled_channel import PolledChannel
+from pvf.stamp_gate import StampGate
 
 T = TypeVar("T")
 # Orders rejections across every inbox of the process (the newest has the highest number):
@@ -33,7 +33,7 @@ class Inbox(Generic[T]):
         decoder: Bytes → value; raises ``ValueError`` (or a subclass) on bad input.
         value: Newest valid value, or ``None`` before the first.
         received_mono_s: ``time.monotonic()`` when ``value`` arrived, in [s].
-        rejected: Samples that failed to decode.
+        rejected: Samples that failed to decode, or that their reader refused (:meth:`reject`).
         last_error: Message of the newest rejection.
         rejected_order: When that was, among every inbox's rejections (0: never).
     """
@@ -46,7 +46,6 @@ class Inbox(Generic[T]):
     pending: tuple[T, int] | None = None  # FIFO: decoded, due after the last poll_through
     received_mono_s: float = -float("inf")
     rejected: int = 0
-    accepted: int = 0
     last_error: str = ""
     rejected_order: int = 0
 
@@ -102,16 +101,13 @@ class Inbox(Generic[T]):
             raise TypeError(f"inbox {self.key!r} has no stamp function")
         return self.wait(lambda v: stamp(v) >= at_least_s, timeout_s)
 
-    def wait_newer(
-        self, than_s: float, timeout_s: float, restart_gap_s: float = math.inf
-    ) -> T | None:
-        """Wait for a value stamped strictly after ``than_s`` [s], or more than
-        ``restart_gap_s`` [s] before it (a restarted clock; needs ``stamp_s``)."""
+    def wait_next(self, gate: StampGate, timeout_s: float) -> T | None:
+        """Wait up to ``timeout_s`` [s] for a value ``gate`` still has to decide on (newer
+        than the last it served, or a restarted clock; needs ``stamp_s``)."""
         stamp = self.stamp_s
         if stamp is None:
             raise TypeError(f"inbox {self.key!r} has no stamp function")
-        oldest_s = than_s - restart_gap_s
-        return self.wait(lambda v: not oldest_s <= stamp(v) <= than_s, timeout_s)
+        return self.wait(lambda v: gate.wants(stamp(v)), timeout_s)
 
     def poll_through(self, t_s: float, same_clock_s: float) -> T | None:
         """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the
@@ -168,14 +164,17 @@ class Inbox(Generic[T]):
             self.value = value
             self.received_mono_s = received_ns * 1e-9
 
+    def reject(self, reason: str) -> None:
+        """Count a sample its reader rejected after decoding it (e.g. by its stamp)."""
+        self.rejected += 1
+        self.last_error = reason
+        self.rejected_order = next(_REJECTIONS)
+
     def _decode(self, payload: bytes) -> T | None:
         """The decoded sample, or ``None`` (counted) if it is invalid."""
         try:
             value = self.decoder(payload)
         except ValueError as exc:
-            self.rejected += 1
-            self.last_error = str(exc)
-            self.rejected_order = next(_REJECTIONS)
+            self.reject(str(exc))
             return None
-        self.accepted += 1
         return value

@@ -24,6 +24,7 @@ from pvf.inbox import Inbox as Inbox
 from pvf.input_health import InputHealth, input_health
 from pvf.keys import Keys
 from pvf.polled_channel import PolledChannel
+from pvf.stamp_gate import StampGate
 from pvf.zenoh_session import (
     ZenohSettings,
     build_config,
@@ -58,6 +59,25 @@ TICK_S = 0.001
 # the stream is served from there on, where waiting for "newer than the last" would stop
 # the service for good (trocar_sensor/config.py's restart_gap_s, for the same reason).
 CLOCK_RESTART_GAP_S = 0.5
+# A sample stamped further than this past the last one served waits for the next sample
+# to tell whether it ran ahead of its stream (pvf.stamp_gate): ten 1 kHz joint-state
+# periods (a shorter lead silences a loop for less than its arm's 30 ms watchdog), five
+# periods of a 200 Hz state.
+JOINT_STATE_MAX_LEAD_S = 0.01
+STATE_MAX_LEAD_S = 0.025
+
+
+def stream_gate(max_lead_s: float) -> StampGate:
+    """The stamp rule of a loop's driving stream (a restart beyond CLOCK_RESTART_GAP_S)."""
+    return StampGate(max_lead_s, CLOCK_RESTART_GAP_S)
+
+
+def outlier_reason(gate: StampGate) -> str:
+    """An inbox's rejection reason for the outlier ``gate`` has just dropped."""
+    return (
+        f"stamp {gate.outlier_s:.6f} s ran ahead of its stream (the next: "
+        f"{gate.last_s:.6f} s); dropped"
+    )
 
 
 # A pedal event stamped up to this far after a lockstep tick is the simulator running

@@ -16,7 +16,7 @@ from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
-    CLOCK_RESTART_GAP_S,
+    JOINT_STATE_MAX_LEAD_S,
     MEASURED_SPEED_LIMIT,
     STATE_PERIOD_TICKS,
     TICK_S,
@@ -24,7 +24,10 @@ from pvf.node import (
     crtk_stamp_s,
     joint_state_decoder,
     msg_stamp_s,
+    outlier_reason,
+    stream_gate,
 )
+from pvf.stamp_gate import Admission
 from pvf.state_pacer import StatePacer
 from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
@@ -122,8 +125,8 @@ class MasterService:
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         self.pacer = StatePacer(lockstep)
         self.names = tuple(desc.joint_names)  # one tuple: the encoder's fast path
-        self.last_t, self.seq = -1.0, 0
-        self.clock_restarts = 0  # the MTM's stamps went back (see CLOCK_RESTART_GAP_S)
+        self.seq = 0
+        self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the MTM's stamps, as served
         self.cmd: FixtureCommand | None = None
         self._share_min = 1.0  # least fixture share since the last state (1 kHz → 200 Hz)
         # The engine's tank as of its last command: kept here, where it outlives an engine
@@ -135,12 +138,16 @@ class MasterService:
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
         whether a tick was served."""
-        js: JointStateData | None = self.js_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
+        js: JointStateData | None = self.js_in.wait_next(self.gate, wait_s)
         if js is None:
             return False
         t = crtk_stamp_s(js)
-        if t < self.last_t:
-            self.clock_restarts += 1
+        admission = self.gate.admit(t)
+        if admission is Admission.HOLD:
+            return False  # stamped far ahead: served only if the next sample follows it
+        if admission is Admission.SERVE_AFTER_OUTLIER:
+            self.js_in.reject(outlier_reason(self.gate))
+        elif admission is Admission.RESTART:
             self.core.restart_clock()
             # The commands of the old clock (one kept, more queued in lockstep) would
             # satisfy every wait for a stamp on the new one.
@@ -149,7 +156,6 @@ class MasterService:
             self._t_first = None
         if self._t_first is None:
             self._t_first = t
-        self.last_t = t
         tick = round(t / TICK_S)
         need_t = required_command_tick(tick) * TICK_S - 0.5 * TICK_S
         if not self.lockstep:
@@ -178,6 +184,11 @@ class MasterService:
             self._publish_state(t, out)
             self._share_min = 1.0
         return True
+
+    @property
+    def clock_restarts(self) -> int:
+        """How often the MTM's stamps went back (a restarted clock, :mod:`pvf.stamp_gate`)."""
+        return self.gate.restarts
 
     def on_stop(self) -> None:
         """Leave the MTM with gravity compensation only, as the dVRK does when its teleop

@@ -1,6 +1,6 @@
 """Slave service: dVRK-style teleoperation of the PSM (scale, clutch, alignment, IK).
 
-MTM measured_cp and PSM measured_js in → PSM servo_jp out, plus the slave state (tool tip
+MTM and PSM measured_js in → PSM servo_jp out, plus the slave state (tool tip
 and the master ↔ slave map) for the VF engine. If the MTM pose goes stale, the operator
 leaves, or the clutch is pressed, the PSM holds its last commanded joints.
 """
@@ -19,14 +19,17 @@ from hal.crtk.codec import (
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
-    CLOCK_RESTART_GAP_S,
+    JOINT_STATE_MAX_LEAD_S,
     TICK_S,
     Node,
     crtk_stamp_s,
     is_fresh,
     joint_state_decoder,
+    outlier_reason,
     pedal_window_s,
+    stream_gate,
 )
+from pvf.stamp_gate import Admission
 from pvf.state_pacer import StatePacer
 from services.config_types import IDENTITY_ROW_MAJOR, JointSpeedLimit, RotationRowMajor
 from services.slave.ik import PsmIK, ToolFK
@@ -118,21 +121,28 @@ class SlaveService:
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
-        self.last_t, self.seq = -1.0, 0
-        self.clock_restarts = 0  # the PSM's stamps went back (see CLOCK_RESTART_GAP_S)
+        self.seq = 0
+        self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the PSM's stamps, as served
         self.q_hold: np.ndarray | None = None
 
     def step(self, wait_s: float) -> bool:
         """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
         whether a tick was served."""
-        js = self.psm_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
+        gate = self.gate
+        js = self.psm_in.wait_next(gate, wait_s)
         if js is None:
             return False
         cfg, ik = self.cfg, self.ik
-        t_prev, t = self.last_t, crtk_stamp_s(js)
-        self.last_t = t
-        if t < t_prev:
-            self.clock_restarts += 1
+        t_prev, t = gate.last_s, crtk_stamp_s(js)
+        admission = gate.admit(t)
+        if admission is Admission.HOLD:
+            return False  # stamped far ahead: served only if the next sample follows it
+        if admission is Admission.SERVE_AFTER_OUTLIER:
+            self.psm_in.reject(outlier_reason(gate))
+        elif admission is Admission.RESTART:
+            # The MTM samples of the old clock (one kept, more queued in lockstep) would
+            # answer every wait for a stamp on the new one, never fresh.
+            self.mtm_in.clear()
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
         # no licence for a longer one (nor a restarted clock for any).
@@ -140,9 +150,7 @@ class SlaveService:
         q = np.asarray(js.position)
         if self.q_hold is None:
             self.q_hold = q.copy()
-        mtm: JointStateData | None = (
-            self.mtm_in.wait_stamp(t, self.wait_s) if self.lockstep else self.mtm_in.poll()
-        )
+        mtm = self._mtm_sample(t)
         fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         clutch_joy = self.clutch_in.poll_through(t, self.pedal_window_s)
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
@@ -185,6 +193,27 @@ class SlaveService:
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True
+
+    def _mtm_sample(self, t: float) -> JointStateData | None:
+        """The MTM sample for the PSM sample stamped ``t`` [s]: in lockstep the one of the
+        same tick (in order), in real time the newest."""
+        if not self.lockstep:
+            return self.mtm_in.poll()
+        lead = JOINT_STATE_MAX_LEAD_S
+        mtm = self.mtm_in.wait(lambda v: t <= crtk_stamp_s(v) <= t + lead, self.wait_s)
+        late = self.mtm_in.value
+        if mtm is None and late is not None and crtk_stamp_s(late) > t + lead:
+            # Stamped ahead of the stream: taken as the tick's sample, it would answer
+            # every later wait and keep the teleop disabled until the clock caught up.
+            # It stays the last value (not fresh: the teleop disables and re-anchors) and
+            # the next sample in order replaces it.
+            self.mtm_in.reject(f"stamp {crtk_stamp_s(late):.6f} s ran ahead of the PSM's {t:.6f} s")
+        return mtm
+
+    @property
+    def clock_restarts(self) -> int:
+        """How often the PSM's stamps went back (a restarted clock, :mod:`pvf.stamp_gate`)."""
+        return self.gate.restarts
 
     def _publish_state(self, t: float, out: TeleopOutput | None, p_psm: np.ndarray) -> None:
         m = teleop_map_or_identity(out, p_psm, self.R_sm, self.cfg.teleop.scale)

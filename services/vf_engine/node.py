@@ -29,13 +29,16 @@ from pvf.messages import (
     vec3,
 )
 from pvf.node import (
-    CLOCK_RESTART_GAP_S,
+    STATE_MAX_LEAD_S,
     Node,
     crtk_stamp_s,
     is_fresh,
     msg_stamp_s,
+    outlier_reason,
     pedal_window_s,
+    stream_gate,
 )
+from pvf.stamp_gate import Admission
 from pvf.state_pacer import StatePacer
 from services.config_types import IDENTITY_ROW_MAJOR, Position3, RotationRowMajor
 from services.slave.teleop_map import TeleopMap
@@ -119,21 +122,26 @@ class EngineService:
         self.pacer = StatePacer(lockstep)
         self.geom_pub = node.data_publisher(keys.pvf.vf_fixture)
         self.mode = cfg.initial_mode
-        self.last_t, self.seq = -1.0, 0
-        self.clock_restarts = 0  # the master's stamps went back (CLOCK_RESTART_GAP_S)
+        self.seq = 0
+        self.gate = stream_gate(STATE_MAX_LEAD_S)  # the master states' stamps, as served
         self._published: Fixture | None = None  # the fixture object last published
         self._t_published, self._geom_seq = -math.inf, 0
 
     def step(self, wait_s: float) -> bool:
         """Serve the next master state, waiting up to ``wait_s`` [s] for one; return
         whether a VF tick was served (every STATE_PERIOD_TICKS master ticks)."""
-        ms = self.master_in.wait_newer(self.last_t, wait_s, CLOCK_RESTART_GAP_S)
+        gate = self.gate
+        ms = self.master_in.wait_next(gate, wait_s)
         if ms is None:
             return False
-        if ms.t_s < self.last_t:
-            self.clock_restarts += 1
-            self.core.restart_clock(ms.t_s - self.last_t)
-        self.last_t = ms.t_s
+        t_prev = gate.last_s
+        admission = gate.admit(ms.t_s)
+        if admission is Admission.HOLD:
+            return False  # stamped far ahead: served only if the next state follows it
+        if admission is Admission.SERVE_AFTER_OUTLIER:
+            self.master_in.reject(outlier_reason(gate))
+        elif admission is Admission.RESTART:
+            self.core.restart_clock(ms.t_s - t_prev)
         if not self.pacer.due(ms.t_s):
             return False
         if self.lockstep:
@@ -150,6 +158,11 @@ class EngineService:
         self._publish_new_fixture(ms.t_s)
         self.seq += 1
         return True
+
+    @property
+    def clock_restarts(self) -> int:
+        """How often the master's stamps went back (a restarted clock, :mod:`pvf.stamp_gate`)."""
+        return self.gate.restarts
 
     def _publish_new_fixture(self, t_s: float) -> None:
         """Publish the fixture when a new one is rendered; a pose line also as it tracks

@@ -1,9 +1,12 @@
-"""A stamp in the future, or a clock set back, does not stop the 1 kHz services for good.
+"""A stamp in the future, or a clock set back, does not stop the 1 kHz services.
 
-Review finding: master, slave and engine waited for a sample "newer than the last one
+Review findings: master, slave and engine waited for a sample "newer than the last one
 served"; after one sample stamped 100 s ahead (or a simulator reset) every later sample
 was older, and the service served nothing again, counting nothing. A stamp more than
-CLOCK_RESTART_GAP_S behind the last one is now a restarted clock: served, and counted.
+CLOCK_RESTART_GAP_S behind the last one became a restarted clock; a later review showed
+that a sample up to that far ahead still silenced the master or slave for its whole lead
+(0.3 s: the arm's watchdog held it), counting nothing. Now such a sample waits for the
+next one to tell (pvf.stamp_gate): an outlier costs itself only, and is counted.
 Real services on a loopback Zenoh session, one sample at a time.
 """
 
@@ -13,6 +16,7 @@ import numpy as np
 import pytest
 
 from hal.crtk import codec
+from hal.interfaces import PEDAL_BUTTON, PedalState
 from hal.models.description import load_arm
 from pvf.keys import Keys
 from pvf.node import Node
@@ -21,31 +25,105 @@ from services.master.node import MasterService
 from services.slave.node import SlaveService
 
 WAIT_S = 5.0
-STAMPS_NS = [k * 1_000_000 for k in range(1, 6)] + [100 * 10**9]
-STAMPS_NS += [k * 1_000_000 for k in range(6, 16)]  # the right clock again
+MS = 1_000_000  # [ns]
+# Stamps [ms] of the arm's stream, and which of them the service serves.
+SCENARIOS = {
+    # One sample stamped 100 s (or 0.3 s, within the restart gap) ahead of its stream:
+    # held, then dropped and counted when the next sample follows the one before it.
+    "outlier_100_s_ahead": ([*range(1, 6), 100_000, *range(6, 16)], 0, 1),
+    "outlier_300_ms_ahead": ([*range(1, 6), 305, *range(6, 16)], 0, 1),
+    # The clock set back by a second: a restart, served at once.
+    "clock_set_back": ([*range(1000, 1006), *range(1, 11)], 1, 0),
+    # A real gap (the stream paused 0.3 s): the first sample after it waits for the next.
+    "gap_of_300_ms": ([*range(1, 6), *range(300, 311)], 0, 0),
+}
 
 
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 @pytest.mark.parametrize("service", ["master", "slave"])
-def test_a_glitch_stamped_100_s_ahead_is_survived_and_counted(service: str) -> None:
-    keys = Keys(namespace=f"test_clock_{service}")
+def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scenario: str) -> None:
+    stamps_ms, restarts, outliers = SCENARIOS[scenario]
+    keys = Keys(namespace=f"test_clock_{service}_{scenario}")
     mtm, psm = load_arm("mtm"), load_arm("psm")
     q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         with Node(service, None, keys, session=session, ordered=True) as node:
             svc = MasterService(node) if service == "master" else SlaveService(node)
             served = []
-            for ns in STAMPS_NS:
+            for ms in stamps_ms:
+                ns = ms * MS
                 mtm_js = codec.encode_joint_state(ns, mtm.joint_names, np.zeros(7), np.zeros(7))
                 session.put(keys.mtm.measured_js, mtm_js)
                 if service == "slave":
                     psm_js = codec.encode_joint_state(ns, psm.joint_names, q_psm, np.zeros(6))
                     session.put(keys.psm.measured_js, psm_js)
+                # A held sample is not served: the step waits for the next, up to WAIT_S.
                 served.append(svc.step(WAIT_S))
-            assert all(served)
-            assert svc.clock_restarts == 1
-            assert svc.last_t == pytest.approx(0.015, abs=1e-12)
+            held = [i for i, ok in enumerate(served) if not ok]
+            jumped = [i for i in range(1, len(stamps_ms)) if stamps_ms[i] - stamps_ms[i - 1] > 10]
+            # Only a sample stamped more than 10 ms past the one before it is held back.
+            assert held == [i for i in jumped if stamps_ms[i] > stamps_ms[i - 1]]
+            assert svc.clock_restarts == restarts
+            health = node.input_health()
+            assert health.rejected == outliers
+            if outliers:
+                assert "ran ahead of its stream" in health.last_error
+            assert svc.gate.last_s == pytest.approx(stamps_ms[-1] * 1e-3, abs=1e-12)
             # Its 1 kHz command stream is on the encoder's fast path (a names list never was).
             assert codec._SENT_LAYOUTS[id(svc.names)][0] is svc.names
+
+
+def _lockstep_slave_run(keys: Keys, session, mtm_stamps_ms, psm_stamps_ms):  # type: ignore[no-untyped-def]
+    """Teleop states of a lockstep slave fed one MTM and one PSM sample per tick."""
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    with Node("slave", None, keys, session=session, ordered=True) as node:
+        slave = SlaveService(node, lockstep=True, wait_s=0.05)
+        present = codec.encode_joy(psm_stamps_ms[0] * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
+        session.put(keys.footpedals.operator_present, present)
+        states = []
+        for k, (mtm_ms, psm_ms) in enumerate(zip(mtm_stamps_ms, psm_stamps_ms, strict=True)):
+            q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+            session.put(
+                keys.mtm.measured_js,
+                codec.encode_joint_state(mtm_ms * MS, mtm.joint_names, q_mtm, [0.0] * 7),
+            )
+            held = q_psm if slave.q_hold is None else slave.q_hold
+            session.put(
+                keys.psm.measured_js,
+                codec.encode_joint_state(psm_ms * MS, psm.joint_names, held, [0.0] * 6),
+            )
+            assert slave.step(WAIT_S)
+            states.append(slave.teleop.state.value)
+        return states, node.input_health(), slave.clock_restarts
+
+
+def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> None:
+    # Review finding: the lockstep slave took the MTM sample stamped 100 s as its tick's,
+    # and every later wait returned it (in order, already "at or after" the tick): the
+    # teleop stayed disabled, the MTM samples queued unread, nothing counted.
+    stamps = list(range(1, 81))
+    mtm = [100_000 if ms == 20 else ms for ms in stamps]
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        states, health, _ = _lockstep_slave_run(
+            Keys(namespace="test_ls_glitch"), session, mtm, stamps
+        )
+    assert states[18] == "following" and states[19] == "disabled"  # the tick it replaced
+    assert states[20:] == ["following"] * 60
+    assert health.rejected == 1 and "ran ahead of the PSM's" in health.last_error
+
+
+def test_a_lockstep_slave_follows_at_once_on_a_restarted_clock() -> None:
+    # Review finding: after the clocks went back, the MTM inbox held the old clock's
+    # sample, which answered every wait on the new clock: disabled until the new clock
+    # passed the old one (969 ticks in the review's run, about a run's length in general).
+    stamps = [*range(1000, 1031), *range(1, 31)]
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        states, health, restarts = _lockstep_slave_run(
+            Keys(namespace="test_ls_restart"), session, stamps, stamps
+        )
+    assert restarts == 1 and health.rejected == 0
+    assert states[31:] == ["following"] * 30  # from the new clock's first tick
 
 
 @pytest.mark.parametrize("first_tick", [0, 5001])

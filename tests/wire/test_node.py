@@ -15,6 +15,7 @@ from pvf.channels import FifoChannel, ReceivedSample
 from pvf.input_health import InputHealth, input_health
 from pvf.keys import Keys
 from pvf.node import Inbox, Node, crtk_stamp_s
+from pvf.stamp_gate import StampGate
 from pvf.zenoh_session import (
     free_loopback_port,
     loopback_router_settings,
@@ -34,6 +35,13 @@ def _fifo_inbox(stamps_ms: list[int]) -> Inbox[codec.JointStateData]:
     return box
 
 
+def _gate_after(t_s: float) -> StampGate:
+    """A stream's gate that has served a sample stamped ``t_s`` [s]."""
+    gate = StampGate(0.01, 0.5)
+    gate.admit(t_s)
+    return gate
+
+
 def test_a_fifo_inbox_waits_in_order_and_leaves_later_samples_queued() -> None:
     box = _fifo_inbox([1, 2, 3])
     got = box.wait_stamp(0.002, TIMEOUT_S)
@@ -41,9 +49,11 @@ def test_a_fifo_inbox_waits_in_order_and_leaves_later_samples_queued() -> None:
     again = box.wait_stamp(0.002, TIMEOUT_S)
     assert again is got  # already satisfied: nothing more taken
     assert isinstance(box.channel, FifoChannel) and len(box.channel) == 1
-    last = box.wait_newer(0.002, TIMEOUT_S)
+    gate = _gate_after(0.002)
+    last = box.wait_next(gate, TIMEOUT_S)
     assert last is not None and last.stamp_ns == 3_000_000
-    assert box.wait_newer(0.003, 0.01) is None  # nothing newer: times out
+    gate.admit(0.003)
+    assert box.wait_next(gate, 0.01) is None  # nothing newer: times out
 
 
 def test_a_fifo_inbox_with_no_time_to_wait_still_reaches_a_queued_sample() -> None:
@@ -51,7 +61,7 @@ def test_a_fifo_inbox_with_no_time_to_wait_still_reaches_a_queued_sample() -> No
     box = _fifo_inbox([1, 2, 3])
     got = box.wait_stamp(0.003, timeout_s=0.0)
     assert got is not None and got.stamp_ns == 3_000_000
-    assert box.wait_newer(0.003, timeout_s=0.0) is None  # nothing newer queued
+    assert box.wait_next(_gate_after(0.003), timeout_s=0.0) is None  # nothing newer queued
 
 
 def test_poll_through_takes_events_up_to_the_tick_and_leaves_later_ones_pending() -> None:
@@ -172,9 +182,9 @@ def test_a_polled_node_reads_zenoh_queues_in_order_or_the_newest() -> None:
                 for key in ("test602/a", "test602/b"):
                     session.put(key, codec.encode_joint_state(ms * 1_000_000, [], [1.0]))
             # In process the samples are delivered within put: no waiting needed.
-            got = [fifo.wait_newer(t, timeout_s=0.0) for t in (0.0, 0.001, 0.002)]
+            got = [fifo.wait_next(_gate_after(t), timeout_s=0.0) for t in (0.0, 0.001, 0.002)]
             assert [g.stamp_ns for g in got if g is not None] == [1_000_000, 2_000_000, 3_000_000]
-            newest = latest.wait_newer(0.0, timeout_s=0.0)
+            newest = latest.wait_next(_gate_after(0.0), timeout_s=0.0)
             assert newest is not None and newest.stamp_ns == 3_000_000  # the ring of one
             session.put("test602/a", b"\x00\x01\x00\x00garbage")
             assert fifo.poll() is got[-1] and fifo.rejected == 1

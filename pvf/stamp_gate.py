@@ -1,0 +1,92 @@
+"""Which sample of a periodic stream a loop serves next, by its stamp (pure, no I/O).
+
+A loop driven by a stream (the master and slave by their arm's joint states at 1 kHz, the
+VF engine by the master's state at 200 Hz) serves each sample once, in stamp order: it
+waits for one stamped after the last it served. Two kinds of stamp break that rule:
+
+- a clock that went back (a simulator reset, a robot's clock set back): more than
+  ``restart_gap_s`` behind the last served. Served, as a restart (waiting for "newer
+  than the last" would stop the loop for good).
+- one sample stamped ahead of its stream (a glitch, a replay, a second publisher): had it
+  been served, every valid sample after it would look old, and the loop would be silent
+  for the whole lead (its arm's watchdog holds it), counting nothing. So a sample stamped
+  more than ``max_lead_s`` after the last served is held back, unserved, until the next
+  sample tells: stamped within ``max_lead_s`` of the last served, it shows the held one
+  was an outlier (dropped, counted) and is served; otherwise the stream did jump (a gap,
+  a clock stepped forward) and it is served. A real gap thus costs one sample's delay,
+  once. Not recognised: two outliers in a row (the second is served as a jump; the loop
+  is then silent until the stream catches up, or until it is ``restart_gap_s`` behind).
+
+The trocar sensor's core keeps its own version of this rule, with its filter state
+(``services/trocar_sensor/core.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+
+_STAMP_RESOLUTION_S = 1e-9  # stamps are integer [ns]: a lead of exactly max_lead_s is served
+
+
+class Admission(Enum):
+    """What a loop does with a sample its gate was offered."""
+
+    SERVE = "serve"  # the stream's next sample
+    SERVE_AFTER_OUTLIER = "serve_after_outlier"  # the next one; the one held was an outlier
+    RESTART = "restart"  # a restarted clock: serve it, reset what belongs to the old one
+    HOLD = "hold"  # stamped too far ahead: wait for the next sample to tell
+
+
+class StampGate:
+    """The stamp rule of one stream (see the module docstring).
+
+    Args:
+        max_lead_s: Largest step from the last served stamp a sample is served at once,
+            in [s] (> 0; a few periods of the stream).
+        restart_gap_s: A sample this far behind the last served is a restarted clock,
+            in [s] (> ``max_lead_s``).
+    """
+
+    def __init__(self, max_lead_s: float, restart_gap_s: float) -> None:
+        if not 0.0 < max_lead_s < restart_gap_s:
+            raise ValueError(
+                f"StampGate: max_lead_s {max_lead_s!r} and restart_gap_s {restart_gap_s!r}; "
+                "valid: 0 < max_lead_s < restart_gap_s"
+            )
+        self.max_lead_s, self.restart_gap_s = max_lead_s, restart_gap_s
+        self.last_s = -math.inf  # the last stamp served, in [s]
+        self.held_s: float | None = None  # a stamp held back, in [s]
+        self.outliers = 0  # samples held and then shown to be stamped ahead of the stream
+        self.outlier_s: float | None = None  # the newest of them, in [s]
+        self.restarts = 0
+
+    def wants(self, stamp_s: float) -> bool:
+        """Whether a sample stamped ``stamp_s`` [s] is still to be decided: not the one
+        held, and newer than the last served or a restarted clock (an inbox predicate)."""
+        if stamp_s == self.held_s:
+            return False
+        return stamp_s > self.last_s or stamp_s < self.last_s - self.restart_gap_s
+
+    def admit(self, stamp_s: float) -> Admission:
+        """Decide on a sample stamped ``stamp_s`` [s] that :meth:`wants` accepted."""
+        held, self.held_s = self.held_s, None
+        if self.last_s == -math.inf:
+            self.last_s = stamp_s  # the first: nothing to judge it by
+            return Admission.SERVE
+        if stamp_s < self.last_s:
+            self.restarts += 1
+            self.last_s = stamp_s
+            return Admission.RESTART
+        if stamp_s - self.last_s <= self.max_lead_s + _STAMP_RESOLUTION_S:
+            self.last_s = stamp_s
+            if held is not None:
+                self.outliers += 1
+                self.outlier_s = held
+                return Admission.SERVE_AFTER_OUTLIER
+            return Admission.SERVE
+        if held is None:
+            self.held_s = stamp_s
+            return Admission.HOLD
+        self.last_s = stamp_s  # the sample after a held one is ahead too: a jump
+        return Admission.SERVE

@@ -1,0 +1,75 @@
+"""The stamp rule of a loop's driving stream (pvf.stamp_gate), on stamp sequences alone.
+
+Each case feeds the gate what its inbox would (only stamps it :meth:`wants`) and records
+what it admits. Stamps in [ms]; lead 10 ms, restart gap 500 ms, as the 1 kHz services.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from pvf.stamp_gate import Admission, StampGate
+
+S, OUT, R, H = (
+    Admission.SERVE,
+    Admission.SERVE_AFTER_OUTLIER,
+    Admission.RESTART,
+    Admission.HOLD,
+)
+
+
+def _run(stamps_ms: list[int]) -> tuple[StampGate, list[Admission | None]]:
+    """Admissions per stamp (``None``: the gate did not want it: already served)."""
+    gate = StampGate(max_lead_s=0.010, restart_gap_s=0.5)
+    out: list[Admission | None] = []
+    for ms in stamps_ms:
+        t = ms * 1e-3
+        out.append(gate.admit(t) if gate.wants(t) else None)
+    return gate, out
+
+
+def test_a_steady_stream_is_served_sample_by_sample_and_repeats_are_not_wanted() -> None:
+    gate, out = _run([1, 2, 2, 3, 13])  # 13: exactly the lead ahead of 3
+    assert out == [S, S, None, S, S]
+    assert (gate.outliers, gate.restarts) == (0, 0)
+
+
+def test_one_sample_ahead_is_held_then_dropped_when_the_stream_goes_on_without_it() -> None:
+    gate, out = _run([1, 2, 400, 3, 4])
+    assert out == [S, S, H, OUT, S]
+    assert gate.outliers == 1 and gate.outlier_s == pytest.approx(0.4)
+    assert gate.last_s == pytest.approx(0.004)
+
+
+def test_a_held_sample_offered_again_is_not_decided_twice() -> None:
+    _, out = _run([1, 400, 400, 2])
+    assert out == [S, H, None, OUT]
+
+
+def test_a_gap_in_the_stream_costs_one_sample_once() -> None:
+    gate, out = _run([1, 2, 300, 301, 302])
+    assert out == [S, S, H, S, S]
+    assert gate.outliers == 0 and gate.last_s == pytest.approx(0.302)
+
+
+def test_a_clock_set_back_beyond_the_gap_is_a_restart_and_within_it_is_not_wanted() -> None:
+    gate, out = _run([1000, 1001, 600, 400, 401])
+    assert out == [S, S, None, R, S]  # 600: 401 ms behind, within the gap: old
+    assert gate.restarts == 1
+
+
+def test_a_restart_while_holding_forgets_the_held_sample() -> None:
+    gate, out = _run([1000, 1300, 1, 2])
+    assert out == [S, H, R, S]
+    assert (gate.outliers, gate.restarts) == (0, 1)
+
+
+def test_two_outliers_in_a_row_are_taken_as_a_jump_as_documented() -> None:
+    _, out = _run([1, 300, 301, 2, 3])
+    assert out == [S, H, S, None, None]  # the stream's own samples now look old
+
+
+@pytest.mark.parametrize(("lead", "gap"), [(0.0, 0.5), (-1.0, 0.5), (0.5, 0.5), (0.6, 0.5)])
+def test_bounds_are_checked_naming_both(lead: float, gap: float) -> None:
+    with pytest.raises(ValueError, match="valid: 0 < max_lead_s < restart_gap_s"):
+        StampGate(lead, gap)
