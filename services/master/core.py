@@ -176,6 +176,11 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
+        # What a stale command may never exceed is the stiffness this tick rendered,
+        # after the joints' cut and the non-finite fallback: capping against the one asked
+        # for let a command that stopped coming step back up once a cut ended, a rise no
+        # tank gated (review finding: 0 → 491 N/m stale, the tank at −5.6 mJ).
+        self._k_rendered = k
         # The damper's dissipation (which the paper's tank law harvests) is metered over
         # at most MAX_METERED_DT_S: a stalled loop or a glitched stamp (100 s ahead)
         # would credit dissipation over a period in which the device's watchdog had cut
@@ -188,8 +193,13 @@ class MasterCore:
     def restart_clock(self) -> None:
         """The measurement clock restarted: the next tick is a first tick again (the
         nominal period, and nothing rendered that was computed before it: a command
-        stamped on the old clock would otherwise read as one from the future, or as fresh)."""
+        stamped on the old clock would otherwise read as one from the future, or as fresh).
+
+        The command in hand is forgotten too: kept, it could look fresh on the new clock
+        and, having arrived within the new stale episode, end it (review finding: a faded
+        command back at 600 N/m after a restart onto a time just before its stamp)."""
         self._t_prev = None
+        self._command_stamp_s = self._command_arrived_s = math.nan
 
     def within_limits(self, tau: Vec) -> Vec:
         """``tau`` (n,) [N m] clipped to the joints' limits (±ftmax)."""
@@ -235,7 +245,6 @@ class MasterCore:
                 self._stale_since_s = None
             else:
                 k, fresh = min(k, self._k_rendered), False
-        self._k_rendered = k
         return k, fresh
 
     def _watchdog(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:

@@ -1,0 +1,76 @@
+"""A command that has stopped coming only ever fades, whatever the master rendered last.
+
+Review findings: the cap of a stale command was the stiffness asked for at the previous
+tick, not the one rendered, so after a tick the joints' limits cut (share 0) or a tick
+the core could not evaluate (gravity only), the stale command stepped back up to its
+faded stiffness: a rise no tank gated (0 → 491 N/m, the tank at −5.6 mJ). And a clock
+restart kept the command in hand, which then looked fresh on the new clock and ended the
+stale episode at full stiffness. Pure master core (pinocchio MTM), deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hal.models.description import load_arm
+from services.master.core import MasterCore
+from services.vf_engine.io_types import FixtureCommand
+
+Q = np.array([0.0, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+DT = 0.001
+
+
+def _master_pulled_4_mm() -> tuple[MasterCore, FixtureCommand, float]:
+    """A master rendering 500 N/m, 4 mm from the line, its command fresh until t = 0.04 s."""
+    master = MasterCore(load_arm("mtm"))
+    x = master.dynamics.terms(Q, np.zeros(7)).x_m
+    cmd = FixtureCommand(0.0, x + np.array([0.004, 0.0, 0.0]), np.diag([1.0, 0.0, 0.0]), 500.0, 0.0)
+    t = 0.0
+    for _ in range(41):
+        cmd = FixtureCommand(t, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 0.0)
+        master.step(t, Q, np.zeros(7), cmd)
+        t += DT
+    return master, cmd, t
+
+
+def _glitch(kind: str) -> np.ndarray:
+    qd = np.zeros(7)
+    if kind == "joint_cut":
+        qd[1] = 1.0  # [rad/s] on the shoulder: the free torque fills its limit
+    else:
+        qd[0] = np.inf  # a state the model cannot evaluate: gravity only
+    return qd
+
+
+@pytest.mark.parametrize("kind", ["joint_cut", "non_finite"])
+def test_a_stale_command_never_renders_stiffer_than_the_tick_before(kind: str) -> None:
+    master, cmd, t = _master_pulled_4_mm()
+    rendered = []
+    for i in range(120):  # the command stops coming: stale after 30 ms, then it fades
+        qd = _glitch(kind) if i == 50 else np.zeros(7)
+        tick = master.step(t, Q, qd, cmd)
+        rendered.append(tick.stiffness_n_per_m)
+        t += DT
+    assert not tick.command_fresh
+    assert rendered[50] < 0.5 * rendered[49]  # the glitch did cut the fixture that tick
+    # Non-increasing through the whole episode (tolerance: 0, the cap is a min()).
+    assert all(b <= a for a, b in zip(rendered, rendered[1:], strict=False)), rendered[48:56]
+
+
+def test_a_command_from_before_a_clock_restart_does_not_end_the_new_stale_episode() -> None:
+    master, cmd, t = _master_pulled_4_mm()
+    for _ in range(300):  # stale, faded out (30 ms watchdog + the fade)
+        tick = master.step(t, Q, np.zeros(7), cmd)
+        t += DT
+    assert tick.stiffness_n_per_m == 0.0
+    master.restart_clock()
+    t_new = cmd.t_s - 0.01  # the new clock lands just before the old command's stamp
+    for _ in range(20):  # the same command, now only 10 ms "old" or younger
+        tick = master.step(t_new, Q, np.zeros(7), cmd)
+        assert tick.stiffness_n_per_m == 0.0 and not tick.command_fresh
+        t_new += DT
+    # A command computed on the new clock ends the episode as usual.
+    new = FixtureCommand(t_new, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 0.0)
+    tick = master.step(t_new, Q, np.zeros(7), new)
+    assert tick.command_fresh and tick.stiffness_n_per_m == pytest.approx(500.0)
