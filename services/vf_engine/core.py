@@ -33,7 +33,7 @@ from services.vf_engine.pose_tracking import PoseTracking
 from services.vf_engine.render import damping_gain, spring_energy
 from services.vf_engine.saturation_cap import SaturationCap
 from services.vf_engine.shaping import spatial_beta
-from services.vf_engine.tank import EnergyTank, Report, TankLaw
+from services.vf_engine.tank import EnergyTank, TankLaw
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -113,13 +113,13 @@ class VFEngineCore:
             # Checked before the tank sees the report: one NaN in its sums would leave the
             # tank NaN for good, and a NaN budget gates nothing.
             return self._zero_output(inp, "non-finite input")
-        report = self.tank.account(inp.master)
-        if report is Report.FIRST:
+        if self.tank.last_report is None:  # the first report comes now
             inherited = inp.predecessor_tank_j
             if inherited is not None:
                 self.tank.inherit(inherited)  # a restart: not a full tank again
             elif self.restarted:
                 self.tank.inherit_lost()
+        report = self.tank.account(inp.master)
         dt = NOMINAL_DT_S if self._t_prev is None else max(inp.t_s - self._t_prev, 1e-6)
         self._t_prev = inp.t_s
         self._dt = dt

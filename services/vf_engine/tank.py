@@ -109,6 +109,8 @@ class EnergyTank:
     energy_j: float = math.nan
     stats: TankStats = field(default_factory=TankStats)
     _last: PortReport | None = field(default=None, init=False, repr=False)
+    # Set by inherit() before the first report: the spring rendered then was paid for.
+    _spring_paid: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if math.isnan(self.energy_j):
@@ -135,7 +137,11 @@ class EnergyTank:
             # sums from two meters mean nothing: the new report is the baseline. A spring
             # already loaded there is energy the storage did not hold until now: the tank
             # pays for it, else it would be credited when the spring relaxes.
-            if self.law is TankLaw.PORT and report.spring_energy_j > 0.0:
+            # Not when this tank goes on from a predecessor's (inherit(), before its first
+            # report): that one is net of the spring its last command renders, so charging
+            # it again left a tank below ε, even below 0 (review finding: −6 mJ).
+            paid = prev is None and self._spring_paid
+            if self.law is TankLaw.PORT and report.spring_energy_j > 0.0 and not paid:
                 self._add(-report.spring_energy_j)
                 self._observe()
             self._last = report
@@ -160,17 +166,28 @@ class EnergyTank:
         above what this tank holds, and at least ε + :data:`BOOTSTRAP_J` (below that, at
         zero stiffness, nothing could ever refill it: the port law fills the tank only
         through a rendered spring). A restart then gives the fixture at most
-        BOOTSTRAP_J it never took in, where a full tank gave up to T̄ − ε."""
+        BOOTSTRAP_J it never took in, where a full tank gave up to T̄ − ε.
+
+        Call it before the first report: ``predecessor_j`` is net of the spring the
+        predecessor's last command renders (its committed tank), so the spring the master
+        reports first is not charged again. A spring its stale command renders since then
+        only fades (the master's watchdog), which the port law would credit: going on
+        from ``predecessor_j`` is the conservative side."""
+        self._inherit(predecessor_j)
+        self._spring_paid = self._last is None
+
+    def inherit_lost(self) -> None:
+        """Go on from a predecessor whose tank is lost (the master restarted too): as
+        :meth:`inherit` from nothing, i.e. at its floor, never full; a spring the first
+        report shows is charged (nobody is known to have paid for it)."""
+        self._inherit(0.0)
+
+    def _inherit(self, predecessor_j: float) -> None:
         if self.law is TankLaw.NONE:
             return
         floor = self.params.lower_j + BOOTSTRAP_J
         self.energy_j = min(self.energy_j, max(predecessor_j, floor))
         self._observe()
-
-    def inherit_lost(self) -> None:
-        """Go on from a predecessor whose tank is lost (the master restarted too): as
-        :meth:`inherit` from nothing, i.e. at its floor, never full."""
-        self.inherit(0.0)
 
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:
         """Paper's law only: pay γ ½ x̃ᵀ ΔK x̃ for a stiffness change ΔK = Δk P.

@@ -10,6 +10,8 @@ stale episode at full stiffness. Pure master core (pinocchio MTM), deterministic
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -55,7 +57,7 @@ def test_a_stale_command_never_renders_stiffer_than_the_tick_before(kind: str) -
     assert not tick.command_fresh
     assert rendered[50] < 0.5 * rendered[49]  # the glitch did cut the fixture that tick
     # Non-increasing through the whole episode (tolerance: 0, the cap is a min()).
-    assert all(b <= a for a, b in zip(rendered, rendered[1:], strict=False)), rendered[48:56]
+    assert all(b <= a for a, b in itertools.pairwise(rendered)), rendered[48:56]
 
 
 def test_a_command_from_before_a_clock_restart_does_not_end_the_new_stale_episode() -> None:

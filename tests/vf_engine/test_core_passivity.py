@@ -111,11 +111,17 @@ def test_no_tank_baseline_violates_passivity():
     for law in (TankLaw.NONE, TankLaw.PORT):
         core = VFEngineCore(STIFF_AT_ONCE.model_copy(update={"tank_law": law}), initial_line=line)
         ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
-        results[law] = (ledger.margin_min_j, max(s.k_n_per_m for s in states))
-    margin_none, k_none = results[TankLaw.NONE]
-    margin_port, k_port = results[TankLaw.PORT]
+        tank_min = min(st.tank_energy_j for st in states)
+        results[law] = (ledger.margin_min_j, max(s.k_n_per_m for s in states), tank_min)
+        underflows = core.tank.stats.underflows
+    margin_none, k_none, _ = results[TankLaw.NONE]
+    margin_port, k_port, tank_min_port = results[TankLaw.PORT]
     assert k_none > 100.0 and margin_none < -1e-3  # ≈ −½·k·(8 mm)² of created energy
+    # For the port law the margin is the energy discarded at T̄ whatever its gate does
+    # (review finding: the gate switched off still gave −5e-18): what shows the gate
+    # working is the tank held at ε or above, with no underflow.
     assert margin_port >= -MARGIN_TOL_J
+    assert tank_min_port >= core.config.tank_lower_j - 1e-12 and underflows == 0
     assert k_port < k_none  # ours held the stiffness when the tank ran low
 
 

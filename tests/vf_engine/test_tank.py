@@ -217,3 +217,42 @@ def test_a_restarted_engine_goes_on_from_its_predecessors_tank(law, predecessor_
         expected_j = tank.params.lower_j + BOOTSTRAP_J
         assert 0.0 < BOOTSTRAP_J <= 0.01 * (tank.params.upper_j - tank.params.lower_j)
     assert tank.energy_j == pytest.approx(expected_j, abs=1e-15)
+
+
+def _loaded_spring_report(spring_j: float):  # type: ignore[no-untyped-def]
+    """A master's port report after 3 s of metering, its spring holding ``spring_j`` [J]."""
+    meter = PortMeter()
+    for _ in range(3000):
+        sample = PortSample(np.array([0.013, 0.0, -0.004]), np.zeros(3), spring_j, 0.0, 0.001)
+        report = meter.add(sample)
+    return report
+
+
+@pytest.mark.parametrize("predecessor_j", [0.010, 0.005])
+def test_a_successor_does_not_pay_again_for_the_spring_its_predecessor_paid_for(predecessor_j):
+    # Review finding: the new engine's first report charged the spring the master still
+    # rendered from the predecessor's last command, then capped the tank by the
+    # predecessor's, which was already net of that spring: 16 mJ paid twice, the tank at
+    # −6 mJ and an underflow counted. Exact to 1e-15 J.
+    tank = EnergyTank()
+    tank.inherit(predecessor_j)
+    tank.account(_loaded_spring_report(0.016))
+    assert tank.energy_j == pytest.approx(predecessor_j, abs=1e-15)
+    assert tank.stats.underflows == 0
+
+
+def test_a_tank_whose_predecessor_is_lost_pays_for_a_loaded_spring():
+    # Nobody is known to have paid for it: charged, from the floor (ε + BOOTSTRAP_J).
+    from services.vf_engine.tank import BOOTSTRAP_J
+
+    tank = EnergyTank()
+    tank.inherit_lost()
+    tank.account(_loaded_spring_report(0.001))
+    floor = tank.params.lower_j + BOOTSTRAP_J
+    assert tank.energy_j == pytest.approx(floor - 0.001, abs=1e-15)
+
+
+def test_a_first_engine_pays_for_a_spring_already_loaded():
+    tank = EnergyTank()
+    tank.account(_loaded_spring_report(0.004))
+    assert tank.energy_j == pytest.approx(tank.params.upper_j - 0.004, abs=1e-15)
