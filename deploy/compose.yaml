@@ -10,7 +10,7 @@
 version: 1
 
 vars:                       # defaults; the command line overrides them (--set NAME=VALUE)
-  HOST: 127.0.0.1           # loopback only: see deploy/README.md before exposing it
+  HOST: 127.0.0.1           # loopback: plain tcp elsewhere is refused (deploy/README.md)
   PORT: "7447"
   ROUTER: tcp/${HOST}:${PORT}
   SCENARIO: default         # built-in name or a scenario YAML file

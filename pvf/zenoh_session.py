@@ -148,6 +148,15 @@ class ZenohSettings(BaseModel):
         for ep in connect + listen:
             if self.loopback_only and not ep.is_loopback:
                 raise ValueError(f"loopback_only: endpoint host {ep.host!r} is not loopback")
+            if ep.protocol != "tls" and not ep.is_loopback:
+                # Unencrypted and unauthenticated: whoever reaches it may publish commands
+                # (SPEC §8). Across hosts, a zenohd gateway with mTLS and access control.
+                raise ValueError(
+                    f"endpoint {ep.protocol}/{ep.host}:{ep.port}: plain {ep.protocol} beyond "
+                    "loopback lets any peer on the network publish commands; valid: a "
+                    "loopback host (127.0.0.1, ::1, localhost) or a tls/ endpoint with tls "
+                    "settings (deploy/README.md, 'Two hosts')"
+                )
             if ep.protocol == "tls" and self.tls is None:
                 raise ValueError(f"endpoint {ep.protocol}/{ep.host}:{ep.port} needs tls settings")
         tls = self.tls

@@ -102,3 +102,27 @@ def test_a_port_already_taken_is_one_line_without_rust_source_locations(verb: st
     assert res.exit_code == 2
     assert f"error: cannot listen on {endpoint}:" in res.output, res.output
     assert "Address already in use" in res.output and ".rs:" not in res.output
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["sim", "--listen", "tcp/0.0.0.0:7447", "--duration", "0.1"],
+        ["router", "--listen", "tcp/192.168.77.5:7447"],
+        ["status", "--connect", "tcp/10.1.2.3:7447"],
+        ["mode", "pose", "--connect", "tcp/10.1.2.3:7447"],
+        ["up", "--set", "HOST=192.168.77.5", "--check"],
+    ],
+)
+def test_plain_tcp_beyond_loopback_is_refused_before_anything_opens(args: list[str]) -> None:
+    # Review finding: these were taken as given (`pvf up --check` printed the plan), so
+    # the simulator could be an open, unauthenticated router on the network (SPEC §8:
+    # no unauthenticated peer may publish commands). Nothing is dialled or bound here.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert "beyond loopback lets any peer on the network publish commands" in res.output
+    assert "Traceback" not in res.output

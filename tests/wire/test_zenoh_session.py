@@ -78,6 +78,11 @@ def test_endpoint_parsing() -> None:
         {"mode": "client", "connect": ("tcp/0.0.0.0:7447",)},
         {"mode": "client", "connect": ("",)},
         {"mode": "client", "connect": ("tcp/10.1.2.3:7447",), "loopback_only": True},
+        # Plain TCP/UDP beyond loopback: any peer there could publish commands (SPEC §8).
+        {"mode": "client", "connect": ("tcp/10.1.2.3:7447",)},
+        {"mode": "router", "listen": ("tcp/0.0.0.0:7447",)},
+        {"mode": "peer", "listen": ("udp/192.168.1.5:7447",)},
+        {"mode": "client", "connect": ("tcp/robot-host.lab:7447",)},
         {"mode": "client", "connect": ("tls/127.0.0.1:7447",)},  # TLS without certificates
         {"mode": "bridge", "connect": ("tcp/127.0.0.1:7447",)},
         {"mode": "client", "connect": ("tcp/127.0.0.1:7447",), "unknown": 1},
@@ -119,6 +124,9 @@ def test_tls_settings_map_to_zenoh_config(tmp_path: Path) -> None:
     assert entries["transport/link/tls/root_ca_certificate"] == str(files["ca"])
     assert entries["transport/link/tls/enable_mtls"] is True
     build_config(s)  # zenoh accepts every entry
+    # Across hosts only over TLS (the settings are checked, nothing is dialled here).
+    remote = ZenohSettings(mode="client", connect=("tls/robot-host.lab:7448",), tls=tls)
+    assert remote.config_entries()["connect/endpoints"] == ["tls/robot-host.lab:7448"]
     with pytest.raises(ValidationError):
         ZenohSettings(
             mode="router",
