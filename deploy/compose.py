@@ -122,6 +122,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ComposeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C before the services start (the file's checks)
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

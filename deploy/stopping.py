@@ -1,4 +1,4 @@
-"""Stopping the supervised services: SIGINT/SIGTERM handlers that only queue an event for
+"""Stopping the supervised services: SIGINT/SIGTERM/SIGHUP handlers that only queue an event for
 the supervisor's loop, and the stop itself, group by group with dependents first: SIGTERM
 to each process group, SIGKILL after the service's grace period, or at once when a second
 signal arrives meanwhile.
@@ -25,14 +25,18 @@ Handler: TypeAlias = Callable[[int, FrameType | None], Any] | int | None
 
 
 def install_signals(events: Events) -> dict[signal.Signals, Handler]:
-    """Route SIGINT and SIGTERM into ``events``; the previous handlers, to restore."""
+    """Route SIGINT, SIGTERM and SIGHUP (a closed terminal, a dropped ssh) into ``events``;
+    the previous handlers, to restore. SIGHUP's default ended the supervisor at once, and
+    its children all got SIGTERM together (their parent-death signal), the simulator with
+    the master: no orderly stop, dependents first (review finding)."""
     if threading.current_thread() is not threading.main_thread():
         return {}  # only the main thread may (tests run us in threads)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         events.put(("signal", signal.Signals(signum).name, False))
 
-    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    return {s: signal.signal(s, on_signal) for s in stops}
 
 
 def restore_signals(old: dict[signal.Signals, Handler]) -> None:

@@ -27,7 +27,7 @@ SCHEMA_VERSION = 2
 # command's tank, the trocar's counters, the fixture origin): each of its messages parses
 # as version 2, which is its last form (a log of the very first form, dc1836e, does not).
 READABLE_VERSIONS = (1, 2)
-MAX_ERROR_CHARS = 256  # of a rejection's reason on the wire (TrocarState.last_error)
+MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 
 # Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
 # JSON integer would otherwise pass validation and fail far from the wire, in a reader.
@@ -178,7 +178,9 @@ class VFState(_ServiceState):
     tank_underflows: Int64 = Field(ge=0)
     n_points: Int64 = Field(ge=0)
     distance_m: float | None = None
-    last_error: str = ""
+    last_error: str = Field(
+        "", max_length=MAX_ERROR_CHARS, description="why the engine renders nothing now"
+    )
     fixture_origin_m: Vec3 | None = Field(None, description="fixture centre, slave frame [m]")
 
 

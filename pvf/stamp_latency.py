@@ -38,7 +38,16 @@ def sample_stamp_ns(payload: bytes, tt: TopicType) -> int | None:
             if header is None:
                 return None
             stamp = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-    except (SerdeError, ValueError, TypeError, KeyError, IndexError, OverflowError, AttributeError):
+    except (
+        SerdeError,
+        ValueError,
+        TypeError,
+        KeyError,
+        IndexError,
+        OverflowError,
+        AttributeError,
+        RecursionError,  # JSON nested beyond the parser's depth (review finding)
+    ):
         return None
     return round(stamp / STAMP_RESOLUTION_NS) * STAMP_RESOLUTION_NS
 

@@ -61,6 +61,7 @@ def topic_types(keys: Keys) -> dict[str, TopicType]:
         pv.slave_state: js(m.SlaveState),
         pv.trocar_state: js(m.TrocarState),
         pv.mode: js(m.ModeCommand),
+        pv.trocar_tare: js(m.TareCommand),
         pv.sim_tick: js(m.SimTick),
         pv.sim_truth: js(m.SimTruth),
     }

@@ -104,7 +104,7 @@ def load_config(model: type[M], path: Path | None) -> M:
         return model()
     try:
         data = load_yaml(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise CLIError(f"cannot read config {path}: {exc}") from None
     try:
         return model.model_validate(data)

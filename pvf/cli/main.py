@@ -43,7 +43,8 @@ def version() -> None:
 @app.command()
 def demo(
     seed: int = typer.Option(7, help="random seed of the synthetic surgeon"),
-    duration_s: float = typer.Option(20.0, "--duration", min=1.0, max=600.0, help="[s]"),
+    # At least 6 s: the guided part (70 %) must outlast the 2.5 s fade-in it is scored after.
+    duration_s: float = typer.Option(20.0, "--duration", min=6.0, max=600.0, help="[s]"),
 ) -> None:
     """Run the VF engine core on a synthetic geometry-adaptation task and report it."""
     from pvf.cli.demo import run_demo

@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from hal.crtk.codec import decode_pedal, pedal_pressed
 from pvf.input_health import InputHealth
 from pvf.messages import (
+    MAX_ERROR_CHARS,
     FixtureCommandMsg,
     FixtureGeometry,
     MasterState,
@@ -304,7 +305,7 @@ def _state_msg(out: EngineOutput, seq: int, inputs: InputHealth) -> VFState:
         tank_underflows=s.tank_underflows,
         n_points=s.n_points,
         distance_m=None if math.isnan(s.distance_m) else s.distance_m,
-        last_error=s.last_error,
+        last_error=s.last_error[:MAX_ERROR_CHARS],
         fixture_origin_m=None if s.fixture_origin_m is None else vec3(s.fixture_origin_m),
         inputs_rejected=inputs.rejected,
         inputs_dropped=inputs.dropped,

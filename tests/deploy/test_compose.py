@@ -343,7 +343,9 @@ def _sleepers(tmp_path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+# SIGHUP: a closed terminal or a dropped ssh (review finding: it ended the supervisor at
+# once, its children all stopped together by their parent-death signal, in no order).
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL])
 def test_no_orphans_when_the_supervisor_is_stopped_or_killed(tmp_path: Path, sig) -> None:
     c = Compose("-f", str(_sleepers(tmp_path)))
     try:
@@ -358,13 +360,15 @@ def test_no_orphans_when_the_supervisor_is_stopped_or_killed(tmp_path: Path, sig
         assert wait_until(lambda: gone(int(left[1])), 10.0), c.text
         pids.pop("leaver")
         c.proc.send_signal(sig)
-        c.wait(timeout_s=30.0)
+        code = c.wait(timeout_s=30.0)
     finally:
         if c.proc.poll() is None:
             c.proc.kill()
-    # SIGTERM: the supervisor stops each process group. SIGKILL: the kernel sends its
+    if sig != signal.SIGKILL:  # an orderly stop, reported as stopped by that signal
+        assert code == 128 + sig and "stopping sleeper" in c.text, c.text
+    # SIGTERM, SIGHUP: the supervisor stops each process group. SIGKILL: the kernel sends its
     # children SIGTERM (PR_SET_PDEATHSIG); a grandchild is then out of reach (see README).
-    wait_for = [*pids.values(), grandchild] if sig == signal.SIGTERM else list(pids.values())
+    wait_for = [*pids.values(), grandchild] if sig != signal.SIGKILL else list(pids.values())
     assert wait_until(lambda: all(gone(p) for p in wait_for), 10.0), (wait_for, c.text)
     if sig == signal.SIGKILL and not gone(grandchild):
         print(f"\nSIGKILLed supervisor: grandchild {grandchild} survived (expected); killing it")

@@ -37,7 +37,7 @@ FINGERPRINTS_V2 = {
     "SlaveState": "c79b9616257e",
     "ModeCommand": "a563b856d600",
     "TareCommand": "a1c67225c3fa",
-    "VFState": "5342d568aa3a",
+    "VFState": "bbddabd3b755",
     "FixtureGeometry": "ea50e76420c4",
     "SimTick": "24ad26b7be7a",
     "SimTruth": "0ebb4264d64d",

@@ -20,6 +20,10 @@ def test_garbage_has_no_stamp():
     assert sample_stamp_ns(b"\x00\x01\x00", TopicType("cdr", JOINT_STATE)) is None
     assert sample_stamp_ns(b"{not json", TopicType("json", "SimTick", m.SimTick)) is None
     assert sample_stamp_ns(b'{"t_s": "soon"}', TopicType("json", "SimTick", m.SimTick)) is None
+    # Review finding: JSON nested past the parser's depth raised RecursionError in
+    # `pvf status`'s Zenoh callback (a traceback per sample, the stream's rate lost).
+    deep = b"[" * 100_000 + b"]" * 100_000
+    assert sample_stamp_ns(deep, TopicType("json", "VFState", m.VFState)) is None
 
 
 def test_stamps_round_to_the_microsecond():
