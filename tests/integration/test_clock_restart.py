@@ -202,3 +202,43 @@ def test_a_lockstep_master_forgets_the_old_clocks_commands_at_a_restart() -> Non
             tick(1)
             tick(2)  # schedules the command computed from the report at t = 0
             assert svc.cmd_seq == 1 and svc.cmd is not None and svc.cmd.t_s == 0.0
+
+
+def test_the_engine_drops_a_master_state_stamped_ahead_and_serves_the_next() -> None:
+    # The engine waited for a master state "newer than the last one served" too: one
+    # stamped 0.3 s ahead silenced it for 0.3 s (the master's command watchdog then faded
+    # the fixture out). Master states every 5 ms, one of them 0.3 s ahead.
+    from pvf.messages import MasterState, encode
+    from services.vf_engine.node import EngineService
+
+    stamps_ms = [5 * k for k in range(1, 11)]
+    stamps_ms[4] += 300
+    keys = Keys(namespace="test_clock_engine")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("vf_engine", None, keys, session=session, ordered=True) as node:
+            engine = EngineService(node)
+            served = []
+            for seq, ms in enumerate(stamps_ms):
+                state = MasterState(
+                    t_s=ms * 1e-3,
+                    seq=seq,
+                    x_m=(0.0, 0.0, 0.0),
+                    xdot_m_per_s=(0.0, 0.0, 0.0),
+                    f_h_hat_n=(0.0, 0.0, 0.0),
+                    f_vf_n=(0.0, 0.0, 0.0),
+                    spring_energy_j=0.0,
+                    damping_power_w=0.0,
+                    ticks=5 * (seq + 1),
+                    work_j=0.0,
+                    dissipated_j=0.0,
+                    stiffness_n_per_m=0.0,
+                    dt_s=0.001,
+                    command_seq=-1,
+                    command_fresh=False,
+                )
+                session.put(keys.pvf.master_state, encode(state))
+                served.append(engine.step(WAIT_S))
+            health = node.input_health()
+    assert served == [True] * 4 + [False] + [True] * 5
+    assert (engine.clock_restarts, health.rejected) == (0, 1)
+    assert "ran ahead of its stream" in health.last_error
