@@ -115,7 +115,9 @@ class ZenohSettings(BaseModel):
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
-    gossip_scouting: bool = True
+    # Off too (deploy/README.md): a router's gossip hands its peers' locators on, and a
+    # loopback locator gossiped to another host names a process on that host instead.
+    gossip_scouting: bool = False
     # A router without connect endpoints otherwise waits this long (zenoh default 500 ms)
     # in open(); 0 makes a loopback router open in ~2 ms.
     scouting_delay_ms: int | None = Field(default=None, ge=0)

@@ -103,6 +103,12 @@ def test_config_has_multicast_off_and_explicit_endpoints() -> None:
         "scouting/gossip/enabled": False,
     }
     assert not ZenohSettings(mode="peer", listen=("tcp/127.0.0.1:0",)).multicast_scouting
+    # Gossip off by default too, as the CLI's sessions build them (deploy/README.md asks it:
+    # a loopback locator gossiped to another host names a process there).
+    from pvf.cli.common import client_settings, router_settings
+
+    for built in (client_settings("tcp/127.0.0.1:7447"), router_settings("tcp/127.0.0.1:7447")):
+        assert built.config_entries()["scouting/gossip/enabled"] is False
     config = build_config(s)
     assert config.get_json("scouting/multicast/enabled") == "false"
     assert config.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
