@@ -13,6 +13,7 @@ import zenoh
 
 from hal.interfaces import PEDAL_BUTTON, PedalState
 from pvf.cli.common import (
+    ENV_ZENOH_CONFIG,
     client_settings,
     keys_for,
     namespace_default,
@@ -65,6 +66,13 @@ def open_system(
     """A client session to the system; raises a clear error if no service answers, or
     if ``need`` (a service name) is not among those that do."""
     settings = client_settings(connect)
+    if settings.mode != "client" or not settings.connect:
+        # Only $PVF_ZENOH_CONFIG can give one: a router or peer there would open a
+        # listening session and then report an empty endpoint (review finding).
+        raise CLIError(
+            f"${ENV_ZENOH_CONFIG}: mode {settings.mode!r} with connect {list(settings.connect)}; "
+            "valid for talking to a running system: mode 'client' with connect endpoints"
+        )
     endpoint = ", ".join(settings.connect)
     keys = keys_for(namespace if namespace is not None else namespace_default())
     try:

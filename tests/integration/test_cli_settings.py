@@ -126,3 +126,20 @@ def test_plain_tcp_beyond_loopback_is_refused_before_anything_opens(args: list[s
     assert res.exit_code == 2, res.output
     assert "beyond loopback lets any peer on the network publish commands" in res.output
     assert "Traceback" not in res.output
+
+
+def test_an_operator_verb_with_a_router_config_says_it_needs_a_client(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Review finding: it opened a listening router, then said "no passive-vf service
+    # answers at  (namespace '')", naming no endpoint.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    config = tmp_path / "router.yaml"
+    config.write_text('mode: router\nlisten: ["tcp/127.0.0.1:0"]\n')
+    monkeypatch.setenv("PVF_ZENOH_CONFIG", str(config))
+    res = CliRunner().invoke(app, ["status"])
+    assert res.exit_code == 2, res.output
+    assert "mode 'router'" in res.output and "mode 'client' with connect endpoints" in res.output
