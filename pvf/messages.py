@@ -25,7 +25,8 @@ SCHEMA_VERSION = 2
 # Version 1 grew, unbumped, from its second form (e5df418) on by defaulted fields only
 # (the services' input health, the master's meter id, fixture share and engine tank, the
 # command's tank, the trocar's counters, the fixture origin): each of its messages parses
-# as version 2, which is its last form (a log of the very first form, dc1836e, does not).
+# as version 2, which is its last form, except a VFState whose last_error ran past the
+# 256 characters version 2 caps it at (and a log of the very first form, dc1836e).
 READABLE_VERSIONS = (1, 2)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 

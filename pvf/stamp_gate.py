@@ -10,12 +10,17 @@ waits for one stamped after the last it served. Two kinds of stamp break that ru
 - one sample stamped ahead of its stream (a glitch, a replay, a second publisher): had it
   been served, every valid sample after it would look old, and the loop would be silent
   for the whole lead (its arm's watchdog holds it), counting nothing. So a sample stamped
-  more than ``max_lead_s`` after the last served is held back, unserved, until the next
-  sample tells: stamped within ``max_lead_s`` of the last served, it shows the held one
-  was an outlier (dropped, counted) and is served; otherwise the stream did jump (a gap,
-  a clock stepped forward) and it is served. A real gap thus costs one sample's delay,
-  once. Not recognised: two outliers in a row (the second is served as a jump; the loop
-  is then silent until the stream catches up, or until it is ``restart_gap_s`` behind).
+  more than the lead after the last served is held back, unserved, until the next
+  sample tells: stamped within the lead of the last served, it shows the held one was
+  an outlier (dropped, counted) and is served; otherwise the stream did jump (a gap, a
+  clock stepped forward) and it is served, the held one passed over (a real gap thus
+  costs the first sample after it, once). The lead is ``max_lead_s`` or
+  :data:`LEAD_PERIODS` of the stream's own period (the median of its last steps),
+  whichever is longer, so that a stream slower than the lead is served sample by sample
+  (a fixed lead held every other sample of an 80 Hz stream back: review finding). Not
+  recognised: two outliers in a row (the second is served as a jump; the loop is then
+  silent until the stream catches up, or until it is ``restart_gap_s`` behind), and an
+  outlier among a stream's first samples, while its period is still being learnt.
 
 The trocar sensor's core keeps its own version of this rule, with its filter state
 (``services/trocar_sensor/core.py``).
@@ -24,9 +29,13 @@ The trocar sensor's core keeps its own version of this rule, with its filter sta
 from __future__ import annotations
 
 import math
+from collections import deque
 from enum import Enum
+from typing import Final
 
 _STAMP_RESOLUTION_S = 1e-9  # stamps are integer [ns]: a lead of exactly max_lead_s is served
+LEAD_PERIODS: Final = 4  # a step this many of the stream's periods long is still served
+PERIOD_STEPS: Final = 8  # the stream's period: the median of this many last steps
 
 
 class Admission(Enum):
@@ -60,6 +69,14 @@ class StampGate:
         self.outliers = 0  # samples held and then shown to be stamped ahead of the stream
         self.outlier_s: float | None = None  # the newest of them, in [s]
         self.restarts = 0
+        self._offered_s = -math.inf  # the last stamp decided on (served or held), in [s]
+        self._steps: deque[float] = deque(maxlen=PERIOD_STEPS)  # forward steps [s]
+
+    def lead_s(self) -> float:
+        """The largest step past the last served stamp served at once, in [s]."""
+        steps = sorted(self._steps)
+        period = steps[(len(steps) - 1) // 2] if steps else 0.0  # the lower median
+        return max(self.max_lead_s, LEAD_PERIODS * period)
 
     def wants(self, stamp_s: float) -> bool:
         """Whether a sample stamped ``stamp_s`` [s] is still to be decided: not the one
@@ -71,14 +88,20 @@ class StampGate:
     def admit(self, stamp_s: float) -> Admission:
         """Decide on a sample stamped ``stamp_s`` [s] that :meth:`wants` accepted."""
         held, self.held_s = self.held_s, None
+        if stamp_s > self._offered_s > -math.inf:
+            self._steps.append(stamp_s - self._offered_s)
+        self._offered_s = stamp_s
         if self.last_s == -math.inf:
             self.last_s = stamp_s  # the first: nothing to judge it by
             return Admission.SERVE
         if stamp_s < self.last_s:
             self.restarts += 1
             self.last_s = stamp_s
+            self._steps.clear()
             return Admission.RESTART
-        if stamp_s - self.last_s <= self.max_lead_s + _STAMP_RESOLUTION_S:
+        step = stamp_s - self.last_s
+        # (The median only when the fixed lead is passed: rare for a stream faster.)
+        if step <= self.max_lead_s + _STAMP_RESOLUTION_S or step <= self.lead_s():
             self.last_s = stamp_s
             if held is not None:
                 self.outliers += 1

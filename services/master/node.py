@@ -134,6 +134,7 @@ class MasterService:
         self._engine_tank_j: float | None = None
         self.cmd_seq = -1
         self._t_first: float | None = None  # this master's first tick (per clock) [s]
+        self._served: JointStateData | None = None  # the MTM sample last served
 
     def step(self, wait_s: float) -> bool:
         """Serve the next MTM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -145,6 +146,7 @@ class MasterService:
         admission = self.gate.admit(t)
         if admission is Admission.HOLD:
             return False  # stamped far ahead: served only if the next sample follows it
+        self._served = js
         if admission is Admission.SERVE_AFTER_OUTLIER:
             self.js_in.reject(outlier_reason(self.gate))
         elif admission is Admission.RESTART:
@@ -194,7 +196,7 @@ class MasterService:
         """Leave the MTM with gravity compensation only, as the dVRK does when its teleop
         stops: the arm holds its last effort until its watchdog (30 ms), and a last torque
         with the fixture in it would give the hand energy no meter accounts."""
-        js = self.js_in.value
+        js = self._served  # not the inbox's newest: that may be a sample the gate holds
         if js is None:
             return
         tau = self.core.gravity_torque(np.asarray(js.position))

@@ -137,12 +137,17 @@ class SlaveService:
         admission = gate.admit(t)
         if admission is Admission.HOLD:
             return False  # stamped far ahead: served only if the next sample follows it
+        restart = admission is Admission.RESTART
         if admission is Admission.SERVE_AFTER_OUTLIER:
             self.psm_in.reject(outlier_reason(gate))
-        elif admission is Admission.RESTART:
-            # The MTM samples of the old clock (one kept, more queued in lockstep) would
-            # answer every wait for a stamp on the new one, never fresh.
-            self.mtm_in.clear()
+        elif restart:
+            # A restarted clock may be a reset world, the arms elsewhere: the PSM holds
+            # where it now is (the last command would pull it back to where it was), and
+            # the teleop disables for this tick, so that it anchors and aligns again on
+            # the new clock's poses (following on with the old anchors moved the PSM by
+            # the MTM's displacement: review finding). The old clock's MTM samples are
+            # passed over by _mtm_sample (stamped far ahead of the new clock).
+            self.q_hold = None
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
         # no licence for a longer one (nor a restarted clock for any).
@@ -151,7 +156,9 @@ class SlaveService:
         if self.q_hold is None:
             self.q_hold = q.copy()
         mtm = self._mtm_sample(t)
-        fresh = mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
+        fresh = (
+            not restart and mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
+        )
         clutch_joy = self.clutch_in.poll_through(t, self.pedal_window_s)
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
         # sends pedals only on change): following then could drag the PSM along while

@@ -73,17 +73,24 @@ def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scen
             assert codec._SENT_LAYOUTS[id(svc.names)][0] is svc.names
 
 
-def _lockstep_slave_run(keys: Keys, session, mtm_stamps_ms, psm_stamps_ms):  # type: ignore[no-untyped-def]
-    """Teleop states of a lockstep slave fed one MTM and one PSM sample per tick."""
+def _slave_run(  # type: ignore[no-untyped-def]
+    keys: Keys, session, mtm_stamps_ms, psm_stamps_ms, lockstep=True, mtm_shift_from=None
+):
+    """(teleop states, input health, clock restarts, PSM command tips (N, 3) [m]) of a
+    slave fed one MTM and one PSM sample per tick (the MTM's first, as the simulator
+    sends them); the MTM's joint 1 is 0.25 rad further from index ``mtm_shift_from`` on
+    (a reset world), otherwise it moves 2 mrad per tick. The PSM tracks its commands."""
     mtm, psm = load_arm("mtm"), load_arm("psm")
     q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
     with Node("slave", None, keys, session=session, ordered=True) as node:
-        slave = SlaveService(node, lockstep=True, wait_s=0.05)
+        slave = SlaveService(node, lockstep=lockstep, wait_s=0.05)
         present = codec.encode_joy(psm_stamps_ms[0] * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
         session.put(keys.footpedals.operator_present, present)
-        states = []
+        states, tips = [], []
         for k, (mtm_ms, psm_ms) in enumerate(zip(mtm_stamps_ms, psm_stamps_ms, strict=True)):
             q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+            if mtm_shift_from is not None:
+                q_mtm[0] = 0.25 if k >= mtm_shift_from else 0.0
             session.put(
                 keys.mtm.measured_js,
                 codec.encode_joint_state(mtm_ms * MS, mtm.joint_names, q_mtm, [0.0] * 7),
@@ -95,7 +102,8 @@ def _lockstep_slave_run(keys: Keys, session, mtm_stamps_ms, psm_stamps_ms):  # t
             )
             assert slave.step(WAIT_S)
             states.append(slave.teleop.state.value)
-        return states, node.input_health(), slave.clock_restarts
+            tips.append(slave.ik.forward(slave.q_hold)[0].copy())
+        return states, node.input_health(), slave.clock_restarts, np.array(tips)
 
 
 def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> None:
@@ -105,25 +113,37 @@ def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> N
     stamps = list(range(1, 81))
     mtm = [100_000 if ms == 20 else ms for ms in stamps]
     with open_session(loopback_router_settings(free_loopback_port())) as session:
-        states, health, _ = _lockstep_slave_run(
-            Keys(namespace="test_ls_glitch"), session, mtm, stamps
-        )
+        states, health, _, _ = _slave_run(Keys(namespace="test_ls_glitch"), session, mtm, stamps)
     assert states[18] == "following" and states[19] == "disabled"  # the tick it replaced
     assert states[20:] == ["following"] * 60
     assert health.rejected == 1 and "ran ahead of the PSM's" in health.last_error
 
 
-def test_a_lockstep_slave_follows_at_once_on_a_restarted_clock() -> None:
-    # Review finding: after the clocks went back, the MTM inbox held the old clock's
-    # sample, which answered every wait on the new clock: disabled until the new clock
-    # passed the old one (969 ticks in the review's run, about a run's length in general).
-    stamps = [*range(1000, 1031), *range(1, 31)]
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_restarted_clock_re_engages_the_teleop_without_moving_the_psm(lockstep: bool) -> None:
+    # Review findings: (1) after the clocks went back, the lockstep slave's MTM inbox
+    # held the old clock's sample, which answered every wait on the new clock: disabled
+    # until the new clock passed the old one (969 ticks in the review's run). (2) Fixing
+    # that by dropping the queue dropped the new clock's first MTM sample too, and the
+    # teleop followed on with the old anchors: a reset world with the MTM elsewhere moved
+    # the PSM by the MTM's displacement (20.4 mm; in real time this predated the fix).
+    # Now the restart tick disables the teleop, which anchors again on the next.
+    stamps = [*range(1000, 1031), *range(1, 61)]
     with open_session(loopback_router_settings(free_loopback_port())) as session:
-        states, health, restarts = _lockstep_slave_run(
-            Keys(namespace="test_ls_restart"), session, stamps, stamps
+        states, health, restarts, tips = _slave_run(
+            Keys(namespace=f"test_restart_{lockstep}"),
+            session,
+            stamps,
+            stamps,
+            lockstep=lockstep,
+            mtm_shift_from=31,
         )
     assert restarts == 1 and health.rejected == 0
-    assert states[31:] == ["following"] * 30  # from the new clock's first tick
+    assert states[30] == "following" and states[31] == "disabled"
+    assert states[32:] == ["following"] * 59  # anchored again at once
+    # The MTM moved only across the reset: the PSM's command stays put (tolerance 1 µm,
+    # the IK's convergence).
+    assert np.abs(tips[31:] - tips[30]).max() < 1e-6
 
 
 @pytest.mark.parametrize("first_tick", [0, 5001])

@@ -73,3 +73,29 @@ def test_a_stopped_master_sends_gravity_compensation_last() -> None:
     assert last.stamp_ns > torques[-2].stamp_ns  # newer than the last tick's, so it is taken
     assert np.abs(torques[-2].effort - gravity).max() > 1e-3  # the fixture was in it [N m]
     assert np.allclose(last.effort, gravity, atol=1e-12)  # and is not in the last one
+
+
+def test_the_stop_torque_answers_the_last_sample_served_not_one_held_back() -> None:
+    # Review finding: stopping while the stamp gate held a sample stamped 12 ms ahead
+    # stamped the gravity torque after that sample, and the simulator rejects commands
+    # stamped after its tick: the arm kept the fixture torque until its watchdog.
+    keys = Keys(namespace="test_master_stop_held")
+    desc = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        stamps: list[int] = []
+        sub = session.declare_subscriber(
+            keys.mtm.servo_jf,
+            lambda s: stamps.append(codec.decode_joint_state(s.payload.to_bytes()).stamp_ns),
+        )
+        with Node("master", None, keys, session=session, ordered=True) as node:
+            master = MasterService(node)
+            served = []
+            for ms in (1, 2, 3, 4, 5, 17):
+                js = codec.encode_joint_state(ms * 1_000_000, desc.joint_names, Q0, np.zeros(7))
+                session.put(keys.mtm.measured_js, js)
+                served.append(master.step(TIMEOUT_S))
+            master.on_stop()
+            assert wait_until(lambda: len(stamps) == 6, TIMEOUT_S)
+        sub.undeclare()
+    assert served == [True] * 5 + [False]  # 17 ms: held by the gate
+    assert stamps[-1] == 5_000_000 + 1000  # the stop torque: 1 µs after the last served

@@ -18,9 +18,16 @@ S, OUT, R, H = (
 )
 
 
-def _run(stamps_ms: list[int]) -> tuple[StampGate, list[Admission | None]]:
-    """Admissions per stamp (``None``: the gate did not want it: already served)."""
+WARM_UP_MS = [-8, -7, -6, -5, -4, -3, -2, -1, 0]  # the gate learns the stream's 1 ms period
+
+
+def _run(
+    stamps_ms: list[float], warm_up_ms: list[float] = WARM_UP_MS
+) -> tuple[StampGate, list[Admission | None]]:
+    """Admissions per stamp after the warm-up (``None``: the gate did not want it)."""
     gate = StampGate(max_lead_s=0.010, restart_gap_s=0.5)
+    for ms in warm_up_ms:
+        assert gate.admit(ms * 1e-3) is Admission.SERVE
     out: list[Admission | None] = []
     for ms in stamps_ms:
         t = ms * 1e-3
@@ -53,13 +60,13 @@ def test_a_gap_in_the_stream_costs_one_sample_once() -> None:
 
 
 def test_a_clock_set_back_beyond_the_gap_is_a_restart_and_within_it_is_not_wanted() -> None:
-    gate, out = _run([1000, 1001, 600, 400, 401])
+    gate, out = _run([1000, 1001, 600, 400, 401], warm_up_ms=[992 + k for k in range(8)])
     assert out == [S, S, None, R, S]  # 600: 401 ms behind, within the gap: old
     assert gate.restarts == 1
 
 
 def test_a_restart_while_holding_forgets_the_held_sample() -> None:
-    gate, out = _run([1000, 1300, 1, 2])
+    gate, out = _run([1000, 1300, 1, 2], warm_up_ms=[992 + k for k in range(8)])
     assert out == [S, H, R, S]
     assert (gate.outliers, gate.restarts) == (0, 1)
 
@@ -67,6 +74,27 @@ def test_a_restart_while_holding_forgets_the_held_sample() -> None:
 def test_two_outliers_in_a_row_are_taken_as_a_jump_as_documented() -> None:
     _, out = _run([1, 300, 301, 2, 3])
     assert out == [S, H, S, None, None]  # the stream's own samples now look old
+
+
+@pytest.mark.parametrize("period_ms", [12.5, 40.0, 100.0])
+def test_a_stream_slower_than_the_fixed_lead_is_served_sample_by_sample(period_ms: float) -> None:
+    # Review finding: with a fixed 10 ms lead, an 80 Hz stream had every other sample
+    # held and passed over (500 of 1000 served, none counted). Jitter ±20 % of a period,
+    # seed 3.
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    stamps = np.cumsum(period_ms * (1.0 + rng.uniform(-0.2, 0.2, 200)))
+    _, out = _run(list(stamps), warm_up_ms=[])
+    assert out == [S] * 200
+    # An outlier 4 s ahead is still one (beyond 4 periods): held, then dropped.
+    _, out = _run([stamps[-1] + 4000.0, stamps[-1] + period_ms], warm_up_ms=list(stamps))
+    assert out == [H, OUT]
+
+
+def test_one_outlier_does_not_teach_the_gate_a_longer_period() -> None:
+    _, out = _run([1, 400, 2, 3, 700, 4, 5])
+    assert out == [S, H, OUT, S, H, OUT, S]
 
 
 @pytest.mark.parametrize(("lead", "gap"), [(0.0, 0.5), (-1.0, 0.5), (0.5, 0.5), (0.6, 0.5)])
