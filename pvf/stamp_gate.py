@@ -5,8 +5,11 @@ VF engine by the master's state at 200 Hz) serves each sample once, in stamp ord
 waits for one stamped after the last it served. Two kinds of stamp break that rule:
 
 - a clock that went back (a simulator reset, a robot's clock set back): more than
-  ``restart_gap_s`` behind the last served. Served, as a restart (waiting for "newer
-  than the last" would stop the loop for good).
+  ``restart_gap_s`` behind the last served. Held until the next sample tells: one that
+  follows it within the lead confirms the restart (served as one: waiting for "newer
+  than the last" would stop the loop for good); one that follows the last served shows
+  it was an old sample replayed (dropped, counted as an outlier). Samples behind by less
+  than the gap (duplicates, late ones) are not wanted: passed over, uncounted.
 - one sample stamped ahead of its stream (a glitch, a replay, a second publisher): had it
   been served, every valid sample after it would look old, and the loop would be silent
   for the whole lead (its arm's watchdog holds it), counting nothing. So a sample stamped
@@ -44,7 +47,7 @@ class Admission(Enum):
     SERVE = "serve"  # the stream's next sample
     SERVE_AFTER_OUTLIER = "serve_after_outlier"  # the next one; the one held was an outlier
     RESTART = "restart"  # a restarted clock: serve it, reset what belongs to the old one
-    HOLD = "hold"  # stamped too far ahead: wait for the next sample to tell
+    HOLD = "hold"  # stamped too far ahead, or far behind: the next sample tells
 
 
 class StampGate:
@@ -66,7 +69,7 @@ class StampGate:
         self.max_lead_s, self.restart_gap_s = max_lead_s, restart_gap_s
         self.last_s = -math.inf  # the last stamp served, in [s]
         self.held_s: float | None = None  # a stamp held back, in [s]
-        self.outliers = 0  # samples held and then shown to be stamped ahead of the stream
+        self.outliers = 0  # samples held, then shown to be out of the stream (ahead, old)
         self.outlier_s: float | None = None  # the newest of them, in [s]
         self.restarts = 0
         self._offered_s = -math.inf  # the last stamp decided on (served or held), in [s]
@@ -94,11 +97,17 @@ class StampGate:
         if self.last_s == -math.inf:
             self.last_s = stamp_s  # the first: nothing to judge it by
             return Admission.SERVE
-        if stamp_s < self.last_s:
-            self.restarts += 1
-            self.last_s = stamp_s
-            self._steps.clear()
-            return Admission.RESTART
+        if stamp_s < self.last_s:  # beyond the restart gap behind (wants() passed it)
+            if held is not None and held < self.last_s and 0.0 < stamp_s - held <= self.lead_s():
+                self.restarts += 1  # the sample held behind was the new clock's first
+                self.last_s = stamp_s
+                self._steps.clear()
+                return Admission.RESTART
+            # A restart, or one old sample replayed: the next sample tells. (Served at
+            # once, a replayed PSM state was taken as a restart, and the PSM commanded to
+            # its 2 s old joints: review finding.)
+            self.held_s = stamp_s
+            return Admission.HOLD
         step = stamp_s - self.last_s
         # (The median only when the fixed lead is passed: rare for a stream faster.)
         if step <= self.max_lead_s + _STAMP_RESOLUTION_S or step <= self.lead_s():
@@ -108,8 +117,8 @@ class StampGate:
                 self.outlier_s = held
                 return Admission.SERVE_AFTER_OUTLIER
             return Admission.SERVE
-        if held is None:
-            self.held_s = stamp_s
-            return Admission.HOLD
-        self.last_s = stamp_s  # the sample after a held one is ahead too: a jump
-        return Admission.SERVE
+        if held is not None and held > self.last_s:
+            self.last_s = stamp_s  # ahead again after a sample held ahead: a jump
+            return Admission.SERVE
+        self.held_s = stamp_s
+        return Admission.HOLD

@@ -30,19 +30,21 @@ MS = 1_000_000  # [ns]
 SCENARIOS = {
     # One sample stamped 100 s (or 0.3 s, within the restart gap) ahead of its stream:
     # held, then dropped and counted when the next sample follows the one before it.
-    "outlier_100_s_ahead": ([*range(1, 6), 100_000, *range(6, 16)], 0, 1),
-    "outlier_300_ms_ahead": ([*range(1, 6), 305, *range(6, 16)], 0, 1),
-    # The clock set back by a second: a restart, served at once.
-    "clock_set_back": ([*range(1000, 1006), *range(1, 11)], 1, 0),
-    # A real gap (the stream paused 0.3 s): the first sample after it waits for the next.
-    "gap_of_300_ms": ([*range(1, 6), *range(300, 311)], 0, 0),
+    "outlier_100_s_ahead": ([*range(1, 6), 100_000, *range(6, 16)], 0, 1, [5]),
+    "outlier_300_ms_ahead": ([*range(1, 6), 305, *range(6, 16)], 0, 1, [5]),
+    # One old sample replayed (2 s old): held, then dropped and counted, not a restart.
+    "old_sample_replayed": ([*range(2000, 2006), 5, *range(2006, 2016)], 0, 1, [6]),
+    # The clock set back by a second: the first sample is held, the next confirms it.
+    "clock_set_back": ([*range(1000, 1006), *range(1, 11)], 1, 0, [6]),
+    # A real gap (the stream paused 0.3 s): the first sample after it is passed over.
+    "gap_of_300_ms": ([*range(1, 6), *range(300, 311)], 0, 0, [5]),
 }
 
 
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 @pytest.mark.parametrize("service", ["master", "slave"])
 def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scenario: str) -> None:
-    stamps_ms, restarts, outliers = SCENARIOS[scenario]
+    stamps_ms, restarts, outliers, held_at = SCENARIOS[scenario]
     keys = Keys(namespace=f"test_clock_{service}_{scenario}")
     mtm, psm = load_arm("mtm"), load_arm("psm")
     q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
@@ -59,10 +61,7 @@ def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scen
                     session.put(keys.psm.measured_js, psm_js)
                 # A held sample is not served: the step waits for the next, up to WAIT_S.
                 served.append(svc.step(WAIT_S))
-            held = [i for i, ok in enumerate(served) if not ok]
-            jumped = [i for i in range(1, len(stamps_ms)) if stamps_ms[i] - stamps_ms[i - 1] > 10]
-            # Only a sample stamped more than 10 ms past the one before it is held back.
-            assert held == [i for i in jumped if stamps_ms[i] > stamps_ms[i - 1]]
+            assert [i for i, ok in enumerate(served) if not ok] == held_at
             assert svc.clock_restarts == restarts
             health = node.input_health()
             assert health.rejected == outliers
@@ -76,7 +75,8 @@ def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scen
 def _slave_run(  # type: ignore[no-untyped-def]
     keys: Keys, session, mtm_stamps_ms, psm_stamps_ms, lockstep=True, mtm_shift_from=None
 ):
-    """(teleop states, input health, clock restarts, PSM command tips (N, 3) [m]) of a
+    """(teleop states, input health, clock restarts, PSM command tips (N, 3) [m], whether
+    each PSM sample was served) of a
     slave fed one MTM and one PSM sample per tick (the MTM's first, as the simulator
     sends them); the MTM's joint 1 is 0.25 rad further from index ``mtm_shift_from`` on
     (a reset world), otherwise it moves 2 mrad per tick. The PSM tracks its commands."""
@@ -86,7 +86,7 @@ def _slave_run(  # type: ignore[no-untyped-def]
         slave = SlaveService(node, lockstep=lockstep, wait_s=0.05)
         present = codec.encode_joy(psm_stamps_ms[0] * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
         session.put(keys.footpedals.operator_present, present)
-        states, tips = [], []
+        states, tips, served = [], [], []
         for k, (mtm_ms, psm_ms) in enumerate(zip(mtm_stamps_ms, psm_stamps_ms, strict=True)):
             q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
             if mtm_shift_from is not None:
@@ -100,10 +100,11 @@ def _slave_run(  # type: ignore[no-untyped-def]
                 keys.psm.measured_js,
                 codec.encode_joint_state(psm_ms * MS, psm.joint_names, held, [0.0] * 6),
             )
-            assert slave.step(WAIT_S)
+            served.append(slave.step(WAIT_S))
             states.append(slave.teleop.state.value)
             tips.append(slave.ik.forward(slave.q_hold)[0].copy())
-        return states, node.input_health(), slave.clock_restarts, np.array(tips)
+        health = node.input_health()
+        return states, health, slave.clock_restarts, np.array(tips), served
 
 
 def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> None:
@@ -113,7 +114,10 @@ def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> N
     stamps = list(range(1, 81))
     mtm = [100_000 if ms == 20 else ms for ms in stamps]
     with open_session(loopback_router_settings(free_loopback_port())) as session:
-        states, health, _, _ = _slave_run(Keys(namespace="test_ls_glitch"), session, mtm, stamps)
+        states, health, _, _, served = _slave_run(
+            Keys(namespace="test_ls_glitch"), session, mtm, stamps
+        )
+    assert all(served)
     assert states[18] == "following" and states[19] == "disabled"  # the tick it replaced
     assert states[20:] == ["following"] * 60
     assert health.rejected == 1 and "ran ahead of the PSM's" in health.last_error
@@ -130,7 +134,7 @@ def test_a_restarted_clock_re_engages_the_teleop_without_moving_the_psm(lockstep
     # Now the restart tick disables the teleop, which anchors again on the next.
     stamps = [*range(1000, 1031), *range(1, 61)]
     with open_session(loopback_router_settings(free_loopback_port())) as session:
-        states, health, restarts, tips = _slave_run(
+        states, health, restarts, tips, served = _slave_run(
             Keys(namespace=f"test_restart_{lockstep}"),
             session,
             stamps,
@@ -139,8 +143,10 @@ def test_a_restarted_clock_re_engages_the_teleop_without_moving_the_psm(lockstep
             mtm_shift_from=31,
         )
     assert restarts == 1 and health.rejected == 0
-    assert states[30] == "following" and states[31] == "disabled"
-    assert states[32:] == ["following"] * 59  # anchored again at once
+    # The new clock's first sample is held (a restart or a replay?); the next confirms.
+    assert served == [True] * 31 + [False] + [True] * 59
+    assert states[31] == "following" and states[32] == "disabled"
+    assert states[33:] == ["following"] * 58  # anchored again at once
     # The MTM moved only across the reset: the PSM's command stays put (tolerance 1 µm,
     # the IK's convergence).
     assert np.abs(tips[31:] - tips[30]).max() < 1e-6
@@ -203,24 +209,25 @@ def test_a_lockstep_master_forgets_the_old_clocks_commands_at_a_restart() -> Non
         with Node("master", None, keys, session=session, ordered=True) as node:
             svc = MasterService(node, lockstep=True, wait_s=0.0)
 
-            def tick(k: int) -> None:
+            def tick(k: int, served: bool = True) -> None:
                 js = codec.encode_joint_state(
                     k * 1_000_000, mtm.joint_names, np.zeros(7), np.zeros(7)
                 )
                 session.put(keys.mtm.measured_js, js)
-                assert svc.step(WAIT_S)
+                assert svc.step(WAIT_S) is served
 
             for seq, stamp in ((7, 30.0), (8, 30.005), (9, 30.010)):
                 session.put(keys.pvf.vf_command, command(stamp, seq))
             for k in range(30_000, 30_008):
                 tick(k)
             assert svc.cmd is not None and svc.cmd.t_s >= 30.0  # a command of the old clock
-            tick(0)  # the clock restarts
+            tick(0, served=False)  # far behind: held until the next sample tells
+            tick(1)  # which confirms that the clock restarted
             assert svc.clock_restarts == 1 and svc.cmd is None
             # The engine's first command on the new clock, from the master's report at 0.
             session.put(keys.pvf.vf_command, command(0.0, 1))
-            tick(1)
-            tick(2)  # schedules the command computed from the report at t = 0
+            tick(2)
+            tick(3)  # the command computed from the report at t = 0 is due
             assert svc.cmd_seq == 1 and svc.cmd is not None and svc.cmd.t_s == 0.0
 
 

@@ -60,14 +60,23 @@ def test_a_gap_in_the_stream_costs_one_sample_once() -> None:
 
 
 def test_a_clock_set_back_beyond_the_gap_is_a_restart_and_within_it_is_not_wanted() -> None:
-    gate, out = _run([1000, 1001, 600, 400, 401], warm_up_ms=[992 + k for k in range(8)])
-    assert out == [S, S, None, R, S]  # 600: 401 ms behind, within the gap: old
+    gate, out = _run([1000, 1001, 600, 400, 401, 402], warm_up_ms=[992 + k for k in range(8)])
+    # 600: 401 ms behind, within the gap: old. 400: held until 401 confirms the restart.
+    assert out == [S, S, None, H, R, S]
     assert gate.restarts == 1
 
 
+def test_one_old_sample_replayed_is_held_then_dropped_not_taken_as_a_restart() -> None:
+    # Review finding (fault campaign): a PSM state 2 s old, replayed once, was served as
+    # a restart, and the slave commanded the PSM to its old joints.
+    gate, out = _run([2000, 2001, 5, 2002, 2003], warm_up_ms=[1992 + k for k in range(8)])
+    assert out == [S, S, H, OUT, S]
+    assert (gate.restarts, gate.outliers) == (0, 1) and gate.outlier_s == pytest.approx(0.005)
+
+
 def test_a_restart_while_holding_forgets_the_held_sample() -> None:
-    gate, out = _run([1000, 1300, 1, 2], warm_up_ms=[992 + k for k in range(8)])
-    assert out == [S, H, R, S]
+    gate, out = _run([1000, 1300, 1, 2, 3], warm_up_ms=[992 + k for k in range(8)])
+    assert out == [S, H, H, R, S]
     assert (gate.outliers, gate.restarts) == (0, 1)
 
 
