@@ -56,13 +56,20 @@ class Inbox(Generic[T]):
             self._accept(raw.payload, raw.received_ns)
         return self.value
 
-    def wait(self, predicate: Callable[[T], bool], timeout_s: float) -> T | None:
+    def wait(
+        self,
+        predicate: Callable[[T], bool],
+        timeout_s: float,
+        refuse: Callable[[T], str] | None = None,
+    ) -> T | None:
         """Wait up to ``timeout_s`` [s] for a valid value satisfying ``predicate``.
 
         A FIFO inbox consumes in order: if its value already satisfies ``predicate`` it
         takes nothing more, so later samples stay queued for a later wait (a lockstep
         consumer gets exactly the sample it asks for, however far ahead the producer is).
-        A latest-only inbox first takes the newest sample.
+        A latest-only inbox first takes the newest sample. A sample taken for which
+        ``refuse`` gives a reason (not ``""``) is counted as rejected with it and never
+        becomes the value (e.g. one stamped far ahead of what the consumer waits for).
         """
         channel = self.channel
         value = self.value
@@ -74,7 +81,7 @@ class Inbox(Generic[T]):
             # (the one-thread lockstep) a FIFO still reaches a sample queued behind others.
             raw = channel.take()
             while raw is not None:
-                self._accept(raw.payload, raw.received_ns)
+                self._accept(raw.payload, raw.received_ns, refuse)
                 value = self.value
                 if value is not None and predicate(value):
                     return value
@@ -89,7 +96,7 @@ class Inbox(Generic[T]):
                 return None
             raw = channel.wait_take(deadline - now)
             if raw is not None:
-                self._accept(raw.payload, raw.received_ns)
+                self._accept(raw.payload, raw.received_ns, refuse)
                 value = self.value
                 if value is not None and predicate(value):
                     return value
@@ -158,11 +165,19 @@ class Inbox(Generic[T]):
         now = time.monotonic() if now_mono_s is None else now_mono_s
         return now - self.received_mono_s
 
-    def _accept(self, payload: bytes, received_ns: int) -> None:
+    def _accept(
+        self, payload: bytes, received_ns: int, refuse: Callable[[T], str] | None = None
+    ) -> None:
         value = self._decode(payload)
-        if value is not None:
-            self.value = value
-            self.received_mono_s = received_ns * 1e-9
+        if value is None:
+            return
+        if refuse is not None:
+            reason = refuse(value)
+            if reason:
+                self.reject(reason)
+                return
+        self.value = value
+        self.received_mono_s = received_ns * 1e-9
 
     def reject(self, reason: str) -> None:
         """Count a sample its reader rejected after decoding it (e.g. by its stamp)."""

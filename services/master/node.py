@@ -18,6 +18,7 @@ from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
     JOINT_STATE_MAX_LEAD_S,
     MEASURED_SPEED_LIMIT,
+    STATE_MAX_LEAD_S,
     STATE_PERIOD_TICKS,
     TICK_S,
     Node,
@@ -171,7 +172,7 @@ class MasterService:
             # waits for this master's state first.
             msg = self.cmd_in.poll()
         else:
-            msg = self.cmd_in.wait_stamp(need_t, timeout_s=self.wait_s)
+            msg = self._scheduled_command(need_t)
         if msg is not None and msg.seq != self.cmd_seq:
             self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
             self._engine_tank_j = msg.tank_energy_j
@@ -186,6 +187,22 @@ class MasterService:
             self._publish_state(t, out)
             self._share_min = 1.0
         return True
+
+    def _scheduled_command(self, need_t: float) -> FixtureCommandMsg | None:
+        """Lockstep: the command stamped at or after ``need_t`` [s], in order, up to a few
+        VF periods later. One stamped further ahead is computed from no report of this
+        clock yet: taken as the tick's command, it answered every later wait (already
+        "at or after") while the engine's real commands queued behind it, and the
+        fixture faded out for the whole lead (fault campaign finding). It is passed
+        over, and counted."""
+        latest_s = need_t + STATE_MAX_LEAD_S
+
+        def refuse(m: FixtureCommandMsg) -> str:
+            if m.t_s <= latest_s:
+                return ""
+            return f"stamp {m.t_s:.6f} s ran ahead of the command due at {need_t:.6f} s"
+
+        return self.cmd_in.wait(lambda m: need_t <= m.t_s <= latest_s, self.wait_s, refuse)
 
     @property
     def clock_restarts(self) -> int:

@@ -206,16 +206,17 @@ class SlaveService:
         same tick (in order), in real time the newest."""
         if not self.lockstep:
             return self.mtm_in.poll()
-        lead = JOINT_STATE_MAX_LEAD_S
-        mtm = self.mtm_in.wait(lambda v: t <= crtk_stamp_s(v) <= t + lead, self.wait_s)
-        late = self.mtm_in.value
-        if mtm is None and late is not None and crtk_stamp_s(late) > t + lead:
-            # Stamped ahead of the stream: taken as the tick's sample, it would answer
-            # every later wait and keep the teleop disabled until the clock caught up.
-            # It stays the last value (not fresh: the teleop disables and re-anchors) and
-            # the next sample in order replaces it.
-            self.mtm_in.reject(f"stamp {crtk_stamp_s(late):.6f} s ran ahead of the PSM's {t:.6f} s")
-        return mtm
+        latest_s = t + JOINT_STATE_MAX_LEAD_S
+
+        def refuse(v: JointStateData) -> str:
+            # Stamped ahead of the stream: taken as the tick's sample, it answered every
+            # later wait and kept the teleop disabled until the clock caught up.
+            stamp = crtk_stamp_s(v)
+            return (
+                "" if stamp <= latest_s else f"stamp {stamp:.6f} s ran ahead of the PSM's {t:.6f} s"
+            )
+
+        return self.mtm_in.wait(lambda v: t <= crtk_stamp_s(v) <= latest_s, self.wait_s, refuse)
 
     @property
     def clock_restarts(self) -> int:

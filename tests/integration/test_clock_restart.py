@@ -166,13 +166,13 @@ def test_a_lockstep_master_waits_only_for_commands_computed_from_its_own_reports
         with Node("master", None, keys, session=session, ordered=True) as node:
             svc = MasterService(node, lockstep=True, wait_s=0.0)
             waited: list[float] = []
-            real_wait = svc.cmd_in.wait_stamp
+            real_wait = svc._scheduled_command
 
-            def wait_stamp(at_least_s: float, timeout_s: float):  # type: ignore[no-untyped-def]
-                waited.append(at_least_s)
-                return real_wait(at_least_s, timeout_s)
+            def scheduled(need_t: float):  # type: ignore[no-untyped-def]
+                waited.append(need_t)
+                return real_wait(need_t)
 
-            svc.cmd_in.wait_stamp = wait_stamp  # type: ignore[method-assign]
+            svc._scheduled_command = scheduled  # type: ignore[method-assign]
             for k in range(first_tick, first_tick + 12):
                 js = codec.encode_joint_state(
                     k * 1_000_000, mtm.joint_names, np.zeros(7), np.zeros(7)
@@ -269,3 +269,43 @@ def test_the_engine_drops_a_master_state_stamped_ahead_and_serves_the_next() -> 
     assert served == [True] * 4 + [False] + [True] * 5
     assert (engine.clock_restarts, health.rejected) == (0, 1)
     assert "ran ahead of its stream" in health.last_error
+
+
+def test_a_lockstep_master_passes_over_a_command_stamped_ahead_and_counts_it() -> None:
+    # Fault campaign finding: a copy of the current command stamped 0.3 s ahead answered
+    # every later wait (it was "at or after" each tick's due stamp), its seq was the one
+    # in force so it was never adopted either, and the engine's real commands queued
+    # behind it: the fixture faded out for the lead, nothing counted.
+    from pvf.messages import FixtureCommandMsg, encode
+
+    keys = Keys(namespace="test_command_ahead")
+    mtm = load_arm("mtm")
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+    def command(t_s: float, seq: int) -> bytes:
+        return encode(
+            FixtureCommandMsg(
+                t_s=t_s, seq=seq, x_d_m=(0.0, 0.0, 0.0), projector=eye,
+                stiffness_n_per_m=100.0, damping_n_s_per_m=0.0,
+            )
+        )  # fmt: skip
+
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("master", None, keys, session=session, ordered=True) as node:
+            svc = MasterService(node, lockstep=True, wait_s=0.0)
+            for seq in range(12):  # the engine's commands, one per 5 ms report
+                session.put(keys.pvf.vf_command, command(0.005 * seq, seq))
+                if seq == 4:  # the copy of command 4, stamped 0.3 s ahead
+                    session.put(keys.pvf.vf_command, command(0.005 * seq + 0.3, seq))
+            adopted = []
+            for k in range(60):
+                js = codec.encode_joint_state(
+                    k * 1_000_000, mtm.joint_names, np.zeros(7), np.zeros(7)
+                )
+                session.put(keys.mtm.measured_js, js)
+                assert svc.step(WAIT_S)
+                adopted.append(svc.cmd_seq)
+            health = node.input_health()
+    # Each command adopted in turn, none skipped, none held up by the copy.
+    assert sorted(set(adopted) - {-1}) == list(range(max(adopted) + 1)) and max(adopted) >= 9
+    assert health.rejected == 1 and "ran ahead of the command due" in health.last_error
