@@ -50,6 +50,7 @@ from services.vf_engine.fixture import Fixture, FixtureKind
 from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
 from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
+from services.vf_engine.state_on_clock import OnClock, state_stamp_s
 
 SERVICE = "vf_engine"
 # A pose line moves with its fit every tick: logged as it moves, at this period [s].
@@ -126,6 +127,8 @@ class EngineService:
         self.seq = 0
         self.gate = stream_gate(STATE_MAX_LEAD_S)  # the master states' stamps, as served
         self._published: Fixture | None = None  # the fixture object last published
+        self.slave_clock: OnClock[SlaveState] = OnClock(cfg.input_timeout_s)
+        self.trocar_clock: OnClock[TrocarState] = OnClock(cfg.input_timeout_s)
         self._t_published, self._geom_seq = -math.inf, 0
 
     def step(self, wait_s: float) -> bool:
@@ -148,7 +151,8 @@ class EngineService:
         if self.lockstep:
             self.slave_in.wait_stamp(ms.t_s, self.wait_s)
             self.trocar_in.wait_stamp(ms.t_s, self.wait_s)
-        sl, tr = self.slave_in.poll(), self.trocar_in.poll()
+        sl = self.slave_clock.pick(self.slave_in, self.slave_in.poll(), ms.t_s)
+        tr = self.trocar_clock.pick(self.trocar_in, self.trocar_in.poll(), ms.t_s)
         m = self.mode_in.poll()
         if m is not None:
             self.mode = Mode(m.mode)
@@ -245,9 +249,7 @@ def _inputs(
     t = ms.t_s
     slave_fresh = sl is not None and is_fresh(t, sl.t_s, cfg.input_timeout_s)
     # The trocar's values are as old as the raw sample they come from (sample_t_s).
-    trocar_fresh = tr is not None and is_fresh(
-        t, tr.t_s if tr.sample_t_s is None else tr.sample_t_s, cfg.input_timeout_s
-    )
+    trocar_fresh = tr is not None and is_fresh(t, state_stamp_s(tr), cfg.input_timeout_s)
     if sl is not None:
         teleop = teleop_map(sl)
         tip = np.array(sl.tip_m)
