@@ -126,8 +126,11 @@ class Inbox(Generic[T]):
         [s] after ``t_s`` cannot come from this clock (e.g. an operator stamping wall-clock
         time against a simulated clock) and is taken at once (``same_clock_s`` = 0: every
         queued sample is taken now). Events within one tick collapse to the newest (a
-        press and release in one tick read as released). Needs a FIFO channel and
-        ``stamp_s``.
+        press and release in one tick read as released). With ``same_clock_s`` > 0, a
+        sample stamped more than that before ``t_s`` is an old event replayed (on this
+        clock, events are taken at their own tick): counted as rejected, never applied (a
+        replayed "released" let the PSM follow while the clutch was held: fault campaign
+        finding). Needs a FIFO channel and ``stamp_s``.
         """
         stamp = self.stamp_s
         if stamp is None or not self.channel.in_order:
@@ -142,9 +145,14 @@ class Inbox(Generic[T]):
                     continue
                 self.pending = (value, raw.received_ns)
             value, received_ns = self.pending
-            if t_s < stamp(value) <= t_s + same_clock_s:
+            at = stamp(value)
+            if t_s < at <= t_s + same_clock_s:
                 return self.value  # its tick has not come yet: it stays pending
-            self.value, self.pending = value, None
+            self.pending = None
+            if same_clock_s > 0.0 and at < t_s - same_clock_s:
+                self.reject(f"event stamped {at:.6f} s is older than this tick ({t_s:.6f} s)")
+                continue
+            self.value = value
             self.received_mono_s = received_ns * 1e-9
 
     def clear(self) -> None:

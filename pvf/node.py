@@ -81,10 +81,12 @@ def outlier_reason(gate: StampGate) -> str:
 
 
 # A pedal event stamped up to this far after a lockstep tick is the simulator running
-# ahead (a few ticks at most): it waits for its own tick (Inbox.poll_through). Anything
-# stamped further ahead is on another clock (an operator's wall-clock stamp against the
-# simulated one): applied now.
-PEDAL_SAME_CLOCK_S = 1.0
+# ahead (a few ticks at most; the engine reads pedals every 5 ms): it waits for its own
+# tick (Inbox.poll_through). Anything stamped further ahead is on another clock (an
+# operator's wall-clock stamp against the simulated one): applied now; anything stamped
+# further behind is an old event replayed: refused, counted. (1 s let one event stamped
+# 0.9 s ahead hold every later event back: fault campaign finding.)
+PEDAL_SAME_CLOCK_S = 0.05
 
 
 def pedal_window_s(lockstep: bool) -> float:

@@ -80,6 +80,20 @@ def test_poll_through_takes_an_event_from_another_clock_at_once() -> None:
     assert got is not None and got.stamp_ns == 5_000_000_000
 
 
+def test_poll_through_refuses_an_old_event_replayed_on_this_clock() -> None:
+    # Fault campaign finding: a "released" 4 s old, replayed while the clutch was held,
+    # was applied (the PSM followed 0.8 s while clutched). Within the window behind the
+    # tick an event is still applied (same_clock_s = 50 ms here).
+    box = _fifo_inbox([4000, 1000, 3990])  # stamps [ms], seen at the tick of 4.0 s
+    got = box.poll_through(4.0, same_clock_s=0.05)
+    assert got is not None and got.stamp_ns == 3_990_000_000  # 10 ms late: applied
+    assert box.rejected == 1 and "older than this tick" in box.last_error
+    # Real time (same_clock_s = 0): stamps of other hosts' clocks say nothing; all taken.
+    box = _fifo_inbox([4000, 1000])
+    assert box.poll_through(4.0, same_clock_s=0.0).stamp_ns == 1_000_000_000  # type: ignore[union-attr]
+    assert box.rejected == 0
+
+
 def test_poll_through_counts_a_bad_sample_and_needs_a_stamped_fifo() -> None:
     box = _fifo_inbox([])
     box.channel.put(ReceivedSample("k", b"\x00\x01\x00\x00bad", None, 0))
