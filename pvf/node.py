@@ -24,7 +24,6 @@ from pvf.inbox import Inbox as Inbox
 from pvf.input_health import InputHealth, input_health
 from pvf.keys import Keys
 from pvf.polled_channel import PolledChannel
-from pvf.stamp_gate import StampGate
 from pvf.zenoh_session import (
     ZenohSettings,
     build_config,
@@ -54,32 +53,6 @@ def is_fresh(now_s: float, stamp_s: float, timeout_s: float) -> bool:
 
 STATE_PERIOD_TICKS = 5  # master/slave/trocar states go out at the VF rate (200 Hz)
 TICK_S = 0.001
-# A stamp this far behind the last one served is a clock that restarted (a simulator
-# reset, a robot's clock set back), or the last one was a glitch stamped in the future:
-# the stream is served from there on, where waiting for "newer than the last" would stop
-# the service for good (trocar_sensor/config.py's restart_gap_s, for the same reason).
-CLOCK_RESTART_GAP_S = 0.5
-# A sample stamped further than this past the last one served waits for the next sample
-# to tell whether it ran ahead of its stream (pvf.stamp_gate): ten 1 kHz joint-state
-# periods (a shorter lead silences a loop for less than its arm's 30 ms watchdog), five
-# periods of a 200 Hz state.
-JOINT_STATE_MAX_LEAD_S = 0.01
-STATE_MAX_LEAD_S = 0.025
-
-
-def stream_gate(max_lead_s: float) -> StampGate:
-    """The stamp rule of a loop's driving stream (a restart beyond CLOCK_RESTART_GAP_S)."""
-    return StampGate(max_lead_s, CLOCK_RESTART_GAP_S)
-
-
-def outlier_reason(gate: StampGate) -> str:
-    """An inbox's rejection reason for the outlier ``gate`` has just dropped."""
-    return (
-        f"stamp {gate.outlier_s:.6f} s ran ahead of its stream (the next: "
-        f"{gate.last_s:.6f} s); dropped"
-    )
-
-
 # A pedal event stamped up to this far after a lockstep tick is the simulator running
 # ahead (a few ticks at most; the engine reads pedals every 5 ms): it waits for its own
 # tick (Inbox.poll_through). Anything stamped further ahead is on another clock (an

@@ -37,6 +37,15 @@ from enum import Enum
 from typing import Final
 
 _STAMP_RESOLUTION_S = 1e-9  # stamps are integer [ns]: a lead of exactly max_lead_s is served
+# A stamp this far behind the last one served is a clock that restarted (a simulator
+# reset, a robot's clock set back) or an old sample replayed; the next sample tells
+# (trocar_sensor/config.py's restart_gap_s, for the same reason).
+CLOCK_RESTART_GAP_S: Final = 0.5
+# A sample stamped further than this past the last one served waits for the next sample
+# to tell whether it is out of its stream: ten 1 kHz joint-state periods (a shorter lead
+# silences a loop for less than its arm's 30 ms watchdog), five periods of a 200 Hz state.
+JOINT_STATE_MAX_LEAD_S: Final = 0.01
+STATE_MAX_LEAD_S: Final = 0.025
 LEAD_PERIODS: Final = 4  # a step this many of the stream's periods long is still served
 PERIOD_STEPS: Final = 8  # the stream's period: the median of this many last steps
 
@@ -122,3 +131,16 @@ class StampGate:
             return Admission.SERVE
         self.held_s = stamp_s
         return Admission.HOLD
+
+    @property
+    def outlier_reason(self) -> str:
+        """An inbox's rejection reason for the outlier just dropped."""
+        return (
+            f"stamp {self.outlier_s:.6f} s was out of its stream (the next: "
+            f"{self.last_s:.6f} s); dropped"
+        )
+
+
+def stream_gate(max_lead_s: float) -> StampGate:
+    """The stamp rule of a loop's driving stream (a restart beyond CLOCK_RESTART_GAP_S)."""
+    return StampGate(max_lead_s, CLOCK_RESTART_GAP_S)

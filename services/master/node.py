@@ -16,19 +16,15 @@ from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import load_arm
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
-    JOINT_STATE_MAX_LEAD_S,
     MEASURED_SPEED_LIMIT,
-    STATE_MAX_LEAD_S,
     STATE_PERIOD_TICKS,
     TICK_S,
     Node,
     crtk_stamp_s,
     joint_state_decoder,
     msg_stamp_s,
-    outlier_reason,
-    stream_gate,
 )
-from pvf.stamp_gate import Admission
+from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
 from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
@@ -149,7 +145,7 @@ class MasterService:
             return False  # stamped far ahead: served only if the next sample follows it
         self._served = js
         if admission is Admission.SERVE_AFTER_OUTLIER:
-            self.js_in.reject(outlier_reason(self.gate))
+            self.js_in.reject(self.gate.outlier_reason)
         elif admission is Admission.RESTART:
             self.core.restart_clock()
             # The commands of the old clock (one kept, more queued in lockstep) would

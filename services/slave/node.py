@@ -19,17 +19,14 @@ from hal.crtk.codec import (
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
-    JOINT_STATE_MAX_LEAD_S,
     TICK_S,
     Node,
     crtk_stamp_s,
     is_fresh,
     joint_state_decoder,
-    outlier_reason,
     pedal_window_s,
-    stream_gate,
 )
-from pvf.stamp_gate import Admission
+from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
 from services.config_types import IDENTITY_ROW_MAJOR, JointSpeedLimit, RotationRowMajor
 from services.slave.ik import PsmIK, ToolFK
@@ -139,7 +136,7 @@ class SlaveService:
             return False  # stamped far ahead: served only if the next sample follows it
         restart = admission is Admission.RESTART
         if admission is Admission.SERVE_AFTER_OUTLIER:
-            self.psm_in.reject(outlier_reason(gate))
+            self.psm_in.reject(gate.outlier_reason)
         elif restart:
             # A restarted clock may be a reset world, the arms elsewhere: the PSM holds
             # where it now is (the last command would pull it back to where it was), and

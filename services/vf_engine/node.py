@@ -30,16 +30,13 @@ from pvf.messages import (
     vec3,
 )
 from pvf.node import (
-    STATE_MAX_LEAD_S,
     Node,
     crtk_stamp_s,
     is_fresh,
     msg_stamp_s,
-    outlier_reason,
     pedal_window_s,
-    stream_gate,
 )
-from pvf.stamp_gate import Admission
+from pvf.stamp_gate import STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
 from services.config_types import IDENTITY_ROW_MAJOR, Position3, RotationRowMajor
 from services.slave.teleop_map import TeleopMap
@@ -143,7 +140,7 @@ class EngineService:
         if admission is Admission.HOLD:
             return False  # stamped far ahead: served only if the next state follows it
         if admission is Admission.SERVE_AFTER_OUTLIER:
-            self.master_in.reject(outlier_reason(gate))
+            self.master_in.reject(gate.outlier_reason)
         elif admission is Admission.RESTART:
             self.core.restart_clock(ms.t_s - t_prev)
         if not self.pacer.due(ms.t_s):

@@ -66,7 +66,7 @@ def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scen
             health = node.input_health()
             assert health.rejected == outliers
             if outliers:
-                assert "ran ahead of its stream" in health.last_error
+                assert "out of its stream" in health.last_error
             assert svc.gate.last_s == pytest.approx(stamps_ms[-1] * 1e-3, abs=1e-12)
             # Its 1 kHz command stream is on the encoder's fast path (a names list never was).
             assert codec._SENT_LAYOUTS[id(svc.names)][0] is svc.names
@@ -268,7 +268,7 @@ def test_the_engine_drops_a_master_state_stamped_ahead_and_serves_the_next() -> 
             health = node.input_health()
     assert served == [True] * 4 + [False] + [True] * 5
     assert (engine.clock_restarts, health.rejected) == (0, 1)
-    assert "ran ahead of its stream" in health.last_error
+    assert "out of its stream" in health.last_error
 
 
 def test_a_lockstep_master_passes_over_a_command_stamped_ahead_and_counts_it() -> None:
