@@ -18,9 +18,10 @@ waits for one stamped after the last it served. Two kinds of stamp break that ru
   an outlier (dropped, counted) and is served; otherwise the stream did jump (a gap, a
   clock stepped forward) and it is served, the held one passed over (a real gap thus
   costs the first sample after it, once). The lead is ``max_lead_s`` or
-  :data:`LEAD_PERIODS` of the stream's own period (the median of its last steps),
-  whichever is longer, so that a stream slower than the lead is served sample by sample
-  (a fixed lead held every other sample of an 80 Hz stream back: review finding). Not
+  :data:`LEAD_PERIODS` of the stream's own period (the median of the steps between its
+  last served samples), whichever is longer, so that a stream slower than the lead is
+  served sample by sample once its period is learnt (a fixed lead held every other
+  sample of an 80 Hz stream back: review finding). Not
   recognised: two outliers in a row (the second is served as a jump; the loop is then
   silent until the stream catches up, or until it is ``restart_gap_s`` behind), and an
   outlier among a stream's first samples, while its period is still being learnt.
@@ -55,6 +56,7 @@ class Admission(Enum):
 
     SERVE = "serve"  # the stream's next sample
     SERVE_AFTER_OUTLIER = "serve_after_outlier"  # the next one; the one held was an outlier
+    JUMP = "jump"  # ahead again after a sample held ahead: the stream did jump (a gap)
     RESTART = "restart"  # a restarted clock: serve it, reset what belongs to the old one
     HOLD = "hold"  # stamped too far ahead, or far behind: the next sample tells
 
@@ -81,8 +83,7 @@ class StampGate:
         self.outliers = 0  # samples held, then shown to be out of the stream (ahead, old)
         self.outlier_s: float | None = None  # the newest of them, in [s]
         self.restarts = 0
-        self._offered_s = -math.inf  # the last stamp decided on (served or held), in [s]
-        self._steps: deque[float] = deque(maxlen=PERIOD_STEPS)  # forward steps [s]
+        self._steps: deque[float] = deque(maxlen=PERIOD_STEPS)  # between served stamps [s]
 
     def lead_s(self) -> float:
         """The largest step past the last served stamp served at once, in [s]."""
@@ -100,37 +101,41 @@ class StampGate:
     def admit(self, stamp_s: float) -> Admission:
         """Decide on a sample stamped ``stamp_s`` [s] that :meth:`wants` accepted."""
         held, self.held_s = self.held_s, None
-        if stamp_s > self._offered_s > -math.inf:
-            self._steps.append(stamp_s - self._offered_s)
-        self._offered_s = stamp_s
-        if self.last_s == -math.inf:
+        last = self.last_s
+        if last == -math.inf:
             self.last_s = stamp_s  # the first: nothing to judge it by
             return Admission.SERVE
-        if stamp_s < self.last_s:  # beyond the restart gap behind (wants() passed it)
-            if held is not None and held < self.last_s and 0.0 < stamp_s - held <= self.lead_s():
+        if stamp_s < last:  # beyond the restart gap behind (wants() passed it)
+            if held is not None and held < last and 0.0 < stamp_s - held <= self.lead_s():
                 self.restarts += 1  # the sample held behind was the new clock's first
                 self.last_s = stamp_s
-                self._steps.clear()
                 return Admission.RESTART
-            # A restart, or one old sample replayed: the next sample tells. (Served at
+            # A restart, or an old sample replayed: the next sample tells. (Served at
             # once, a replayed PSM state was taken as a restart, and the PSM commanded to
             # its 2 s old joints: review finding.)
             self.held_s = stamp_s
             return Admission.HOLD
-        step = stamp_s - self.last_s
+        step = stamp_s - last
         # (The median only when the fixed lead is passed: rare for a stream faster.)
         if step <= self.max_lead_s + _STAMP_RESOLUTION_S or step <= self.lead_s():
-            self.last_s = stamp_s
+            self._served(stamp_s, step)
             if held is not None:
                 self.outliers += 1
                 self.outlier_s = held
                 return Admission.SERVE_AFTER_OUTLIER
             return Admission.SERVE
-        if held is not None and held > self.last_s:
-            self.last_s = stamp_s  # ahead again after a sample held ahead: a jump
-            return Admission.SERVE
+        if held is not None and held > last:
+            self._served(stamp_s, step)  # ahead again after a sample held ahead: a jump
+            return Admission.JUMP
         self.held_s = stamp_s
         return Admission.HOLD
+
+    def _served(self, stamp_s: float, step_s: float) -> None:
+        # The period is learnt from served samples only: learnt from every sample
+        # offered, an interleaved second stream stamped ahead taught a longer period
+        # until it was served and the real one passed over (review finding).
+        self._steps.append(step_s)
+        self.last_s = stamp_s
 
     @property
     def outlier_reason(self) -> str:

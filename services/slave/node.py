@@ -121,6 +121,7 @@ class SlaveService:
         self.seq = 0
         self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the PSM's stamps, as served
         self.q_hold: np.ndarray | None = None
+        self._rebasing = False  # the command walks to the measured joints (see step)
 
     def step(self, wait_s: float) -> bool:
         """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -134,17 +135,18 @@ class SlaveService:
         admission = gate.admit(t)
         if admission is Admission.HOLD:
             return False  # stamped far ahead: served only if the next sample follows it
-        restart = admission is Admission.RESTART
         if admission is Admission.SERVE_AFTER_OUTLIER:
             self.psm_in.reject(gate.outlier_reason)
-        elif restart:
-            # A restarted clock may be a reset world, the arms elsewhere: the PSM holds
-            # where it now is (the last command would pull it back to where it was), and
-            # the teleop disables for this tick, so that it anchors and aligns again on
-            # the new clock's poses (following on with the old anchors moved the PSM by
-            # the MTM's displacement: review finding). The old clock's MTM samples are
-            # passed over by _mtm_sample (stamped far ahead of the new clock).
-            self.q_hold = None
+        left_course = admission is Admission.RESTART or admission is Admission.JUMP
+        if left_course:
+            # The stream left its course: a restarted clock may be a reset world, the
+            # arms elsewhere (following on with the old anchors moved the PSM by the
+            # MTM's displacement), and a pair of old samples replayed looks like one (set
+            # to their measured joints, the command stepped 78 times the rate limit:
+            # review findings). So the command walks to the measured joints at the rate
+            # limits, the teleop off this tick and meanwhile; it then anchors and aligns
+            # again. (The old clock's MTM samples are passed over by _mtm_sample.)
+            self._rebasing = True
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
         # no licence for a longer one (nor a restarted clock for any).
@@ -152,9 +154,14 @@ class SlaveService:
         q = np.asarray(js.position)
         if self.q_hold is None:
             self.q_hold = q.copy()
+        elif self._rebasing:
+            self.q_hold = ik.toward(self.q_hold, q, dt)
+            self._rebasing = not np.array_equal(self.q_hold, q)
         mtm = self._mtm_sample(t)
         fresh = (
-            not restart and mtm is not None and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
+            not (left_course or self._rebasing)
+            and mtm is not None
+            and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         )
         clutch_joy = self.clutch_in.poll_through(t, self.pedal_window_s)
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK

@@ -10,11 +10,12 @@ import pytest
 
 from pvf.stamp_gate import Admission, StampGate
 
-S, OUT, R, H = (
+S, OUT, R, H, J = (
     Admission.SERVE,
     Admission.SERVE_AFTER_OUTLIER,
     Admission.RESTART,
     Admission.HOLD,
+    Admission.JUMP,
 )
 
 
@@ -55,7 +56,7 @@ def test_a_held_sample_offered_again_is_not_decided_twice() -> None:
 
 def test_a_gap_in_the_stream_costs_one_sample_once() -> None:
     gate, out = _run([1, 2, 300, 301, 302])
-    assert out == [S, S, H, S, S]
+    assert out == [S, S, H, J, S]
     assert gate.outliers == 0 and gate.last_s == pytest.approx(0.302)
 
 
@@ -82,7 +83,7 @@ def test_a_restart_while_holding_forgets_the_held_sample() -> None:
 
 def test_two_outliers_in_a_row_are_taken_as_a_jump_as_documented() -> None:
     _, out = _run([1, 300, 301, 2, 3])
-    assert out == [S, H, S, None, None]  # the stream's own samples now look old
+    assert out == [S, H, J, None, None]  # the stream's own samples now look old
 
 
 @pytest.mark.parametrize("period_ms", [12.5, 40.0, 100.0])
@@ -95,15 +96,31 @@ def test_a_stream_slower_than_the_fixed_lead_is_served_sample_by_sample(period_m
     rng = np.random.default_rng(3)
     stamps = np.cumsum(period_ms * (1.0 + rng.uniform(-0.2, 0.2, 200)))
     _, out = _run(list(stamps), warm_up_ms=[])
-    assert out == [S] * 200
+    # The second sample waits (no period learnt yet); from the third on, one by one.
+    assert out == [S, H, J] + [S] * 197
     # An outlier 4 s ahead is still one (beyond 4 periods): held, then dropped.
-    _, out = _run([stamps[-1] + 4000.0, stamps[-1] + period_ms], warm_up_ms=list(stamps))
-    assert out == [H, OUT]
+    gate = StampGate(max_lead_s=0.010, restart_gap_s=0.5)
+    for ms in stamps:
+        gate.admit(ms * 1e-3)
+    last_ms = stamps[-1]
+    assert gate.admit((last_ms + 4000.0) * 1e-3) is H
+    assert gate.admit((last_ms + period_ms) * 1e-3) is OUT
 
 
 def test_one_outlier_does_not_teach_the_gate_a_longer_period() -> None:
     _, out = _run([1, 400, 2, 3, 700, 4, 5])
     assert out == [S, H, OUT, S, H, OUT, S]
+
+
+def test_a_second_stream_interleaved_ahead_never_takes_the_gate_over() -> None:
+    # Review finding: learnt from every sample offered, the period grew with the steps
+    # to a second publisher 20 ms (or 8 s) ahead until that one was served and the real
+    # stream passed over. Learnt from served samples only, each forged one is an outlier.
+    for ahead_ms in (20.0, 8000.0):
+        stamps = [x for k in range(1, 41) for x in (float(k), k + ahead_ms)]
+        gate, out = _run(stamps)
+        assert out == [S, H] + [OUT, H] * 39
+        assert gate.outliers == 39 and gate.last_s == pytest.approx(0.040)
 
 
 @pytest.mark.parametrize(("lead", "gap"), [(0.0, 0.5), (-1.0, 0.5), (0.5, 0.5), (0.6, 0.5)])
