@@ -309,3 +309,45 @@ def test_a_lockstep_master_passes_over_a_command_stamped_ahead_and_counts_it() -
     # Each command adopted in turn, none skipped, none held up by the copy.
     assert sorted(set(adopted) - {-1}) == list(range(max(adopted) + 1)) and max(adopted) >= 9
     assert health.rejected == 1 and "ran ahead of the command due" in health.last_error
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_two_old_psm_samples_replayed_never_step_the_command_past_its_rate_limit(
+    lockstep: bool,
+) -> None:
+    # Review finding: a pair of consecutive old samples passes the gate's restart check
+    # (the second follows the first), and the slave set its command to their measured
+    # joints: 78 times the rate limit in one tick. Now the command walks there and back
+    # at the rate limits. The MTM sweeps its yaw; the PSM tracks its commands.
+    keys = Keys(namespace=f"test_two_replays_{lockstep}")
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    q_psm = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("slave", None, keys, session=session, ordered=True) as node:
+            slave = SlaveService(node, lockstep=lockstep, wait_s=0.05)
+            present = codec.encode_joy(1000 * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
+            session.put(keys.footpedals.operator_present, present)
+            sent: dict[int, bytes] = {}
+            commands = []
+            for k in range(720):
+                replayed = {700: 10, 701: 11}.get(k)  # ticks 10 and 11 sent again
+                q_mtm = np.array([0.3 * np.sin(k / 300), 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+                mtm_ms = 1000 + (k if replayed is None or not lockstep else replayed)
+                session.put(
+                    keys.mtm.measured_js,
+                    codec.encode_joint_state(mtm_ms * MS, mtm.joint_names, q_mtm, [0.0] * 7),
+                )
+                if replayed is None:
+                    held = q_psm if slave.q_hold is None else slave.q_hold
+                    sent[k] = codec.encode_joint_state(
+                        (1000 + k) * MS, psm.joint_names, held, [0.0] * 6
+                    )
+                    payload = sent[k]
+                else:
+                    payload = sent[replayed]
+                session.put(keys.psm.measured_js, payload)
+                slave.step(WAIT_S)
+                commands.append(slave.q_hold.copy())  # type: ignore[union-attr]
+    limit = slave.ik.max_speed * 1e-3  # per 1 ms tick
+    steps = np.abs(np.diff(np.array(commands), axis=0)) / limit
+    assert steps.max() <= 1.0 + 1e-9, (int(steps.max(axis=1).argmax()), float(steps.max()))
