@@ -110,20 +110,6 @@ class PsmIK(ToolFK):
         T = self.data.oMf[self.tool_id]
         kernel.pose_errors(T.translation, T.rotation, kernel_array(p), kernel_array(R), np.empty(2))
 
-    def toward(self, q_current: Vec, q_target: Vec, dt_s: float) -> Vec:
-        """One tick of ``dt_s`` [s] from ``q_current`` toward ``q_target`` (n,), within the
-        rate limits (the step shortened as a whole) and the joint limits."""
-        q_start, q = kernel_array(q_current), kernel_array(q_target)
-        if q_start.shape != self.qmin.shape or q.shape != self.qmin.shape:
-            raise ValueError(
-                f"q_current {q_start.shape}, q_target {q.shape}: expected {self.qmin.shape}"
-            )
-        q_out = np.empty_like(q_start)
-        finite, _ = kernel.limit_tick(
-            q_start, q, self.max_speed * dt_s, self.qmin, self.qmax, q_out
-        )
-        return q_out if finite else q_start
-
     def solve(
         self,
         q_current: Vec,

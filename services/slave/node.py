@@ -34,6 +34,9 @@ from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, Teleop
 from services.slave.teleop_map import TeleopMap
 
 SERVICE = "slave"
+# After the PSM stream restarts or jumps, this many samples in a row on the new course
+# before the slave commands again (5 ms at 1 kHz: within the arm's 30 ms watchdog).
+SETTLE_SAMPLES = 5
 
 
 class SlaveConfig(BaseModel):
@@ -121,7 +124,7 @@ class SlaveService:
         self.seq = 0
         self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the PSM's stamps, as served
         self.q_hold: np.ndarray | None = None
-        self._rebasing = False  # the command walks to the measured joints (see step)
+        self._settling = 0  # samples still to keep the course before commanding again
 
     def step(self, wait_s: float) -> bool:
         """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -137,29 +140,31 @@ class SlaveService:
             return False  # stamped far ahead: served only if the next sample follows it
         if admission is Admission.SERVE_AFTER_OUTLIER:
             self.psm_in.reject(gate.outlier_reason)
-        left_course = admission is Admission.RESTART or admission is Admission.JUMP
-        if left_course:
+        if admission is Admission.RESTART or admission is Admission.JUMP:
             # The stream left its course: a restarted clock may be a reset world, the
-            # arms elsewhere (following on with the old anchors moved the PSM by the
-            # MTM's displacement), and a pair of old samples replayed looks like one (set
-            # to their measured joints, the command stepped 78 times the rate limit:
-            # review findings). So the command walks to the measured joints at the rate
-            # limits, the teleop off this tick and meanwhile; it then anchors and aligns
-            # again. (The old clock's MTM samples are passed over by _mtm_sample.)
-            self._rebasing = True
+            # arms elsewhere, and a pair of old samples replayed looks like one. Set at
+            # once to the measured joints, a replayed pair stepped the command 78 times
+            # the rate limit; kept, or walked there, the old command pulled a reset arm
+            # back (its PID chasing the command: 10 rad/s); followed on, the old anchors
+            # moved the PSM by the MTM's displacement (review findings). So the slave
+            # sends nothing (the arm holds where it is) until SETTLE_SAMPLES samples in a
+            # row have kept the course, then commands where the arm then is, the teleop
+            # off meanwhile; it anchors and aligns again. (The old clock's MTM samples
+            # are passed over by _mtm_sample.)
+            self._settling = SETTLE_SAMPLES
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
         # no licence for a longer one (nor a restarted clock for any).
         dt = TICK_S if t_prev < 0.0 or t < t_prev else min(TICK_S, t - t_prev)
         q = np.asarray(js.position)
-        if self.q_hold is None:
-            self.q_hold = q.copy()
-        elif self._rebasing:
-            self.q_hold = ik.toward(self.q_hold, q, dt)
-            self._rebasing = not np.array_equal(self.q_hold, q)
+        settling = self._settling > 0
+        if settling:
+            self._settling -= 1
+        if self.q_hold is None or (settling and self._settling == 0):
+            self.q_hold = q.copy()  # (a joint beyond its limit walks back: see PsmIK)
         mtm = self._mtm_sample(t)
         fresh = (
-            not (left_course or self._rebasing)
+            not settling
             and mtm is not None
             and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         )
@@ -200,7 +205,8 @@ class SlaveService:
             and out.target_rotation is not None
         ):
             self.q_hold = ik.solve(self.q_hold, out.target_position_m, out.target_rotation, dt).q
-        self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
+        if self._settling == 0:
+            self.jp_pub.put(encode_joint_state(js.stamp_ns, self.names, self.q_hold))
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True

@@ -22,7 +22,7 @@ from pvf.keys import Keys
 from pvf.node import Node
 from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session
 from services.master.node import MasterService
-from services.slave.node import SlaveService
+from services.slave.node import SETTLE_SAMPLES, SlaveService
 
 WAIT_S = 5.0
 MS = 1_000_000  # [ns]
@@ -131,7 +131,8 @@ def test_a_restarted_clock_re_engages_the_teleop_without_moving_the_psm(lockstep
     # that by dropping the queue dropped the new clock's first MTM sample too, and the
     # teleop followed on with the old anchors: a reset world with the MTM elsewhere moved
     # the PSM by the MTM's displacement (20.4 mm; in real time this predated the fix).
-    # Now the restart tick disables the teleop, which anchors again on the next.
+    # Now the slave sends nothing for a few samples, then commands where the arm is, and
+    # the teleop anchors again.
     stamps = [*range(1000, 1031), *range(1, 61)]
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         states, health, restarts, tips, served = _slave_run(
@@ -145,8 +146,11 @@ def test_a_restarted_clock_re_engages_the_teleop_without_moving_the_psm(lockstep
     assert restarts == 1 and health.rejected == 0
     # The new clock's first sample is held (a restart or a replay?); the next confirms.
     assert served == [True] * 31 + [False] + [True] * 59
-    assert states[31] == "following" and states[32] == "disabled"
-    assert states[33:] == ["following"] * 58  # anchored again at once
+    # Then SETTLE_SAMPLES samples with nothing commanded, the teleop off; it anchors
+    # again on the tick after the command is set to where the arm is.
+    settle = 32 + SETTLE_SAMPLES
+    assert states[31] == "following" and states[32:settle] == ["disabled"] * SETTLE_SAMPLES
+    assert states[settle:] == ["following"] * (91 - settle)
     # The MTM moved only across the reset: the PSM's command stays put (tolerance 1 µm,
     # the IK's convergence).
     assert np.abs(tips[31:] - tips[30]).max() < 1e-6

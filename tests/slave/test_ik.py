@@ -192,25 +192,3 @@ def test_a_tip_target_beyond_a_positioning_joints_stop_does_not_swing_the_wrist(
         worst_rad = max(worst_rad, res.rotation_error_rad)
     assert res.limited and res.position_error_m > 1e-3  # the stop was reached [m]
     assert worst_rad < 0.15  # the jaws kept their orientation [rad] (0.000 measured)
-
-
-def test_toward_walks_at_the_rate_limits_along_the_straight_line_and_arrives():
-    # The slave's command after a restart or a jump of the PSM stream (services/slave/node.py).
-    speed = np.array([1.0, 1.0, 0.3, 2.0, 2.0, 2.0])  # [rad/s | m/s]
-    slow = PsmIK(load_arm("psm"), max_joint_speed=speed)
-    start = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
-    goal = start + np.array([0.2, -0.1, 0.01, 0.3, -0.2, 0.1])
-    q, path = start, [start]
-    for _ in range(400):
-        q = slow.toward(q, goal, 1e-3)
-        path.append(q)
-    steps = np.abs(np.diff(np.array(path), axis=0)) / (speed * 1e-3)
-    assert steps.max() <= 1.0 + 1e-12  # no joint past its rate limit (round-off only)
-    assert np.array_equal(path[-1], goal)  # arrives exactly (then stays)
-    # Shortened as a whole: every point on the straight line from start to goal.
-    d = goal - start
-    for p in path[1:50]:
-        u = float((p - start) @ d / (d @ d))
-        assert np.allclose(p, start + u * d, atol=1e-12)
-    with pytest.raises(ValueError, match="expected"):
-        slow.toward(start[:5], goal, 1e-3)
