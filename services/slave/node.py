@@ -34,8 +34,9 @@ from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, Teleop
 from services.slave.teleop_map import TeleopMap
 
 SERVICE = "slave"
-# After the PSM stream restarts or jumps, this many samples in a row on the new course
-# before the slave commands again (5 ms at 1 kHz: within the arm's 30 ms watchdog).
+# After the PSM stream's clock restarts, this many samples with nothing commanded before
+# the slave commands where the arm is (5 ms at 1 kHz: within the arm's 30 ms watchdog);
+# a replay of fewer old samples than this cannot move the PSM.
 SETTLE_SAMPLES = 5
 
 
@@ -140,17 +141,19 @@ class SlaveService:
             return False  # stamped far ahead: served only if the next sample follows it
         if admission is Admission.SERVE_AFTER_OUTLIER:
             self.psm_in.reject(gate.outlier_reason)
-        if admission is Admission.RESTART or admission is Admission.JUMP:
-            # The stream left its course: a restarted clock may be a reset world, the
-            # arms elsewhere, and a pair of old samples replayed looks like one. Set at
+        if admission is Admission.RESTART:
+            # A restarted clock may be a reset world, the arms elsewhere, and a pair of
+            # old samples replayed looks like one. Set at
             # once to the measured joints, a replayed pair stepped the command 78 times
             # the rate limit; kept, or walked there, the old command pulled a reset arm
             # back (its PID chasing the command: 10 rad/s); followed on, the old anchors
             # moved the PSM by the MTM's displacement (review findings). So the slave
-            # sends nothing (the arm holds where it is) until SETTLE_SAMPLES samples in a
-            # row have kept the course, then commands where the arm then is, the teleop
-            # off meanwhile; it anchors and aligns again. (The old clock's MTM samples
-            # are passed over by _mtm_sample.)
+            # sends nothing (the arm holds where it is) for SETTLE_SAMPLES samples, then
+            # commands where the arm then is, the teleop off meanwhile; it anchors and
+            # aligns again. After a replay the stream's own samples come back within
+            # them (held, then a jump), so the arm is read from those. A jump alone (a
+            # gap in the stream) changes nothing here: the command is the slave's own.
+            # (The old clock's MTM samples are passed over by _mtm_sample.)
             self._settling = SETTLE_SAMPLES
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
