@@ -91,10 +91,11 @@ def test_bad_commands_are_rejected_counted_and_never_applied():
         try:
             session.put(keys.psm.servo_jp, b"\x00\x01\x00\x00garbage")
             assert wait_until(lambda: server.stats.rejected_commands >= 1, 10.0)
-            # Stamped as an answer to the newest measurement: one stamped after the sim's
+            # Stamped as an answer to a measurement already sent (5 ms back: the sim's
+            # clock read from this thread may be mid-tick): one stamped after the sim's
             # tick would be rejected for that alone.
-            now_ns = round(server.runner.time_s * 1e9)
-            session.put(keys.psm.servo_jp, encode_joint_state(now_ns, [], [0.1, 0.2]))  # wrong size
+            first_ns = max(0, round(server.runner.time_s * 1e9) - 5_000_000)
+            session.put(keys.psm.servo_jp, encode_joint_state(first_ns, [], [0.1, 0.2]))  # size
             assert wait_until(lambda: server.stats.rejected_commands >= 2, 10.0)
             last_error = server.stats.last_error
             q_held = server.runner.psm.measured_js().position.copy()  # never applied: held
@@ -102,9 +103,9 @@ def test_bad_commands_are_rejected_counted_and_never_applied():
             psm = server.runner.world.psm
             over = q_before.copy()
             over[0] = psm.qmax[0] + 0.01 * (psm.qmax[0] - psm.qmin[0])
-            now_ns = round(server.runner.time_s * 1e9)
-            session.put(keys.psm.servo_jp, encode_joint_state(now_ns, [], over))
-            assert wait_until(lambda: server.stats.clamped_commands >= 1, 10.0)
+            # Newer than the last (1 µs), and still not after the sim's clock.
+            session.put(keys.psm.servo_jp, encode_joint_state(first_ns + 1000, [], over))
+            assert wait_until(lambda: server.stats.clamped_commands >= 1, 10.0), server.stats
         finally:
             stop.set()
             th.join(10.0)
