@@ -191,23 +191,25 @@ def test_a_lockstep_master_waits_only_for_commands_computed_from_its_own_reports
         assert len(waited) == 10  # ticks 2..11, as before
 
 
+def command(t_s: float, seq: int) -> bytes:
+    """An engine's fixture command computed at ``t_s`` [s] (100 N/m, every axis)."""
+    from pvf.messages import FixtureCommandMsg, encode
+
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    return encode(
+        FixtureCommandMsg(
+            t_s=t_s, seq=seq, x_d_m=(0.0, 0.0, 0.0), projector=eye,
+            stiffness_n_per_m=100.0, damping_n_s_per_m=0.0,
+        )
+    )  # fmt: skip
+
+
 def test_a_lockstep_master_forgets_the_old_clocks_commands_at_a_restart() -> None:
     # Diff review: the lockstep command inbox is in order; after a clock restart the old
     # clock's command (stamped 30 s) satisfied every wait for a stamp on the new clock,
     # and the new clock's commands stayed queued behind it.
-    from pvf.messages import FixtureCommandMsg, encode
-
     keys = Keys(namespace="test_restart_commands")
     mtm = load_arm("mtm")
-    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-    def command(t_s: float, seq: int) -> bytes:
-        return encode(
-            FixtureCommandMsg(
-                t_s=t_s, seq=seq, x_d_m=(0.0, 0.0, 0.0), projector=eye,
-                stiffness_n_per_m=100.0, damping_n_s_per_m=0.0,
-            )
-        )  # fmt: skip
 
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         with Node("master", None, keys, session=session, ordered=True) as node:
@@ -280,19 +282,8 @@ def test_a_lockstep_master_passes_over_a_command_stamped_ahead_and_counts_it() -
     # every later wait (it was "at or after" each tick's due stamp), its seq was the one
     # in force so it was never adopted either, and the engine's real commands queued
     # behind it: the fixture faded out for the lead, nothing counted.
-    from pvf.messages import FixtureCommandMsg, encode
-
     keys = Keys(namespace="test_command_ahead")
     mtm = load_arm("mtm")
-    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-    def command(t_s: float, seq: int) -> bytes:
-        return encode(
-            FixtureCommandMsg(
-                t_s=t_s, seq=seq, x_d_m=(0.0, 0.0, 0.0), projector=eye,
-                stiffness_n_per_m=100.0, damping_n_s_per_m=0.0,
-            )
-        )  # fmt: skip
 
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         with Node("master", None, keys, session=session, ordered=True) as node:
