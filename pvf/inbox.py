@@ -103,18 +103,35 @@ class Inbox(Generic[T]):
 
     def wait_stamp(self, at_least_s: float, timeout_s: float) -> T | None:
         """Wait for a value stamped at or after ``at_least_s`` [s] (needs ``stamp_s``)."""
-        stamp = self.stamp_s
-        if stamp is None:
-            raise TypeError(f"inbox {self.key!r} has no stamp function")
+        stamp = self._stamps()
         return self.wait(lambda v: stamp(v) >= at_least_s, timeout_s)
+
+    def wait_window(self, from_s: float, to_s: float, timeout_s: float) -> T | None:
+        """Wait for a value stamped in [``from_s``, ``to_s``] [s] (needs ``stamp_s``). A
+        sample taken meanwhile that is stamped after ``to_s`` is counted as rejected and
+        never becomes the value: in a lockstep wait, taken as the tick's sample, one
+        stamped ahead of its stream answered every later wait (already "at or after")
+        while the stream's own samples queued behind it."""
+        stamp = self._stamps()
+
+        def refuse(v: T) -> str:
+            at = stamp(v)
+            return (
+                "" if at <= to_s else f"stamp {at:.6f} s ran ahead of the one due ({from_s:.6f} s)"
+            )
+
+        return self.wait(lambda v: from_s <= stamp(v) <= to_s, timeout_s, refuse)
 
     def wait_next(self, gate: StampGate, timeout_s: float) -> T | None:
         """Wait up to ``timeout_s`` [s] for a value ``gate`` still has to decide on (newer
         than the last it served, or a restarted clock; needs ``stamp_s``)."""
-        stamp = self.stamp_s
-        if stamp is None:
-            raise TypeError(f"inbox {self.key!r} has no stamp function")
+        stamp = self._stamps()
         return self.wait(lambda v: gate.wants(stamp(v)), timeout_s)
+
+    def _stamps(self) -> Callable[[T], float]:
+        if self.stamp_s is None:
+            raise TypeError(f"inbox {self.key!r} has no stamp function")
+        return self.stamp_s
 
     def poll_through(self, t_s: float, same_clock_s: float) -> T | None:
         """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the

@@ -186,19 +186,10 @@ class MasterService:
 
     def _scheduled_command(self, need_t: float) -> FixtureCommandMsg | None:
         """Lockstep: the command stamped at or after ``need_t`` [s], in order, up to a few
-        VF periods later. One stamped further ahead is computed from no report of this
-        clock yet: taken as the tick's command, it answered every later wait (already
-        "at or after") while the engine's real commands queued behind it, and the
-        fixture faded out for the whole lead (fault campaign finding). It is passed
-        over, and counted."""
-        latest_s = need_t + STATE_MAX_LEAD_S
-
-        def refuse(m: FixtureCommandMsg) -> str:
-            if m.t_s <= latest_s:
-                return ""
-            return f"stamp {m.t_s:.6f} s ran ahead of the command due at {need_t:.6f} s"
-
-        return self.cmd_in.wait(lambda m: need_t <= m.t_s <= latest_s, self.wait_s, refuse)
+        VF periods later; one stamped further ahead, computed from no report of this
+        clock yet, is passed over and counted (taken, it froze the commands for its
+        lead and the fixture faded out: fault campaign finding)."""
+        return self.cmd_in.wait_window(need_t, need_t + STATE_MAX_LEAD_S, self.wait_s)
 
     @property
     def clock_restarts(self) -> int:

@@ -143,11 +143,11 @@ class SlaveService:
             self.psm_in.reject(gate.outlier_reason)
         if admission is Admission.RESTART:
             # A restarted clock may be a reset world, the arms elsewhere, and a pair of
-            # old samples replayed looks like one. Set at
-            # once to the measured joints, a replayed pair stepped the command 78 times
-            # the rate limit; kept, or walked there, the old command pulled a reset arm
-            # back (its PID chasing the command: 10 rad/s); followed on, the old anchors
-            # moved the PSM by the MTM's displacement (review findings). So the slave
+            # old samples replayed looks like one. Set at once to the measured joints, a
+            # replayed pair stepped the command 78 times the rate limit; kept, or walked
+            # there, the old command pulled a reset arm back (its PID chasing the command:
+            # 10 rad/s); followed on, the old anchors moved the PSM by the MTM's
+            # displacement (review findings). So the slave
             # sends nothing (the arm holds where it is) for SETTLE_SAMPLES samples, then
             # commands where the arm then is, the teleop off meanwhile; it anchors and
             # aligns again. After a replay the stream's own samples come back within
@@ -219,17 +219,9 @@ class SlaveService:
         same tick (in order), in real time the newest."""
         if not self.lockstep:
             return self.mtm_in.poll()
-        latest_s = t + JOINT_STATE_MAX_LEAD_S
-
-        def refuse(v: JointStateData) -> str:
-            # Stamped ahead of the stream: taken as the tick's sample, it answered every
-            # later wait and kept the teleop disabled until the clock caught up.
-            stamp = crtk_stamp_s(v)
-            return (
-                "" if stamp <= latest_s else f"stamp {stamp:.6f} s ran ahead of the PSM's {t:.6f} s"
-            )
-
-        return self.mtm_in.wait(lambda v: t <= crtk_stamp_s(v) <= latest_s, self.wait_s, refuse)
+        # One stamped ahead of the stream is passed over (counted): taken as the tick's
+        # sample, it kept the teleop disabled until the clock caught up.
+        return self.mtm_in.wait_window(t, t + JOINT_STATE_MAX_LEAD_S, self.wait_s)
 
     @property
     def clock_restarts(self) -> int:

@@ -120,7 +120,7 @@ def test_a_lockstep_slave_follows_again_after_an_mtm_sample_stamped_ahead() -> N
     assert all(served)
     assert states[18] == "following" and states[19] == "disabled"  # the tick it replaced
     assert states[20:] == ["following"] * 60
-    assert health.rejected == 1 and "ran ahead of the PSM's" in health.last_error
+    assert health.rejected == 1 and "ran ahead of the one due" in health.last_error
 
 
 @pytest.mark.parametrize("lockstep", [True, False])
@@ -303,7 +303,7 @@ def test_a_lockstep_master_passes_over_a_command_stamped_ahead_and_counts_it() -
             health = node.input_health()
     # Each command adopted in turn, none skipped, none held up by the copy.
     assert sorted(set(adopted) - {-1}) == list(range(max(adopted) + 1)) and max(adopted) >= 9
-    assert health.rejected == 1 and "ran ahead of the command due" in health.last_error
+    assert health.rejected == 1 and "ran ahead of the one due" in health.last_error
 
 
 @pytest.mark.parametrize("lockstep", [False, True])

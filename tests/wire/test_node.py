@@ -64,6 +64,15 @@ def test_a_fifo_inbox_with_no_time_to_wait_still_reaches_a_queued_sample() -> No
     assert box.wait_next(_gate_after(0.003), timeout_s=0.0) is None  # nothing newer queued
 
 
+def test_wait_window_passes_over_a_sample_stamped_past_it_counting_it() -> None:
+    box = _fifo_inbox([1, 300, 2, 3])  # stamps [ms]; 300: ahead of its stream
+    got = box.wait_window(0.002, 0.012, timeout_s=0.0)
+    assert got is not None and got.stamp_ns == 2_000_000
+    assert box.rejected == 1 and "ran ahead of the one due" in box.last_error
+    assert box.value is got  # the refused one never was the value
+    assert box.wait_window(0.002, 0.012, timeout_s=0.0) is got  # in order: nothing more taken
+
+
 def test_poll_through_takes_events_up_to_the_tick_and_leaves_later_ones_pending() -> None:
     box = _fifo_inbox([1, 3, 4])  # stamps [ms]
     got = box.poll_through(0.002, same_clock_s=1.0)
