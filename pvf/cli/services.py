@@ -43,13 +43,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """MTM impedance rendering and fixture force (1 kHz)."""
         from services.master.core import MasterConfig
-        from services.master.node import MasterService
+        from services.master.node import MasterService, mtm_description
 
-        run_guarded(
-            lambda: _serve(
-                MasterService, MasterConfig, connect, namespace, config, lockstep, rt_priority
-            )
-        )
+        def body() -> None:
+            cfg = load_config(MasterConfig, config)
+            mtm_description(cfg.arm_model)  # a wrong model is refused before connecting
+            _serve_with(MasterService, cfg, connect, namespace, lockstep, rt_priority)
+
+        run_guarded(body)
 
     @app.command()
     def slave(

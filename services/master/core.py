@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, FilePath
 
 from hal.models.description import ArmDescription
 from services.compiled import kernel
@@ -48,6 +48,13 @@ class MasterConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    arm_model: FilePath | None = Field(
+        None,
+        description="the MTM's description YAML (hal/models/mtm.yaml's schema) with its "
+        "identified link masses; None: the built-in one, whose masses are plausible "
+        "guesses (SPEC §7). On a real MTM the observer reads any model error as a hand "
+        "force, and the free 1.5 kg mass renders it: give the identified model there",
+    )
     mass_kg: float = Field(1.5, gt=0.05, le=20.0, description="rendered mass m [kg]")
     damping_n_s_per_m: float = Field(0.0, ge=0.0, le=100.0, description="rendered D [N s/m]")
     observer_gain_per_s: float = Field(300.0, gt=0.0, le=2000.0, description="K_I [1/s]")

@@ -9,11 +9,12 @@ command, and the core's watchdog fades a stale one out.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from hal.crtk.codec import JointStateData, encode_joint_state
-from hal.models.description import load_arm
+from hal.models.description import ArmDescription, DescriptionError, load_arm
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
     MEASURED_SPEED_LIMIT,
@@ -41,6 +42,22 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
         msg.stiffness_n_per_m,
         msg.damping_n_s_per_m,
     )
+
+
+def mtm_description(path: Path | None) -> ArmDescription:
+    """The MTM model the master computes with: the file at ``path`` (identified masses),
+    or the built-in one. A file of another arm is refused here, by its joints: its
+    decoder would otherwise reject every MTM sample, and the master stay silent."""
+    builtin = load_arm("mtm")
+    if path is None:
+        return builtin
+    desc = load_arm(path)
+    if desc.joint_names != builtin.joint_names:
+        raise DescriptionError(
+            f"arm_model {path} has joints {list(desc.joint_names)}; an MTM model needs "
+            f"{list(builtin.joint_names)}"
+        )
+    return desc
 
 
 COMMAND_LATENCY_TICKS = 2  # lockstep: the engine's command at VF tick j applies from j + 2
@@ -105,7 +122,8 @@ class MasterService:
     ) -> None:
         self.node = node
         keys = node.keys
-        self.desc = desc = load_arm("mtm")
+        config = config or MasterConfig()
+        self.desc = desc = mtm_description(config.arm_model)
         self.core = MasterCore(desc, config)
         self.lockstep = lockstep
         self.wait_s = wait_s
