@@ -259,8 +259,13 @@ class MasterCore:
         if command is None:
             return 0.0, False
         c = self.config
-        k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
         age = t_s - command.t_s
+        if not math.isfinite(command.stiffness_n_per_m + age):
+            # No command (the wire's decoders keep NaN out; this guards the core on its
+            # own): min/max pass a NaN through, and a NaN kept as the last rendered
+            # stiffness disabled the stale cap, min(k, nan) being k (review finding).
+            return 0.0, False
+        k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
         if age < -c.command_timeout_s:
             return 0.0, False  # stamped in the future: another clock, never trusted
         if age <= c.command_timeout_s:

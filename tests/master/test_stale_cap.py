@@ -11,6 +11,7 @@ stale episode at full stiffness. Pure master core (pinocchio MTM), deterministic
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -76,3 +77,26 @@ def test_a_command_from_before_a_clock_restart_does_not_end_the_new_stale_episod
     new = FixtureCommand(t_new, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 0.0)
     tick = master.step(t_new, Q, np.zeros(7), new)
     assert tick.command_fresh and tick.stiffness_n_per_m == pytest.approx(500.0)
+
+
+@pytest.mark.parametrize("field", ["stiffness", "stamp"])
+def test_a_non_finite_command_is_no_command_and_leaves_the_cap_in_force(field: str) -> None:
+    # Review finding: min(max(nan, 0), k_max) is NaN; kept as the last rendered stiffness
+    # it disabled the cap (min(k, nan) is k), and the stale command stepped back to its
+    # full stiffness with no tank check. The wire keeps NaN out; the core guards itself.
+    master, cmd, t = _master_pulled_4_mm()
+    for _ in range(60):  # stale (30 ms), then fading
+        master.step(t, Q, np.zeros(7), cmd)
+        t += DT
+    bad = FixtureCommand(
+        math.nan if field == "stamp" else t,
+        cmd.x_d_m,
+        cmd.projector,
+        math.nan if field == "stiffness" else 500.0,
+        0.0,
+    )
+    glitch = master.step(t, Q, np.zeros(7), bad)
+    after = master.step(t + DT, Q, np.zeros(7), cmd)
+    assert glitch.stiffness_n_per_m == 0.0 and not glitch.command_fresh
+    assert np.all(glitch.f_vf_n == 0.0)
+    assert after.stiffness_n_per_m == 0.0  # the stale command may not step back up
