@@ -77,6 +77,14 @@ def register(app: typer.Typer) -> None:
                     err=True,
                 )
             if scenario is None:
+                if "rotation_slave_from_master" not in cfg.model_fields_set:
+                    # The identity would be taken for a registration: on a real dVRK the
+                    # PSM would then move in directions unrelated to the camera view.
+                    raise CLIError(
+                        "slave: no master-to-slave registration; give --scenario NAME "
+                        "(the simulated arms') or rotation_slave_from_master in --config "
+                        "(R_sm, row-major, from the dVRK console's base frames)"
+                    )
                 return cfg
             from hal.mujoco.runner import SimRunner
             from hal.mujoco.scenario import load_scenario

@@ -52,7 +52,7 @@ def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
     monkeypatch.setattr(services, "_serve_with", capture)
     monkeypatch.setenv("PVF_RESTARTS", restarts)
     vf = CliRunner().invoke(app, ["vf"])
-    slave = CliRunner().invoke(app, ["slave"])
+    slave = CliRunner().invoke(app, ["slave", "--scenario", "default"])
     assert vf.exit_code == 0 and slave.exit_code == 0, vf.output + slave.output
     again = restarts != "0"
     assert served["vf_engine"].restarted is again  # type: ignore[attr-defined]
@@ -143,3 +143,27 @@ def test_an_operator_verb_with_a_router_config_says_it_needs_a_client(
     res = CliRunner().invoke(app, ["status"])
     assert res.exit_code == 2, res.output
     assert "mode 'router'" in res.output and "mode 'client' with connect endpoints" in res.output
+
+
+def test_the_slave_refuses_to_start_without_a_registration(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Review finding: with neither --scenario nor a rotation in the config, the slave took
+    # the identity for the master-to-slave registration (on a dVRK, the PSM then moves in
+    # directions unrelated to the camera view).
+    from typer.testing import CliRunner
+
+    import pvf.cli.services as services
+    from pvf.cli.main import app
+
+    served: list[object] = []
+    monkeypatch.setattr(services, "_serve_with", lambda service, cfg, *a: served.append(cfg))
+    bare = CliRunner().invoke(app, ["slave"])
+    assert bare.exit_code == 2 and served == []
+    assert "error: slave: no master-to-slave registration" in bare.output, bare.output
+    cfg = tmp_path / "slave.yaml"
+    rotation = [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 90° about z
+    cfg.write_text(f"rotation_slave_from_master: {rotation}\n")
+    given = CliRunner().invoke(app, ["slave", "--config", str(cfg)])
+    assert given.exit_code == 0, given.output
+    assert list(served[0].rotation_slave_from_master) == rotation  # type: ignore[attr-defined]
