@@ -85,11 +85,15 @@ class StampGate:
         self.restarts = 0
         self._steps: deque[float] = deque(maxlen=PERIOD_STEPS)  # between served stamps [s]
 
+    def period_s(self) -> float:
+        """The stream's period as learnt from its served samples (the lower median of
+        their last steps), in [s]; 0 before two samples were served."""
+        steps = sorted(self._steps)
+        return steps[(len(steps) - 1) // 2] if steps else 0.0
+
     def lead_s(self) -> float:
         """The largest step past the last served stamp served at once, in [s]."""
-        steps = sorted(self._steps)
-        period = steps[(len(steps) - 1) // 2] if steps else 0.0  # the lower median
-        return max(self.max_lead_s, LEAD_PERIODS * period)
+        return max(self.max_lead_s, LEAD_PERIODS * self.period_s())
 
     def wants(self, stamp_s: float) -> bool:
         """Whether a sample stamped ``stamp_s`` [s] is still to be decided: not the one

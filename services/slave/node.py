@@ -157,8 +157,12 @@ class SlaveService:
             self._settling = SETTLE_SAMPLES
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
-        # no licence for a longer one (nor a restarted clock for any).
-        dt = TICK_S if t_prev < 0.0 or t < t_prev else min(TICK_S, t - t_prev)
+        # no licence for a longer one than its period (nor a restarted clock for any).
+        # The period is the stream's own, learnt: a dVRK publishing at 100 Hz (its
+        # console's default period is 10 ms) had its PSM's rate limits cut tenfold, the
+        # PSM lagging the hand (review finding).
+        longest = max(TICK_S, gate.period_s())
+        dt = TICK_S if t_prev < 0.0 or t < t_prev else min(longest, t - t_prev)
         q = np.asarray(js.position)
         settling = self._settling > 0
         if settling:

@@ -155,6 +155,23 @@ def test_the_rate_limits_hold_for_a_psm_publishing_faster_than_1_khz() -> None:
     assert steps.max(axis=0)[0] > 0.9 * speed[0] * period_s  # it was rate-limited
 
 
+def test_a_psm_publishing_at_100_hz_gets_the_rate_limits_of_its_own_period() -> None:
+    # Review finding: each served sample was allowed 1 ms of motion whatever the stream's
+    # period, so at the dVRK console's default 10 ms the PSM moved at a tenth of its rate
+    # limits and lagged the hand. The period is learnt from the stream (its first steps
+    # still get 1 ms). Tolerance 1e-12 rad.
+    from services.slave.node import SlaveConfig
+
+    period_s = 0.01
+    speed = np.asarray(SlaveConfig().max_joint_speed)
+    # 30 mrad of MTM yaw per sample (within its joint range over 25 samples).
+    commands = _moving_mtm_commands(25, rate_rad=0.03, period_ns=round(period_s * 1e9))
+    steps = np.abs(np.diff(np.array(commands), axis=0))
+    assert np.all(steps <= speed * period_s + 1e-12)
+    # Far more than 1 ms at the rate limit would allow.
+    assert steps[10:].max() > 3.0 * (speed * 0.001).max()
+
+
 def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:
     # Review finding: in lockstep, an MTM wait that timed out skipped the teleop update;
     # it stayed "following", and when the stream came back the PSM slewed (16 mm in the
