@@ -82,7 +82,7 @@ class TankStats:
 
     port_work_j: float = 0.0  # Σ f_kᵀ Δx_k: energy the controller gave the master
     discarded_j: float = 0.0  # harvest thrown away above T̄ (φ = 0)
-    underflows: int = 0  # ticks that ended with T < ε (must stay 0 for our law)
+    underflows: int = 0  # ticks (reports) with T < ε at some point (must stay 0 for our law)
     restarts: int = 0  # reports whose tick count went backwards (the master restarted)
     min_energy_j: float = math.inf
     max_energy_j: float = -math.inf
@@ -111,6 +111,10 @@ class EnergyTank:
     _last: PortReport | None = field(default=None, init=False, repr=False)
     # Set by inherit() before the first report: the spring rendered then was paid for.
     _spring_paid: bool = field(default=False, init=False, repr=False)
+    # Whether an underflow was counted since the last new report: a tick accounts its
+    # report and, with the paper's law, pays for a stiffness change, and counting each
+    # gave two underflows a tick (review finding: 298 ticks below ε reported as 592).
+    _under_counted: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if math.isnan(self.energy_j):
@@ -132,6 +136,7 @@ class EnergyTank:
         Reports that are not newer than the last one (duplicates, reordering) are ignored.
         """
         prev = self._last
+        self._under_counted = False  # a report a tick: the tick's underflow, once
         if prev is None or _restarted(prev, report):
             # Nothing is known of the port before (or in between), and differences of
             # sums from two meters mean nothing: the new report is the baseline. A spring
@@ -231,8 +236,10 @@ class EnergyTank:
         s = self.stats
         s.min_energy_j = min(s.min_energy_j, self.energy_j)
         s.max_energy_j = max(s.max_energy_j, self.energy_j)
-        if self.law is not TankLaw.NONE and self.energy_j < self.params.lower_j - 1e-12:
+        below = self.law is not TankLaw.NONE and self.energy_j < self.params.lower_j - 1e-12
+        if below and not self._under_counted:
             s.underflows += 1
+            self._under_counted = True
 
 
 __all__ = [

@@ -92,6 +92,21 @@ def test_underflow_is_counted_not_hidden():
     assert tank.energy_j < 0.002 and tank.stats.underflows == 1
 
 
+def test_an_underflow_is_counted_once_a_tick_whatever_the_law_pays_in_it():
+    # Review finding: the paper's law observed the tank after the report and again after
+    # the stiffness payment the engine makes every tick, so a tick below ε counted twice
+    # (298 ticks reported as 592). Five ticks below ε: five underflows.
+    tank = EnergyTank(params=TankParams(initial_j=0.0025), law=TankLaw.PAPER)
+    meter = PortMeter()
+    for i in range(6):  # as the engine: each tick accounts its report, then pays
+        s = PortSample(np.array([0.001 * i, 0, 0]), np.zeros(3), 0.0, 0.0, 0.001)
+        tank.account(meter.add(s))
+        tank.on_stiffness_change(0.5 * 0.003**2, 100.0)  # 0.45 mJ each tick
+    assert tank.energy_j < 0.002
+    below_ticks = 5  # 2.5 mJ − 0.45 mJ a tick: below ε from the second tick on
+    assert tank.stats.underflows == below_ticks
+
+
 def test_paper_law_harvests_damping_and_pays_stiffness_only():
     tank = EnergyTank(params=TankParams(initial_j=0.004), law=TankLaw.PAPER)
     feed = _Feed(tank)
