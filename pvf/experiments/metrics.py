@@ -34,7 +34,7 @@ class RunMetrics:
     work_delivered_max_j: float  # max over n of Σ f_vfᵀ Δx (passive: ≤ S_0)
     storage_initial_j: float  # S_0 = V_0 + T_0
     stiffness_holds: int | None  # stiffness held (or lowered) by an empty tank; None: no tank
-    stiffness_hold_s: tuple[float, ...]
+    stiffness_hold_s: tuple[float, ...]  # their durations
     k_max_n_per_m: float
     master_force_peak_switch_n: float  # |f̂_h| peak in the task-switching window
     fixture_force_peak_n: float
@@ -42,6 +42,8 @@ class RunMetrics:
     lateral_error_max_m: float
     lateral_error_rms_whole_m: float  # the same over the whole dissections (learning included)
     fixtures_fitted: int
+    passivity_margin_min_at_s: float = math.nan  # when the margin was least [s]
+    stiffness_hold_start_s: tuple[float, ...] = ()  # when each hold began [s]
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -79,19 +81,23 @@ class EnergyBooks:
             Passivity with S ≥ 0 implies it never exceeds ``storage_initial_j``, whatever
             the tank's bookkeeping.
         storage_initial_j: S_0.
+        t_s: The VF ticks of ``margin_j`` (N,) [s]. The margin is sampled at the
+            engine's ticks (200 Hz) with the tank it committed, not at every 1 kHz tick
+            of the master, whose state comes at 200 Hz.
     """
 
     margin_j: np.ndarray
     delivered_max_j: float
     storage_initial_j: float
+    t_s: np.ndarray
 
 
 def energy_books(log: RunLog) -> EnergyBooks:
     """The passivity margin and the work bound of ``log``."""
-    _, S, W = _storage_and_work(log)
+    t, S, W = _storage_and_work(log)
     if not len(W):
-        return EnergyBooks(np.zeros(0), math.nan, math.nan)
-    return EnergyBooks((S[0] - S) - W, float(max(W.max(), 0.0)), float(S[0]))
+        return EnergyBooks(np.zeros(0), math.nan, math.nan, np.zeros(0))
+    return EnergyBooks((S[0] - S) - W, float(max(W.max(), 0.0)), float(S[0]), t)
 
 
 def lateral_error(
@@ -130,7 +136,17 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
 
 
 def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> list[float]:
-    """Durations [s] of the stretches where the tank held (or lowered) the stiffness.
+    """Durations [s] of the stretches where the tank held (or lowered) the stiffness
+    (see :func:`hold_spans`)."""
+    return [length for _, length in hold_spans(log, merge_gap_s, min_s)]
+
+
+def hold_spans(
+    log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02
+) -> list[tuple[float, float]]:
+    """(start, duration) [s] of the stretches where the tank held (or lowered) the
+    stiffness: when a hold happened tells what caused it, which a length alone did not
+    (review finding: the geometry run's hold had been read as the second fade-in's).
 
     The engine flags a tick when the tank allowed less stiffness than the tracking law
     asked for; flagged stretches closer than ``merge_gap_s`` are one hold.
@@ -148,8 +164,8 @@ def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> li
             runs[-1][1] = t
         else:
             runs.append([t, t])
-    lengths = [b - a + period for a, b in runs]
-    return [d for d in lengths if d >= min_s - 1e-9]
+    spans = [(a, b - a + period) for a, b in runs]
+    return [(a, d) for a, d in spans if d >= min_s - 1e-9]
 
 
 def run_metrics(
@@ -166,7 +182,7 @@ def run_metrics(
     ms = log.master
     win = (ms.t_s >= switch_window_s[0]) & (ms.t_s <= switch_window_s[1])
     fh = np.linalg.norm(ms["f_h_hat_n"], axis=1)
-    holds = hold_runs(log)
+    holds = hold_spans(log)
     tank = log.vf["tank_energy_j"]
     m_min = float(margin.min()) if len(margin) else math.nan
     return RunMetrics(
@@ -177,8 +193,10 @@ def run_metrics(
         energy_created_j=0.0 if m_min >= -ROUND_OFF_J else -m_min,
         work_delivered_max_j=books.delivered_max_j,
         storage_initial_j=books.storage_initial_j,
+        passivity_margin_min_at_s=float(books.t_s[np.argmin(margin)]) if len(margin) else math.nan,
         stiffness_holds=len(holds),
-        stiffness_hold_s=tuple(round(h, 3) for h in holds),
+        stiffness_hold_s=tuple(round(d, 3) for _, d in holds),
+        stiffness_hold_start_s=tuple(round(a, 3) for a, _ in holds),
         k_max_n_per_m=float(log.vf["k_n_per_m"].max()),
         master_force_peak_switch_n=float(fh[win].max()) if np.any(win) else math.nan,
         fixture_force_peak_n=float(np.linalg.norm(ms["f_vf_n"], axis=1).max()),

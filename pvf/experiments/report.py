@@ -141,7 +141,7 @@ def summarise(
         if v is Variant.NO_TANK:  # no tank: its logged energy (0) is no measurement
             m = dataclasses.replace(
                 m, tank_min_j=math.nan, tank_max_j=math.nan, tank_underflows=None,
-                stiffness_holds=None, stiffness_hold_s=(),
+                stiffness_holds=None, stiffness_hold_s=(), stiffness_hold_start_s=(),
             )  # fmt: skip
         metrics[v.value] = m
         if v is Variant.OURS:
@@ -212,6 +212,9 @@ def _versions() -> dict[str, str]:
 
     return {
         "passive_vf": __version__,
+        # The package version alone could not tie a summary to the code that made it
+        # (review finding): the commit, "-dirty" with uncommitted changes.
+        "commit": _git_commit(),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
         "pinocchio": pinocchio.__version__,
@@ -219,3 +222,19 @@ def _versions() -> dict[str, str]:
         "zenoh": _metadata_version("eclipse-zenoh"),
         "machine": f"{platform.machine()}, {mp.cpu_count()} cores",
     }
+
+
+def _git_commit() -> str:
+    """``git describe --always --dirty`` of this source tree, or "unknown" (no git, or
+    not a clone: an installed wheel)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True, text=True, timeout=5.0, check=True,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"

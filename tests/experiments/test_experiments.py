@@ -107,11 +107,20 @@ def test_geometry_two_fixtures_fitted_faded_in_and_passive(geometry):
     _, out, summary = geometry
     ours = _m(summary, "ours")
     assert ours["fixtures_fitted"] == 2
-    assert ours["stiffness_holds"] >= 1  # held while the tank was empty (the second fade-in)
+    # Held while the tank could not pay for the stiffness asked. (Where, in the full run:
+    # when the redraw begins, the first fixture's attraction point jumps between two
+    # near branches of its curve and the tank pays for the spring's stretch; the second
+    # fade-in needs no hold. Review finding: this comment, and the README, had put it at
+    # the second fade-in.)
+    assert ours["stiffness_holds"] >= 1
+    assert len(ours["stiffness_hold_start_s"]) == ours["stiffness_holds"]
     assert ours["passivity_margin_min_j"] >= -ROUND_OFF_J
     assert ours["tank_min_j"] >= EPS - 1e-9 and ours["tank_max_j"] <= T_BAR + 1e-12
     log = read_run(out / "run.mcap")
     t, k = log.vf.t_s, log.vf["k_n_per_m"]
+    held = log.vf["stiffness_held"] > 0.5
+    for start in ours["stiffness_hold_start_s"]:  # each begins at a tick the engine flagged
+        assert held[np.searchsorted(t, start - 1e-9)], start
     second = t > 54.0 * FACTOR
     assert k[second].max() >= 0.98 * K_MAX  # the second fixture faded in to K_max
     redraw = (t > 36.0 * FACTOR) & (t < 50.0 * FACTOR)  # pressed at 32 s, faded by 34.5 s
