@@ -161,8 +161,11 @@ class SlaveService:
         # The period is the stream's own, learnt: a dVRK publishing at 100 Hz (its
         # console's default period is 10 ms) had its PSM's rate limits cut tenfold, the
         # PSM lagging the hand (review finding).
-        longest = max(TICK_S, gate.period_s())
-        dt = TICK_S if t_prev < 0.0 or t < t_prev else min(longest, t - t_prev)
+        if t_prev < 0.0 or t < t_prev:
+            dt = TICK_S
+        else:
+            step = t - t_prev  # (the period only when a step is longer: off the 1 kHz path)
+            dt = step if step <= TICK_S else min(max(TICK_S, gate.period_s()), step)
         q = np.asarray(js.position)
         settling = self._settling > 0
         if settling:
