@@ -1,6 +1,7 @@
 """What the simulator publishes at each tick k, on the CRTK keys and the project's own.
 
-In this order, stamped t_k: pedal and presence changes; measured_js of both arms; their
+In this order, stamped t_k: pedal and presence changes and the PSM's operating state
+(on change, and repeated); measured_js of both arms; their
 measured_cp every ``slow_every`` ticks; the trocar wrench; the ground truth every
 ``truth_every`` ticks; ``pvf/sim/tick`` every ``slow_every`` ticks. Pedal events go
 first: a service woken by tick k's joint states (or by anything computed from them) has
@@ -14,7 +15,7 @@ import numpy as np
 import zenoh
 
 from hal.crtk import codec
-from hal.interfaces import PEDAL_BUTTON, PedalState
+from hal.interfaces import PEDAL_BUTTON, OperatingState, PedalState
 from hal.mujoco.runner import SimRunner
 from pvf.keys import Keys
 from pvf.messages import SimTick, SimTruth, encode, vec3
@@ -49,10 +50,12 @@ class Measurements:
             "coag": k.footpedals.coag,
             "clutch": k.footpedals.clutch,
             "present": k.footpedals.operator_present,
+            "psm_state": k.psm.operating_state,
         }.items():
             self.pub[name] = node.event_publisher(key, lockstep)
         self._truth_pub = node.data_publisher(k.pvf.sim_truth)
         self._pedals: dict[str, PedalState] = {}
+        self._psm_state: OperatingState | None = None
         self._seq = 0
 
     def publish(self, runner: SimRunner, tick: int, stamp_ns: int) -> None:
@@ -97,6 +100,15 @@ class Measurements:
             if self._pedals.get(name) != state or repeat:
                 self._pedals[name] = state
                 self.pub[name].put(codec.encode_joy(stamp_ns, [PEDAL_BUTTON[state]]))
+        # The PSM's operating state, as the dVRK publishes it: the slave commands the arm
+        # only while it is ENABLED and homed. Repeated as presence is, for a restarted
+        # slave (the dVRK's is latched: a late subscriber gets the last one).
+        state = runner.psm.operating_state()
+        if state != self._psm_state or tick % PRESENCE_REPEAT_TICKS == 0:
+            self._psm_state = state
+            self.pub["psm_state"].put(
+                codec.encode_operating_state(stamp_ns, state.value, True, False)
+            )
 
     def _publish_truth(self, runner: SimRunner) -> None:
         tr = runner.truth()

@@ -12,6 +12,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
     JointStateData,
+    OperatingStateData,
+    decode_operating_state,
     decode_pedal,
     encode_joint_state,
     pedal_pressed,
@@ -56,6 +58,11 @@ class SlaveConfig(BaseModel):
         min_length=6,
         max_length=6,
         description="per PSM joint, in (0, 20] [rad/s], [m/s]",
+    )
+    require_arm_ready: bool = Field(
+        True,
+        description="command the PSM only while its operating_state says ENABLED, homed "
+        "and not busy (False: for an arm that publishes none)",
     )
     restarted: bool = Field(
         False,
@@ -119,6 +126,13 @@ class SlaveService:
         self.present_in = node.inbox(
             keys.footpedals.operator_present, decode_pedal, crtk_stamp_s, fifo=True
         )
+        # The arm's operating state (an event stream, as the pedals): commands only
+        # while it is ENABLED, homed and not busy. Streamed regardless, the hold setpoint
+        # stepped an arm moved meanwhile (homing, its own clutch button) back to it the
+        # moment it took commands again (review finding).
+        self.arm_state_in = node.inbox(
+            keys.psm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
+        )
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -155,6 +169,12 @@ class SlaveService:
             # gap in the stream) changes nothing here: the command is the slave's own.
             # (The old clock's MTM samples are passed over by _mtm_sample.)
             self._settling = SETTLE_SAMPLES
+        if not self._arm_ready(t):
+            # Nothing commanded (the arm does what its own controller says), the teleop
+            # off; when the arm is ready again, it settles and anchors afresh as after a
+            # restart, from where the arm then is.
+            self._settling = max(self._settling, SETTLE_SAMPLES)
+            self.q_hold = None
         # The rate limits hold per measured interval: a PSM publishing faster than 1 kHz
         # (the dVRK's IO runs at 1.5 kHz) gets shorter steps, and a gap in its stream is
         # no licence for a longer one than its period (nor a restarted clock for any).
@@ -220,6 +240,14 @@ class SlaveService:
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True
+
+    def _arm_ready(self, t: float) -> bool:
+        """Whether the PSM's operating state (the newest stamped at or before ``t`` [s])
+        lets the slave command it: ENABLED, homed, not busy; never heard: not ready."""
+        st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.pedal_window_s)
+        if not self.cfg.require_arm_ready:
+            return True
+        return st is not None and st.state == "ENABLED" and st.is_homed and not st.is_busy
 
     def _mtm_sample(self, t: float) -> JointStateData | None:
         """The MTM sample for the PSM sample stamped ``t`` [s]: in lockstep the one of the

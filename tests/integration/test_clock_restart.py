@@ -51,6 +51,8 @@ def test_a_stamp_out_of_its_stream_never_silences_the_service(service: str, scen
     with open_session(loopback_router_settings(free_loopback_port())) as session:
         with Node(service, None, keys, session=session, ordered=True) as node:
             svc = MasterService(node) if service == "master" else SlaveService(node)
+            enabled = codec.encode_operating_state(stamps_ms[0] * MS, "ENABLED", True, False)
+            session.put(keys.psm.operating_state, enabled)  # the PSM takes commands
             served = []
             for ms in stamps_ms:
                 ns = ms * MS
@@ -86,6 +88,8 @@ def _slave_run(  # type: ignore[no-untyped-def]
         slave = SlaveService(node, lockstep=lockstep, wait_s=0.05)
         present = codec.encode_joy(psm_stamps_ms[0] * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
         session.put(keys.footpedals.operator_present, present)
+        enabled = codec.encode_operating_state(psm_stamps_ms[0] * MS, "ENABLED", True, False)
+        session.put(keys.psm.operating_state, enabled)
         states, tips, served = [], [], []
         for k, (mtm_ms, psm_ms) in enumerate(zip(mtm_stamps_ms, psm_stamps_ms, strict=True)):
             q_mtm = np.array([0.002 * k, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
@@ -322,6 +326,8 @@ def test_two_old_psm_samples_replayed_never_step_the_command_past_its_rate_limit
             slave = SlaveService(node, lockstep=lockstep, wait_s=0.05)
             present = codec.encode_joy(1000 * MS, [PEDAL_BUTTON[PedalState.PRESSED]])
             session.put(keys.footpedals.operator_present, present)
+            enabled = codec.encode_operating_state(1000 * MS, "ENABLED", True, False)
+            session.put(keys.psm.operating_state, enabled)
             sent: dict[int, bytes] = {}
             commands = []
             for k in range(720):

@@ -23,6 +23,13 @@ TIMEOUT_S = 10.0
 OFFSET = np.array([0.002, -0.002, -0.004, 0.0, 0.0, 0.0])  # measured − commanded [rad, m]
 
 
+def _arm_ready(session, keys: Keys, stamp_ns: int, state: str = "ENABLED") -> None:  # type: ignore[no-untyped-def]
+    """The PSM's operating state, as the dVRK publishes it (homed, not busy)."""
+    session.put(
+        keys.psm.operating_state, codec.encode_operating_state(stamp_ns, state, True, False)
+    )
+
+
 def test_releasing_the_clutch_under_load_does_not_step_the_command() -> None:
     keys = Keys(namespace="test_slave_anchor")
     psm, mtm = load_arm("psm"), load_arm("mtm")
@@ -42,6 +49,7 @@ def test_releasing_the_clutch_under_load_does_not_step_the_command() -> None:
                 if k == 1:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
                     session.put(keys.footpedals.operator_present, joy)
+                    _arm_ready(session, keys, ns)
                 held = q_psm if slave.q_hold is None else slave.q_hold
                 measured = held + OFFSET if load else held
                 z = [0.0] * 6
@@ -99,6 +107,7 @@ def _moving_mtm_commands(
                 if k == 1:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.PRESSED]])
                     session.put(keys.footpedals.operator_present, joy)
+                    _arm_ready(session, keys, ns)
                 if k == release_at:
                     joy = codec.encode_joy(ns, [PEDAL_BUTTON[PedalState.RELEASED]])
                     session.put(keys.footpedals.clutch, joy)
@@ -183,3 +192,70 @@ def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:
     # Resumed: re-anchored where the MTM is now, so the command moves by the MTM's
     # 2 mrad per tick (scaled), as before the gap, not by the 40 mrad it turned unseen.
     assert step[40:].max() <= 1.5 * step[:19].max()
+
+
+def test_the_slave_commands_the_psm_only_while_its_operating_state_lets_it() -> None:
+    # Review finding: the slave streamed its hold setpoint whatever state the PSM was in;
+    # an arm moved meanwhile (homing, its own clutch button) was stepped back to that
+    # setpoint the moment it took commands again. Now: nothing is sent until the arm is
+    # heard ENABLED and homed, nor while it is not; once it is again, the slave settles
+    # and commands where the arm then is. Tolerance 1e-12 rad.
+    from pvf.zenoh_session import wait_until
+    from services.slave.node import SETTLE_SAMPLES
+
+    keys = Keys(namespace="test_slave_operating_state")
+    psm, mtm = load_arm("psm"), load_arm("mtm")
+    q_a = np.array([0.0, 0.35, 0.12, 0.0, 0.0, 0.0])
+    q_b = q_a + np.array([-0.3, 0.2, 0.05, -0.5, 0.0, 0.0])  # where homing left it
+    sent: list[tuple[int, np.ndarray]] = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        sub = session.declare_subscriber(
+            keys.psm.servo_jp,
+            lambda s: sent.append(
+                (
+                    (js := codec.decode_joint_state(s.payload.to_bytes())).stamp_ns,
+                    np.array(js.position),
+                )
+            ),
+        )
+        with Node("slave", None, keys, session=session, ordered=True) as node:
+            slave = SlaveService(node, lockstep=True, wait_s=TIMEOUT_S)
+
+            def tick(k: int, q: np.ndarray, state: str | None = None, busy: bool = False) -> None:
+                ns = k * 1_000_000
+                if state is not None:
+                    payload = codec.encode_operating_state(ns, state, True, busy)
+                    session.put(keys.psm.operating_state, payload)
+                q_mtm = np.array([0.0, 0.3, -0.1, 0.0, 0.5, 0.0, 0.0])
+                session.put(
+                    keys.mtm.measured_js,
+                    codec.encode_joint_state(ns, mtm.joint_names, q_mtm, [0.0] * 7),
+                )
+                session.put(
+                    keys.psm.measured_js,
+                    codec.encode_joint_state(ns, psm.joint_names, q, [0.0] * 6),
+                )
+                assert slave.step(TIMEOUT_S)
+
+            for k in range(1, 11):  # no operating state heard yet: nothing sent
+                tick(k, q_a)
+            tick(11, q_a, "ENABLED")
+            for k in range(12, 30):
+                tick(k, q_a)
+            tick(30, q_a, "ENABLED", busy=True)  # homing: the arm moves on its own
+            for k in range(31, 50):
+                tick(k, q_b)
+            tick(50, q_b, "ENABLED")
+            for k in range(51, 70):
+                tick(k, q_b)
+            assert wait_until(lambda: len(sent) >= 10, TIMEOUT_S)
+        sub.undeclare()
+    ticks = [ns // 1_000_000 for ns, _ in sent]
+    assert min(ticks) >= 11  # never before the arm said it was ready
+    assert not [k for k in ticks if 30 <= k < 50]  # nor while it was busy
+    resumed = [(k, q) for k, (_, q) in zip(ticks, sent, strict=True) if k >= 50]
+    # It settles before commanding again (the ready tick and the next few: quiet), ...
+    assert resumed and 50 < resumed[0][0] <= 50 + SETTLE_SAMPLES
+    # ... then commands where the arm is, not the setpoint it held before homing.
+    assert np.abs(resumed[0][1] - q_b).max() < 1e-12
+    assert np.abs(sent[0][1] - q_a).max() < 1e-12
