@@ -70,6 +70,9 @@ class SimArm(_Device):
         self._world = world
         self._plant = world.arms[name]
         self.joint_names: tuple[str, ...] = self._plant.desc.joint_names
+        # The dVRK console's names for the same joints (PSM: outer_yaw, ...), taken as
+        # these in the same order, as the real arm would take them.
+        self.console_joint_names = self._plant.desc.console_joint_names
         p = self._plant
         span = p.qmax - p.qmin
         self._q_reject_lo = p.qmin - POSITION_TOLERANCE * span
@@ -170,8 +173,12 @@ class SimArm(_Device):
                 f"{self.name}.{command}: needs shape ({n},) for joints {list(self.joint_names)}; "
                 f"got shape {v.shape}"
             )
-        if names is not None and tuple(names) != self.joint_names:  # in order: as it is
-            v = self._reorder(v, names, f"{self.name}.{command}")
+        if names is not None:
+            given = tuple(names)
+            if given == self.console_joint_names:
+                given = self.joint_names  # the console's names, in the console's order
+            if given != self.joint_names:  # in order: as it is
+                v = self._reorder(v, given, f"{self.name}.{command}")
         # Fast test first (plain floats; this runs for every command at 1 kHz): within the
         # finite bounds also means finite, since NaN fails every comparison.
         for x, low, high in zip(v.tolist(), *self._bounds[command], strict=True):

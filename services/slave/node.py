@@ -100,7 +100,9 @@ class SlaveService:
         self.mtm_fk = ToolFK(mtm_desc)
         self.R_sm = np.array(cfg.rotation_slave_from_master).reshape(3, 3)
         self.teleop = TeleopCore(config=cfg.teleop, rotation_slave_from_master=self.R_sm)
-        self.names = tuple(desc.joint_names)  # one tuple: the encoder's fast path
+        # The dVRK console's joint names on the command, as the real PSM's own stream
+        # carries them (one tuple: the encoder's fast path).
+        self.names = tuple(desc.console_joint_names or desc.joint_names)
         self.lockstep = lockstep
         self.wait_s = wait_s
         self.pedal_window_s = pedal_window_s(lockstep)

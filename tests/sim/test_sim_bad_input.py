@@ -138,6 +138,22 @@ def test_joint_names_reorder_a_command(static_scenario: Scenario) -> None:
     np.testing.assert_array_equal(runner.world.psm.effort_command, effort)
 
 
+def test_the_dvrk_consoles_joint_names_are_taken_as_the_arms_own(
+    static_scenario: Scenario,
+) -> None:
+    # The slave names its servo_jp joints as the real PSM does (outer_yaw, ...); the
+    # simulated arm takes them in that order, and refuses them reordered (by index only).
+    runner = SimRunner(static_scenario)
+    runner.connect()
+    console = runner.psm.console_joint_names
+    assert console is not None and console != runner.psm.joint_names
+    q = runner.psm.measured_js().position + 0.01
+    sent = runner.psm.servo_jp(q.copy(), names=console)
+    np.testing.assert_array_equal(sent.value, q)
+    with pytest.raises(UnknownJointError):
+        runner.psm.servo_jp(q[::-1].copy(), names=console[::-1])
+
+
 @pytest.mark.parametrize("lead_ms", [1, 25, 31, 5000])
 def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
     static_scenario: Scenario, lead_ms: int
