@@ -88,6 +88,10 @@ class MtmKeys:
     def operating_state(self) -> str:
         return f"{self.prefix}/operating_state"
 
+    @property
+    def hold(self) -> str:
+        return f"{self.prefix}/hold"
+
 
 @dataclass(frozen=True)
 class PsmKeys:
@@ -114,6 +118,10 @@ class PsmKeys:
     @property
     def operating_state(self) -> str:
         return f"{self.prefix}/operating_state"
+
+    @property
+    def hold(self) -> str:
+        return f"{self.prefix}/hold"
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ TWIST_STAMPED: Final = "geometry_msgs/msg/TwistStamped"
 WRENCH_STAMPED: Final = "geometry_msgs/msg/WrenchStamped"
 JOY: Final = "sensor_msgs/msg/Joy"
 OPERATING_STATE: Final = "crtk_msgs/msg/OperatingState"
+EMPTY: Final = "std_msgs/msg/Empty"  # CRTK commands without arguments (hold, free)
 
 CRTK_TYPES: Final = (
     JOINT_STATE,
@@ -34,6 +35,7 @@ CRTK_TYPES: Final = (
     WRENCH_STAMPED,
     JOY,
     OPERATING_STATE,
+    EMPTY,
 )
 
 # crtk_msgs/msg/OperatingState, field for field (standard states: DISABLED, ENABLED,
@@ -79,6 +81,7 @@ TwistStamped: Any = TYPESTORE.types[TWIST_STAMPED]
 WrenchStamped: Any = TYPESTORE.types[WRENCH_STAMPED]
 Joy: Any = TYPESTORE.types[JOY]
 OperatingState: Any = TYPESTORE.types[OPERATING_STATE]
+Empty: Any = TYPESTORE.types[EMPTY]
 
 
 def type_hash_rihs01(typename: str) -> str:

@@ -103,11 +103,11 @@ class Measurements:
         # The PSM's operating state, as the dVRK publishes it: the slave commands the arm
         # only while it is ENABLED and homed. Repeated as presence is, for a restarted
         # slave (the dVRK's is latched: a late subscriber gets the last one).
-        state = runner.psm.operating_state()
-        if state != self._psm_state or tick % PRESENCE_REPEAT_TICKS == 0:
-            self._psm_state = state
+        arm_state = runner.psm.operating_state()
+        if arm_state != self._psm_state or tick % PRESENCE_REPEAT_TICKS == 0:
+            self._psm_state = arm_state
             self.pub["psm_state"].put(
-                codec.encode_operating_state(stamp_ns, state.value, True, False)
+                codec.encode_operating_state(stamp_ns, arm_state.value, True, False)
             )
 
     def _publish_truth(self, runner: SimRunner) -> None:

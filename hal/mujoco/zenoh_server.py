@@ -24,6 +24,7 @@ import numpy as np
 import zenoh
 
 from hal.crtk import codec
+from hal.crtk.command_codec import decode_hold
 from hal.lifecycle import Lifecycle
 from hal.mujoco.errors import SimError
 from hal.mujoco.runner import SimRunner
@@ -47,6 +48,7 @@ class ServerStats:
     lockstep_timeouts: int = 0
     rejected_commands: int = 0
     watchdog_holds: int = 0
+    crtk_holds: int = 0  # CRTK hold commands taken (e.g. from a robot-side watchdog)
     clamped_commands: int = 0  # applied, but clamped to the joint or effort limits
     wall_s: float = 0.0  # wall-clock time of the tick loop
     last_error: str = ""
@@ -127,6 +129,13 @@ class SimServer(Lifecycle):
         self._jp = _Command(
             node.inbox(k.psm.servo_jp, codec.decode_joint_state, crtk_stamp_s, fifo=in_order)
         )
+        # CRTK hold, as the dVRK takes it (a robot-side watchdog sends it): the arm stops
+        # where it is until a servo command newer than the last one comes.
+        self._holds = [
+            (node.inbox(k.mtm.hold, decode_hold), self._jf, "mtm"),
+            (node.inbox(k.psm.hold, decode_hold), self._jp, "psm"),
+        ]
+        self._holds_seen_s = [-float("inf")] * len(self._holds)
         node.announce()
         self.runner.connect()
 
@@ -180,6 +189,7 @@ class SimServer(Lifecycle):
         if self.after_publish is not None:
             self.after_publish()
         dt = runner.world.dt_s
+        self._take_holds(runner)
         self._apply(self._jf, runner.mtm, t, t, "MTM servo_jf", effort=True)
         # The PSM setpoint may lag one tick (its PID tracks it anyway): the slave then
         # computes while the world steps, instead of on the lockstep's critical path.
@@ -232,6 +242,18 @@ class SimServer(Lifecycle):
             self._device_rejected += 1
             self.stats.rejected_commands += 1
             self.stats.last_error = f"{what}: {exc}"
+
+    def _take_holds(self, runner: SimRunner) -> None:
+        """Apply each CRTK hold that came since the last tick: the arm holds, and only a
+        command stamped after the last one applied moves it again (as after the
+        simulator's own watchdog)."""
+        for i, (inbox, cmd, arm_name) in enumerate(self._holds):
+            if inbox.poll() is None or inbox.received_mono_s <= self._holds_seen_s[i]:
+                continue
+            self._holds_seen_s[i] = inbox.received_mono_s
+            self.stats.crtk_holds += 1
+            cmd.holding = True
+            getattr(runner, arm_name).hold()
 
     def _hold(self, cmd: _Command, arm: object) -> None:
         """Watchdog: no fresh command: the arm holds its setpoint (an effort-controlled

@@ -148,6 +148,26 @@ def register(app: typer.Typer) -> None:
         run_guarded(body)
 
     @app.command()
+    def watchdog(
+        connect: str = CONNECT,
+        namespace: str = NAMESPACE,
+        config: Path = CONFIG,
+        rt_priority: int | None = RT_PRIORITY,
+    ) -> None:
+        """Robot side: hold an arm whose command stream stops, or whose producer's
+        liveliness goes (CRTK hold; the dVRK itself keeps the last command)."""
+        import logging
+
+        from hal.dvrk.watchdog_service import WatchdogConfig, WatchdogService
+
+        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+        run_guarded(
+            lambda: _serve(
+                WatchdogService, WatchdogConfig, connect, namespace, config, False, rt_priority
+            )
+        )
+
+    @app.command()
     def router(
         listen: str = typer.Option("tcp/127.0.0.1:7447", help="endpoint(s) to listen on"),
     ) -> None:

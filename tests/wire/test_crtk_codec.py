@@ -203,7 +203,8 @@ def test_pedal_joy_exact_bytes() -> None:
 
 def test_types_are_the_same_in_humble_and_jazzy() -> None:
     humble = get_typestore(Stores.ROS2_HUMBLE)
-    for name in (*t.CRTK_TYPES[:-1], "std_msgs/msg/Header", "geometry_msgs/msg/Pose"):
+    standard = [n for n in t.CRTK_TYPES if n != t.OPERATING_STATE]  # crtk_msgs: registered
+    for name in (*standard, "std_msgs/msg/Header", "geometry_msgs/msg/Pose"):
         assert humble.fielddefs[name] == t.TYPESTORE.fielddefs[name], name
     assert all(name in t.TYPESTORE.cache for name in t.CRTK_TYPES)  # code generated at import
     fields = [f[0] for f in t.TYPESTORE.fielddefs["crtk_msgs/msg/OperatingState"][1]]

@@ -1,0 +1,145 @@
+"""The robot-side command watchdog: when it holds an arm, and the hold on the wire.
+
+The dVRK keeps its last servo command (review finding: nothing on the robot's side held an
+arm whose master crashed or whose link was cut). Pure core first, on a synthetic clock;
+then the service over a loopback session, with the master's liveliness token going, and
+the simulator taking a CRTK hold. Waits are on conditions with timeouts.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from hal.crtk import codec
+from hal.crtk import types as ros
+from hal.crtk.command_codec import decode_hold, encode_hold
+from hal.crtk.errors import MalformedMessageError
+from hal.dvrk.command_watchdog import CommandWatch, Trip
+from hal.dvrk.watchdog_service import WatchdogConfig, WatchdogService
+from hal.models.description import load_arm
+from pvf.keys import Keys
+from pvf.node import Node
+from pvf.service import serve
+from pvf.zenoh_session import free_loopback_port, loopback_router_settings, open_session, wait_until
+
+TIMEOUT_S = 10.0
+
+
+def test_a_watch_trips_once_when_commands_stop_and_rearms_when_they_come_again() -> None:
+    w = CommandWatch(timeout_s=0.03)
+    assert w.check(100.0) is Trip.NONE  # never armed: no stream to watch yet
+    for i in range(10):
+        w.command(1.0 + 0.001 * i)
+        assert w.check(1.0 + 0.001 * i) is Trip.NONE
+    assert w.check(1.009 + 0.029) is Trip.NONE  # within the timeout: still live
+    assert w.check(1.009 + 0.031) is Trip.STALE
+    assert w.check(5.0) is Trip.NONE and w.trips == 1  # once per trip
+    w.command(1.009)  # the same sample read again: no re-arm
+    assert w.check(5.0) is Trip.NONE and w.trips == 1
+    w.command(5.0)
+    assert w.check(5.05) is Trip.STALE and w.trips == 2
+
+
+def test_a_producer_that_goes_trips_at_once_and_its_stray_commands_do_not_rearm() -> None:
+    w = CommandWatch(timeout_s=0.03)
+    w.producer(True)
+    w.command(1.0)
+    w.producer(False)
+    assert w.check(1.001) is Trip.PRODUCER_GONE
+    w.command(1.002)  # another publisher, a late sample: the producer is still gone
+    assert w.check(1.1) is Trip.NONE and not w.armed
+    w.producer(True)  # restarted
+    w.command(1.2)
+    assert w.armed and w.check(1.2) is Trip.NONE
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.01, 1.5, float("nan")])
+def test_a_watch_timeout_out_of_range_is_refused_with_the_range(bad: float) -> None:
+    with pytest.raises(ValueError, match=r"valid: \(0, 1\]"):
+        CommandWatch(timeout_s=bad)
+
+
+def test_the_hold_is_a_std_msgs_empty_byte_for_byte() -> None:
+    expected = bytes(ros.TYPESTORE.serialize_cdr(ros.Empty(0), ros.EMPTY, little_endian=True))
+    assert encode_hold() == expected
+    assert decode_hold(expected) is True
+    with pytest.raises(MalformedMessageError):
+        decode_hold(b"\x00\x01\x00\x00")  # the header alone
+
+
+def test_the_service_holds_the_mtm_when_the_master_goes_and_the_psm_when_it_stops() -> None:
+    keys = Keys(namespace="test_watchdog")
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    holds: dict[str, int] = {"mtm": 0, "psm": 0}
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+
+        def counter(arm: str):  # type: ignore[no-untyped-def]
+            def on_hold(sample) -> None:  # type: ignore[no-untyped-def]
+                holds[arm] += decode_hold(sample.payload.to_bytes())
+
+            return on_hold
+
+        subs = [
+            session.declare_subscriber(key, counter(arm))
+            for arm, key in (("mtm", keys.mtm.hold), ("psm", keys.psm.hold))
+        ]
+        stop = threading.Event()
+        with Node("watchdog", None, keys, session=session) as node:
+            # A long timeout: only the master's token going can trip the MTM's watch early.
+            dog = WatchdogService(node, WatchdogConfig(timeout_s=0.5))
+            th = threading.Thread(target=serve, args=(node, dog, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                with Node("master", None, keys, session=session) as master:
+                    master.announce()
+                    assert wait_until(lambda: dog._alive.get("master") is True, TIMEOUT_S)
+                    tau = codec.encode_joint_state(1, mtm.joint_names, [], [], np.zeros(7))
+                    q = codec.encode_joint_state(1, psm.joint_names, np.zeros(6))
+                    session.put(keys.mtm.servo_jf, tau)
+                    session.put(keys.psm.servo_jp, q)  # no slave token: armed all the same
+                    assert wait_until(lambda: all(w.watch.armed for w in dog.watched), TIMEOUT_S)
+                    assert holds == {"mtm": 0, "psm": 0}
+                # The master's node closed: its token went, the MTM is held at once.
+                assert wait_until(lambda: holds["mtm"] == 1, TIMEOUT_S), holds
+                # The PSM's stream stopped too: held once its timeout has passed.
+                assert wait_until(lambda: holds["psm"] == 1, TIMEOUT_S), holds
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)
+        for sub in subs:
+            sub.undeclare()
+    assert dog.holds_sent == 2
+    reasons = [w.watch.trips for w in dog.watched]
+    assert reasons == [1, 1]
+
+
+def test_the_simulator_takes_a_crtk_hold_as_the_dvrk_would() -> None:
+    import zenoh
+
+    from hal.mujoco.runner import SimRunner
+    from hal.mujoco.scenario import load_scenario
+    from hal.mujoco.zenoh_server import SimServer
+    from pvf.zenoh_session import build_config, loopback_client_settings
+
+    port = free_loopback_port()
+    keys = Keys(namespace="test_sim_hold")
+    server = SimServer(
+        SimRunner(load_scenario("default")),
+        loopback_router_settings(port),
+        keys,
+        lockstep=True,
+        wait_for_commands=False,
+    )
+    with server, zenoh.open(build_config(loopback_client_settings(port))) as session:
+        session.put(keys.mtm.hold, encode_hold())
+
+        def tick_until_taken() -> bool:
+            server.run(1)
+            return server.stats.crtk_holds >= 1
+
+        assert wait_until(tick_until_taken, TIMEOUT_S)
+        server.run(5)
+    assert server.stats.crtk_holds == 1  # taken once, then no more
