@@ -48,3 +48,13 @@ services:
     depends_on: [ sim ]
     ready: { liveliness: trocar_sensor, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: on-failure, max_restarts: 3, backoff_s: 0.5, backoff_max_s: 5 }
+
+  watchdog:
+    # On the robot's side of the link: holds an arm (CRTK hold) whose command stream stops
+    # for 30 ms, or whose producer's liveliness token goes (a crashed master, a cut link);
+    # the dVRK itself keeps applying its last command. Meant for MODE=realtime: in
+    # lockstep a slow network hop can pause the commands for longer than 30 ms.
+    command: [ watchdog, --connect, "tcp/127.0.0.1:${PORT}" ]
+    depends_on: [ sim ]
+    ready: { liveliness: watchdog, timeout_s: "${READY_TIMEOUT_S}" }
+    restart: { policy: always, max_restarts: 10, backoff_s: 0.5, backoff_max_s: 5 }

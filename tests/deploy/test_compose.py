@@ -373,3 +373,17 @@ def test_no_orphans_when_the_supervisor_is_stopped_or_killed(tmp_path: Path, sig
     if sig == signal.SIGKILL and not gone(grandchild):
         print(f"\nSIGKILLed supervisor: grandchild {grandchild} survived (expected); killing it")
         os.kill(grandchild, signal.SIGKILL)  # do not leave it behind ourselves
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((Path(__file__).resolve().parents[2] / "deploy").glob("**/*.yaml")),
+    ids=lambda p: p.name,
+)
+def test_every_shipped_compose_file_is_valid(path: Path) -> None:
+    # The examples were checked by nothing: a service added to one (the robot-side
+    # watchdog) must name a pvf verb that exists, and depend on services that do.
+    from deploy.config import load_compose
+
+    compose = load_compose(path, {"MODE": "realtime"})
+    assert compose.services
