@@ -96,6 +96,21 @@ class SystemConfig(BaseModel):
         return names
 
     @model_validator(mode="after")
+    def _spring_caps_agree(self) -> SystemConfig:
+        # The engine gates a stiffness rise by the spring energy it predicts with its own
+        # force cap; a master saturating later renders more energy than the tank was
+        # asked to cover (the tank then accounts it, but may fall below ε).
+        master_n = self.master.max_spring_force_n
+        engine_n = self.engine.engine.max_spring_force_n
+        if master_n > engine_n:
+            raise ValueError(
+                f"master.max_spring_force_n ({master_n:g} N) exceeds "
+                f"engine.engine.max_spring_force_n ({engine_n:g} N); valid: master's <= "
+                "engine's (the tank budgets the spring with the engine's cap)"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _scheduler_applies(self) -> SystemConfig:
         if self.scheduler == "cooperative" and not (
             self.lockstep and self.transport == "shared_session"

@@ -24,3 +24,14 @@ def test_cooperative_outside_the_shared_session_lockstep_is_refused(update: dict
 def test_an_unknown_service_is_refused_with_the_valid_names() -> None:
     with pytest.raises(ValidationError, match=r"unknown services \['sim'\]; valid: master, slave"):
         SystemConfig(services=("master", "sim"))
+
+
+def test_a_master_saturating_its_spring_later_than_the_engine_budgets_is_refused() -> None:
+    # The engine budgets a stiffness rise with the spring energy at its own force cap; a
+    # master with a higher cap renders more than the tank was asked to cover.
+    from services.master.core import MasterConfig
+
+    with pytest.raises(ValidationError, match=r"master.max_spring_force_n \(12 N\) exceeds"):
+        SystemConfig(master=MasterConfig(max_spring_force_n=12.0))
+    lower = SystemConfig(master=MasterConfig(max_spring_force_n=6.0))  # conservative: fine
+    assert lower.master.max_spring_force_n == 6.0
