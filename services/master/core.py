@@ -51,7 +51,8 @@ class MasterConfig(BaseModel):
     arm_model: FilePath | None = Field(
         None,
         description="the MTM's description YAML (hal/models/mtm.yaml's schema) with its "
-        "identified link masses; None: the built-in one, whose masses are plausible "
+        "identified link inertias and joint friction (nothing else may differ); None: "
+        "the built-in one, whose masses are plausible "
         "guesses (SPEC §7). On a real MTM the observer reads any model error as a hand "
         "force, and the free 1.5 kg mass renders it: give the identified model there",
     )
@@ -239,6 +240,13 @@ class MasterCore:
         future-stamped one, trusted once the clock caught up with it) came from no report
         of this master, and one stamped before the episode was computed before the fade.
         """
+        if command is not None and not math.isfinite(command.t_s + command.stiffness_n_per_m):
+            # No command (the wire's decoders keep NaN out; this guards the core on its
+            # own), before its stamp is stored: min/max pass a NaN through, a NaN kept as
+            # the last rendered stiffness disabled the stale cap (min(k, nan) is k), and a
+            # NaN kept as the newest stamp gave the next command a fresh arrival, which
+            # then ended a stale episode at full stiffness (review findings).
+            command = None
         k, fresh = self._watchdog(t_s, command)
         if command is not None and command.t_s != self._command_stamp_s:
             self._command_stamp_s, self._command_arrived_s = command.t_s, t_s
@@ -260,11 +268,6 @@ class MasterCore:
             return 0.0, False
         c = self.config
         age = t_s - command.t_s
-        if not math.isfinite(command.stiffness_n_per_m + age):
-            # No command (the wire's decoders keep NaN out; this guards the core on its
-            # own): min/max pass a NaN through, and a NaN kept as the last rendered
-            # stiffness disabled the stale cap, min(k, nan) being k (review finding).
-            return 0.0, False
         k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
         if age < -c.command_timeout_s:
             return 0.0, False  # stamped in the future: another clock, never trusted

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
@@ -44,10 +45,17 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
     )
 
 
+# What an identified model may change: the links' inertias and the joints' friction.
+# Everything else (joints, DH, limits, ftmax, the tool frame) is the MTM's as every
+# service reads it: the slave computes the MTM's pose with the built-in kinematics, so a
+# file with other kinematics put the fixture 20 mm off (review finding).
+_IDENTIFIED: Final = {"link", "damping", "coulomb_friction", "armature"}
+
+
 def mtm_description(path: Path | None) -> ArmDescription:
-    """The MTM model the master computes with: the file at ``path`` (identified masses),
-    or the built-in one. A file of another arm is refused here, by its joints: its
-    decoder would otherwise reject every MTM sample, and the master stay silent."""
+    """The MTM model the master computes with: the file at ``path`` (identified link
+    inertias and joint friction), or the built-in one. A file that differs in anything
+    else (another arm's joints, other kinematics, limits or ftmax) is refused."""
     builtin = load_arm("mtm")
     if path is None:
         return builtin
@@ -57,6 +65,20 @@ def mtm_description(path: Path | None) -> ArmDescription:
             f"arm_model {path} has joints {list(desc.joint_names)}; an MTM model needs "
             f"{list(builtin.joint_names)}"
         )
+    for mine, ref in zip(desc.joints, builtin.joints, strict=True):
+        a, b = mine.model_dump(exclude=_IDENTIFIED), ref.model_dump(exclude=_IDENTIFIED)
+        if a != b:
+            field = next(k for k in a if a[k] != b[k])
+            raise DescriptionError(
+                f"arm_model {path}: joint {mine.name} {field} = {a[field]}, the MTM's is "
+                f"{b[field]}; a model may change only {sorted(_IDENTIFIED)}"
+            )
+    for field in ("convention", "tool_rotation", "tool_translation"):
+        if getattr(desc, field) != getattr(builtin, field):
+            raise DescriptionError(
+                f"arm_model {path}: {field} differs from the MTM's; a model may change only "
+                f"the joints' {sorted(_IDENTIFIED)}"
+            )
     return desc
 
 

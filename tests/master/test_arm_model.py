@@ -66,3 +66,20 @@ def test_the_cli_refuses_a_wrong_model_in_one_line_before_connecting(tmp_path: P
     cfg.write_text(f"arm_model: {missing}\n")
     res = CliRunner().invoke(app, ["master", "--config", str(cfg)])
     assert res.exit_code == 2 and "arm_model" in res.output, res.output
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("a", 0.2994), ("ftmax", 5.58), ("qmax", 1.0)]
+)  # fmt: skip
+def test_a_model_with_other_kinematics_or_limits_is_refused_naming_the_field(
+    tmp_path: Path, field: str, value: float
+) -> None:
+    # Review finding: only the joint names were checked; a file with a 2 cm longer upper
+    # arm (the slave computes the MTM's pose with the built-in kinematics) put the fixture
+    # 20 mm off, and a tripled ftmax was taken as the joint's torque limit.
+    data = yaml.safe_load((MODELS / "mtm.yaml").read_text())
+    data["joints"][1][field] = value
+    path = tmp_path / "mtm_other.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(DescriptionError, match=rf"joint shoulder_pitch {field} = {value}"):
+        mtm_description(path)

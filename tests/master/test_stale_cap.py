@@ -100,3 +100,21 @@ def test_a_non_finite_command_is_no_command_and_leaves_the_cap_in_force(field: s
     assert glitch.stiffness_n_per_m == 0.0 and not glitch.command_fresh
     assert np.all(glitch.f_vf_n == 0.0)
     assert after.stiffness_n_per_m == 0.0  # the stale command may not step back up
+
+
+def test_a_non_finite_command_leaves_no_stamp_to_give_the_next_a_fresh_arrival() -> None:
+    # Review finding: the guard returned "no command" but the NaN had already been kept as
+    # the newest stamp, so the next command, a future-stamped one held at the stale cap,
+    # got a new arrival time and ended the stale episode at full stiffness (0 → 500 N/m).
+    master, cmd, t = _master_pulled_4_mm()
+    for _ in range(60):  # stale (30 ms), fading
+        master.step(t, Q, np.zeros(7), cmd)
+        t += DT
+    ahead = FixtureCommand(t + 0.02, cmd.x_d_m, cmd.projector, 500.0, 0.0)  # 20 ms ahead
+    rendered = []
+    for i in range(40):
+        c = FixtureCommand(math.nan, cmd.x_d_m, cmd.projector, 500.0, 0.0) if i == 30 else ahead
+        rendered.append(master.step(t, Q, np.zeros(7), c).stiffness_n_per_m)
+        t += DT
+    # Non-increasing throughout (tolerance 0: the cap is a min()).
+    assert all(b <= a for a, b in itertools.pairwise(rendered)), rendered[25:]
