@@ -80,3 +80,9 @@ class OperatingStateData(NamedTuple):
 def pedal_pressed(joy: JoyData | None) -> bool:
     """A dVRK pedal is pressed while buttons[0] is 1 (2 is a quick tap: press + release)."""
     return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 1
+
+
+def takes_commands(state: OperatingStateData) -> bool:
+    """Whether an arm in this CRTK operating state takes servo commands: ENABLED, homed
+    and not busy (homing, or moving on its own)."""
+    return state.state == "ENABLED" and state.is_homed and not state.is_busy

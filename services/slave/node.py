@@ -7,6 +7,8 @@ leaves, or the clutch is pressed, the PSM holds its last commanded joints.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -18,6 +20,7 @@ from hal.crtk.codec import (
     encode_joint_state,
     pedal_pressed,
 )
+from hal.crtk.data import takes_commands
 from hal.models.description import load_arm
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
@@ -36,6 +39,7 @@ from services.slave.teleop import TeleopConfig, TeleopCore, TeleopOutput, Teleop
 from services.slave.teleop_map import TeleopMap
 
 SERVICE = "slave"
+_log = logging.getLogger("pvf.slave")
 # After the PSM stream's clock restarts, this many samples with nothing commanded before
 # the slave commands where the arm is (5 ms at 1 kHz: within the arm's 30 ms watchdog);
 # a replay of fewer old samples than this cannot move the PSM.
@@ -62,7 +66,7 @@ class SlaveConfig(BaseModel):
     require_arm_ready: bool = Field(
         True,
         description="command the PSM only while its operating_state says ENABLED, homed "
-        "and not busy (False: for an arm that publishes none)",
+        "and not busy, once one is heard (before: as ready; False: ignore it)",
     )
     restarted: bool = Field(
         False,
@@ -135,6 +139,7 @@ class SlaveService:
         self.arm_state_in = node.inbox(
             keys.psm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
+        self._arm_was_ready = True
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -245,11 +250,23 @@ class SlaveService:
 
     def _arm_ready(self, t: float) -> bool:
         """Whether the PSM's operating state (the newest stamped at or before ``t`` [s])
-        lets the slave command it: ENABLED, homed, not busy; never heard: not ready."""
+        lets the slave command it: ENABLED, homed, not busy.
+
+        A state never heard counts as ready: the dVRK publishes it on change, so a slave
+        started after the arm was enabled (the usual order) would otherwise never command
+        it, and in lockstep every tick without a command stalls the simulator (review
+        finding). Such a slave starts from the measured joints anyway; what the gate
+        guards is a change heard while it runs."""
         st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.pedal_window_s)
-        if not self.cfg.require_arm_ready:
-            return True
-        return st is not None and st.state == "ENABLED" and st.is_homed and not st.is_busy
+        ready = st is None or not self.cfg.require_arm_ready or takes_commands(st)
+        if st is not None and ready != self._arm_was_ready:
+            self._arm_was_ready = ready
+            if not ready:
+                _log.warning(
+                    "PSM not ready (%s, homed %s, busy %s): not commanding it",
+                    st.state, st.is_homed, st.is_busy,
+                )  # fmt: skip
+        return ready
 
     def _mtm_sample(self, t: float) -> JointStateData | None:
         """The MTM sample for the PSM sample stamped ``t`` [s]: in lockstep the one of the

@@ -197,9 +197,10 @@ def test_a_gap_in_the_mtm_stream_disables_and_resuming_does_not_lurch() -> None:
 def test_the_slave_commands_the_psm_only_while_its_operating_state_lets_it() -> None:
     # Review finding: the slave streamed its hold setpoint whatever state the PSM was in;
     # an arm moved meanwhile (homing, its own clutch button) was stepped back to that
-    # setpoint the moment it took commands again. Now: nothing is sent until the arm is
-    # heard ENABLED and homed, nor while it is not; once it is again, the slave settles
-    # and commands where the arm then is. Tolerance 1e-12 rad.
+    # setpoint the moment it took commands again. Now nothing is sent while the arm says
+    # it is not ready; once it is again, the slave settles and commands where the arm
+    # then is. A state never heard counts as ready (the dVRK publishes changes only, and
+    # a lockstep simulator stalls on every tick without a command). Tolerance 1e-12 rad.
     from pvf.zenoh_session import wait_until
     from services.slave.node import SETTLE_SAMPLES
 
@@ -237,7 +238,7 @@ def test_the_slave_commands_the_psm_only_while_its_operating_state_lets_it() -> 
                 )
                 assert slave.step(TIMEOUT_S)
 
-            for k in range(1, 11):  # no operating state heard yet: nothing sent
+            for k in range(1, 11):  # no state heard yet: as ready (the dVRK sends changes)
                 tick(k, q_a)
             tick(11, q_a, "ENABLED")
             for k in range(12, 30):
@@ -251,7 +252,7 @@ def test_the_slave_commands_the_psm_only_while_its_operating_state_lets_it() -> 
             assert wait_until(lambda: len(sent) >= 10, TIMEOUT_S)
         sub.undeclare()
     ticks = [ns // 1_000_000 for ns, _ in sent]
-    assert min(ticks) >= 11  # never before the arm said it was ready
+    assert ticks[0] == 1  # a slave started after the arm's last change still commands
     assert not [k for k in ticks if 30 <= k < 50]  # nor while it was busy
     resumed = [(k, q) for k, (_, q) in zip(ticks, sent, strict=True) if k >= 50]
     # It settles before commanding again (the ready tick and the next few: quiet), ...
