@@ -52,8 +52,9 @@ services:
   watchdog:
     # On the robot's side of the link: holds an arm (CRTK hold) whose command stream stops
     # for 30 ms, or whose producer's liveliness token goes (a crashed master, a cut link);
-    # the dVRK itself keeps applying its last command. Meant for MODE=realtime: in
-    # lockstep a slow network hop can pause the commands for longer than 30 ms.
+    # the dVRK itself keeps applying its last command. For MODE=realtime: a lockstep
+    # simulator counts its holds but does not apply them (a slow hop pauses lockstep
+    # commands for longer than 30 ms, and it waits for them anyway).
     command: [ watchdog, --connect, "tcp/127.0.0.1:${PORT}" ]
     depends_on: [ sim ]
     ready: { liveliness: watchdog, timeout_s: "${READY_TIMEOUT_S}" }

@@ -1,7 +1,8 @@
 """The robot-side command watchdog as a service: ``pvf watchdog``, next to the robot.
 
 It watches the MTM's ``servo_jf`` (from the master) and the PSM's ``servo_jp`` (from the
-slave): their arrival, and their producers' liveliness tokens. When a watch trips
+slave): their arrival, their producers' liveliness tokens, and each arm's CRTK operating
+state (an arm that takes no commands is not held). When a watch trips
 (:mod:`hal.dvrk.command_watchdog`) it sends that arm a CRTK ``hold``. Run it on the host
 of the robot (or of the bridge to it), so that a cut link between hosts trips it too; in
 simulation the simulator takes the hold as the dVRK would.
@@ -17,8 +18,9 @@ from dataclasses import dataclass
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
-from hal.crtk.codec import decode_joint_state
+from hal.crtk.codec import decode_joint_state, decode_operating_state
 from hal.crtk.command_codec import encode_hold
+from hal.crtk.data import OperatingStateData, takes_commands
 from hal.dvrk.command_watchdog import CommandWatch, Trip
 from pvf.inbox import Inbox
 from pvf.node import Node
@@ -47,6 +49,7 @@ class _Watched:
     arm: str
     producer: str
     inbox: Inbox[object]
+    state: Inbox[OperatingStateData]
     hold: zenoh.Publisher
     watch: CommandWatch
 
@@ -67,13 +70,19 @@ class WatchdogService:
         self.cfg = cfg = config or WatchdogConfig()
         k = node.keys
         self.watched = [
-            _Watched(arm, producer, node.inbox(cmd, decode_joint_state), node.event_publisher(hold),
-                     CommandWatch(cfg.timeout_s))
-            for arm, producer, cmd, hold in (
-                ("MTM", "master", k.mtm.servo_jf, k.mtm.hold),
-                ("PSM", "slave", k.psm.servo_jp, k.psm.hold),
+            _Watched(
+                arm,
+                producer,
+                node.inbox(cmd, decode_joint_state),
+                node.inbox(state, decode_operating_state),
+                node.event_publisher(hold),
+                CommandWatch(cfg.timeout_s),
             )
-        ]  # fmt: skip
+            for arm, producer, cmd, state, hold in (
+                ("MTM", "master", k.mtm.servo_jf, k.mtm.operating_state, k.mtm.hold),
+                ("PSM", "slave", k.psm.servo_jp, k.psm.operating_state, k.psm.hold),
+            )
+        ]
         self.holds_sent = 0
         self._tick = threading.Event()  # never set: the check period's wait
         # Tokens, forwarded from Zenoh's thread; the watches read them on this one.
@@ -98,6 +107,9 @@ class WatchdogService:
         for w in self.watched:
             if w.producer in self._alive:
                 w.watch.producer(self._alive[w.producer])
+            state = w.state.poll()
+            if state is not None:
+                w.watch.arm_state(takes_commands(state))
             if w.inbox.poll() is not None:
                 w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)

@@ -49,6 +49,7 @@ class ServerStats:
     rejected_commands: int = 0
     watchdog_holds: int = 0
     crtk_holds: int = 0  # CRTK hold commands taken (e.g. from a robot-side watchdog)
+    crtk_holds_ignored: int = 0  # ... received in a deterministic lockstep run
     clamped_commands: int = 0  # applied, but clamped to the joint or effort limits
     wall_s: float = 0.0  # wall-clock time of the tick loop
     last_error: str = ""
@@ -246,11 +247,18 @@ class SimServer(Lifecycle):
     def _take_holds(self, runner: SimRunner) -> None:
         """Apply each CRTK hold that came since the last tick: the arm holds, and only a
         command stamped after the last one applied moves it again (as after the
-        simulator's own watchdog)."""
+        simulator's own watchdog). Not in a lockstep run that waits for its commands:
+        there a stalled producer stalls the simulator (its own wait covers it), and a
+        hold sent on wall-clock timing, taken at whichever tick it arrived, made the run
+        depend on that timing (review finding); such holds are counted, not applied."""
+        deterministic = self.lockstep and self.wait_for_commands
         for i, (inbox, cmd, arm_name) in enumerate(self._holds):
             if inbox.poll() is None or inbox.received_mono_s <= self._holds_seen_s[i]:
                 continue
             self._holds_seen_s[i] = inbox.received_mono_s
+            if deterministic:
+                self.stats.crtk_holds_ignored += 1
+                continue
             self.stats.crtk_holds += 1
             cmd.holding = True
             getattr(runner, arm_name).hold()

@@ -43,17 +43,38 @@ def test_a_watch_trips_once_when_commands_stop_and_rearms_when_they_come_again()
     assert w.check(5.05) is Trip.STALE and w.trips == 2
 
 
-def test_a_producer_that_goes_trips_at_once_and_its_stray_commands_do_not_rearm() -> None:
+def test_a_producer_that_goes_trips_once_and_the_stream_stays_watched() -> None:
     w = CommandWatch(timeout_s=0.03)
     w.producer(True)
     w.command(1.0)
     w.producer(False)
     assert w.check(1.001) is Trip.PRODUCER_GONE
-    w.command(1.002)  # another publisher, a late sample: the producer is still gone
-    assert w.check(1.1) is Trip.NONE and not w.armed
+    # Commands still flow (another publisher, late samples): the stream is watched still,
+    # and its stopping trips it (review finding: the watch stayed blind until the token
+    # came back); the token's going does not trip it a second time.
+    w.command(1.002)
+    assert w.check(1.01) is Trip.NONE
+    assert w.check(1.002 + 0.031) is Trip.STALE
     w.producer(True)  # restarted
     w.command(1.2)
-    assert w.armed and w.check(1.2) is Trip.NONE
+    assert w.check(1.2) is Trip.NONE
+    w.producer(False)  # and gone again: trips again
+    assert w.check(1.201) is Trip.PRODUCER_GONE and w.trips == 3
+
+
+def test_a_watch_stands_down_while_the_arm_takes_no_commands() -> None:
+    # Review finding: a slave stops commanding a busy PSM on purpose (homing, moving on
+    # its own); the watch held it 30 ms later, and the dVRK's hold aborts that motion.
+    w = CommandWatch(timeout_s=0.03)
+    w.arm_state(True)
+    w.command(1.0)
+    w.arm_state(False)  # busy
+    assert w.check(2.0) is Trip.NONE
+    w.command(2.0)  # commands while it is not ready do not arm it
+    assert w.check(3.0) is Trip.NONE
+    w.arm_state(True)
+    w.command(3.0)
+    assert w.check(3.031) is Trip.STALE
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.01, 1.5, float("nan")])
@@ -112,8 +133,28 @@ def test_the_service_holds_the_mtm_when_the_master_goes_and_the_psm_when_it_stop
         for sub in subs:
             sub.undeclare()
     assert dog.holds_sent == 2
-    reasons = [w.watch.trips for w in dog.watched]
-    assert reasons == [1, 1]
+    # The MTM's by its producer's token (its timeout, 0.5 s, could have done it too), the
+    # PSM's by its timeout (no slave token was ever seen).
+    assert [w.watch.last_trip for w in dog.watched] == [Trip.PRODUCER_GONE, Trip.STALE]
+
+
+def test_the_service_takes_the_arms_operating_state() -> None:
+    keys = Keys(namespace="test_watchdog_state")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        stop = threading.Event()
+        with Node("watchdog", None, keys, session=session) as node:
+            dog = WatchdogService(node)
+            th = threading.Thread(target=serve, args=(node, dog, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                busy = codec.encode_operating_state(1, "ENABLED", True, True)
+                session.put(keys.psm.operating_state, busy)
+                psm = dog.watched[1].watch
+                assert wait_until(lambda: psm.arm_ready is False, TIMEOUT_S)
+                assert dog.watched[0].watch.arm_ready is None  # the MTM's: never heard
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)
 
 
 def test_the_simulator_takes_a_crtk_hold_as_the_dvrk_would() -> None:
