@@ -31,6 +31,15 @@ SEED = typer.Option(
     None, "--seed", min=0, help="the surgeon's and sensor's randomness; default: the scenario's (1)"
 )
 
+DRAWING_WANDER = typer.Option(
+    None,
+    "--drawing-wander",
+    min=0.0,
+    max=5.0,
+    help="the surgeon's wander while drawing a fixture, relative to its dissecting one "
+    "(default: the scenario's; geometry: 0.25, a careful drawing; 1.0: as it dissects)",
+)
+
 
 def _variants(variants: str) -> list[Variant]:
     from pvf.experiments.spec import Variant
@@ -46,7 +55,13 @@ def _variants(variants: str) -> list[Variant]:
 
 
 def _run(
-    name: str, out: Path, duration: float | None, jobs: int, variants: str, seed: int | None
+    name: str,
+    out: Path,
+    duration: float | None,
+    jobs: int,
+    variants: str,
+    seed: int | None,
+    drawing_wander: float | None = None,
 ) -> dict[str, object]:
     from pvf.experiments.report import run_experiment
     from pvf.experiments.spec import EXPERIMENTS, Variant
@@ -54,7 +69,8 @@ def _run(
     chosen = _variants(variants)
     folder = out / name
     typer.echo(f"{name}: {len(chosen)} runs of the whole system (lockstep, over Zenoh) → {folder}")
-    summary = run_experiment(EXPERIMENTS[name].with_seed(seed), folder, duration, chosen, jobs)
+    spec = EXPERIMENTS[name].with_seed(seed).with_drawing_wander(drawing_wander)
+    summary = run_experiment(spec, folder, duration, chosen, jobs)
     _print_summary(summary, folder, with_ours=Variant.OURS in chosen)
     return summary
 
@@ -97,9 +113,12 @@ def geometry_adaptation(
     jobs: int = JOBS,
     variants: str = VARIANTS,
     seed: int = SEED,
+    drawing_wander: float = DRAWING_WANDER,
 ) -> None:
     """Fig. 5: hold-to-redraw a curve, guidance, redraw after the phantom moves."""
-    run_guarded(lambda: _run("geometry-adaptation", out, duration, jobs, variants, seed))
+    run_guarded(
+        lambda: _run("geometry-adaptation", out, duration, jobs, variants, seed, drawing_wander)
+    )
 
 
 @experiment_app.command("all")
@@ -109,12 +128,13 @@ def all_experiments(
     jobs: int = JOBS,
     variants: str = VARIANTS,
     seed: int = SEED,
+    drawing_wander: float = DRAWING_WANDER,
 ) -> None:
     """Both experiments, then the comparison table."""
 
     def body() -> None:
         for name in ("pose-adaptation", "geometry-adaptation"):
-            _run(name, out, duration, jobs, variants, seed)
+            _run(name, out, duration, jobs, variants, seed, drawing_wander)
         _compare(out)
 
     run_guarded(body)

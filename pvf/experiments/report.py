@@ -23,7 +23,7 @@ from pvf.experiments.figures import geometry_figure, pose_figure
 from pvf.experiments.log import read_run
 from pvf.experiments.metrics import RunMetrics, run_metrics
 from pvf.experiments.runner import RunResult, run_variant
-from pvf.experiments.spec import ALL_VARIANTS, ExperimentSpec, Variant
+from pvf.experiments.spec import ALL_VARIANTS, ExperimentSpec, Variant, drawing_wander_gains
 from pvf.interrupt import Terminated
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.io_types import Mode
@@ -154,6 +154,8 @@ def summarise(
         "experiment": spec.name,
         "scenario": scenario.name,
         "seed": scenario.seed,
+        # The geometry task's cut depends on how carefully the fixtures are drawn.
+        "drawing_wander_gains": drawing_wander_gains(scenario),
         "duration_s": next(iter(results.values())).sim_s,
         "versions": _versions(),
         "runs": {

@@ -8,6 +8,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from hal.interfaces import PedalState
 from hal.mujoco.plan_builder import TruePath, compress_time, true_paths
 from hal.mujoco.scenario import Scenario, load_scenario
 from pvf.system import SystemConfig
@@ -42,6 +43,10 @@ class ExperimentSpec:
         switch_window_s: Where to look for the master force peak at task switching, [s].
         seed: The scenario's random streams (tremor, wander, sensor noise); None: the
             scenario file's.
+        drawing_wander_gain: The surgeon's lateral wander while drawing a fixture (coag
+            held), relative to its dissecting wander; None: the scenario file's (the
+            geometry task's is 0.25, a careful drawing, on which its path-error cut
+            depends: 1.0 draws as it dissects).
     """
 
     name: str
@@ -50,6 +55,12 @@ class ExperimentSpec:
     switch_window_s: tuple[float, float]
     time_factor: float = 1.0  # < 1: a compressed copy for tests (see compress_time)
     seed: int | None = None
+    drawing_wander_gain: float | None = None
+
+    def with_drawing_wander(self, gain: float | None) -> ExperimentSpec:
+        """The same experiment with the surgeon drawing at ``gain`` of its wander (see
+        ``drawing_wander_gain``; None: the scenario file's)."""
+        return replace(self, drawing_wander_gain=gain)
 
     def with_seed(self, seed: int | None) -> ExperimentSpec:
         """The same experiment with the surgeon's and the sensor's randomness from ``seed``
@@ -67,6 +78,8 @@ class ExperimentSpec:
         if self.seed is not None:
             # Validated: a seed out of range names the field, as a scenario file's would.
             sc = type(sc).model_validate({**sc.model_dump(), "seed": self.seed})
+        if self.drawing_wander_gain is not None:
+            sc = with_drawing_wander(sc, self.drawing_wander_gain)
         return sc if self.time_factor == 1.0 else compress_time(sc, self.time_factor)
 
     def paths(self, scenario: Scenario) -> list[TruePath]:
@@ -89,6 +102,25 @@ class ExperimentSpec:
                 }
             )
         return SystemConfig(engine=engine)
+
+
+def with_drawing_wander(scenario: Scenario, gain: float) -> Scenario:
+    """``scenario`` with the wander gain of every waypoint that starts a drawing (coag
+    pressed, a gain set) replaced by ``gain`` in [0, 5] (validated, as a file's)."""
+    data = scenario.model_dump()
+    for w in data["surgeon"]["plan"]:
+        if w.get("coag") == PedalState.PRESSED and w.get("wander_gain") is not None:
+            w["wander_gain"] = gain
+    return type(scenario).model_validate(data)
+
+
+def drawing_wander_gains(scenario: Scenario) -> list[float]:
+    """The wander gains the surgeon draws fixtures with, in plan order."""
+    return [
+        w.wander_gain
+        for w in scenario.surgeon.plan
+        if w.coag is PedalState.PRESSED and w.wander_gain is not None
+    ]
 
 
 def world_to_psm_base(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:

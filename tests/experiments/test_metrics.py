@@ -78,3 +78,19 @@ def test_the_distance_to_a_polyline_is_exact_between_its_vertices():
     d = distance_to_polyline(pts, poly)
     sagitta = r * (1.0 - np.cos(0.5 * (th[1] - th[0])))
     assert np.abs(d - np.abs(off)).max() <= sagitta + 1e-12
+
+
+def test_the_drawing_wander_is_declared_and_can_be_set() -> None:
+    # Review finding: the geometry task's cut rests on the surgeon drawing each fixture
+    # with a quarter of its wander; that is now an experiment parameter, recorded in the
+    # summary (drawing_wander_gains), so a run with equal wander is one option away.
+    from pvf.experiments.spec import EXPERIMENTS, drawing_wander_gains
+
+    spec = EXPERIMENTS["geometry-adaptation"]
+    assert drawing_wander_gains(spec.load()) == [0.25, 0.25]  # the scenario file's
+    equal = spec.with_drawing_wander(1.0).load()
+    assert drawing_wander_gains(equal) == [1.0, 1.0]
+    # Only the drawings change: every other waypoint is the file's.
+    base = spec.load().surgeon.plan
+    changed = [i for i, (a, b) in enumerate(zip(base, equal.surgeon.plan, strict=True)) if a != b]
+    assert len(changed) == 2 and all(base[i].coag is not None for i in changed)
