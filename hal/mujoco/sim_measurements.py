@@ -1,6 +1,6 @@
 """What the simulator publishes at each tick k, on the CRTK keys and the project's own.
 
-In this order, stamped t_k: pedal and presence changes and the PSM's operating state
+In this order, stamped t_k: pedal and presence changes and the arms' operating states
 (on change, and repeated); measured_js of both arms; their
 measured_cp every ``slow_every`` ticks; the trocar wrench; the ground truth every
 ``truth_every`` ticks; ``pvf/sim/tick`` every ``slow_every`` ticks. Pedal events go
@@ -51,11 +51,12 @@ class Measurements:
             "clutch": k.footpedals.clutch,
             "present": k.footpedals.operator_present,
             "psm_state": k.psm.operating_state,
+            "mtm_state": k.mtm.operating_state,
         }.items():
             self.pub[name] = node.event_publisher(key, lockstep)
         self._truth_pub = node.data_publisher(k.pvf.sim_truth)
         self._pedals: dict[str, PedalState] = {}
-        self._psm_state: OperatingState | None = None
+        self._arm_states: dict[str, OperatingState] = {}
         self._seq = 0
 
     def publish(self, runner: SimRunner, tick: int, stamp_ns: int) -> None:
@@ -100,15 +101,15 @@ class Measurements:
             if self._pedals.get(name) != state or repeat:
                 self._pedals[name] = state
                 self.pub[name].put(codec.encode_joy(stamp_ns, [PEDAL_BUTTON[state]]))
-        # The PSM's operating state, as the dVRK publishes it: the slave commands the arm
-        # only while it is ENABLED and homed. Repeated as presence is, for a restarted
-        # slave (the dVRK's is latched: a late subscriber gets the last one).
-        arm_state = runner.psm.operating_state()
-        if arm_state != self._psm_state or tick % PRESENCE_REPEAT_TICKS == 0:
-            self._psm_state = arm_state
-            self.pub["psm_state"].put(
-                codec.encode_operating_state(stamp_ns, arm_state.value, True, False)
-            )
+        # The arms' operating states, on change as the dVRK publishes them (the slave and
+        # the robot-side watchdog read them), and repeated as presence is.
+        for name, arm in (("psm_state", runner.psm), ("mtm_state", runner.mtm)):
+            arm_state = arm.operating_state()
+            if arm_state != self._arm_states.get(name) or tick % PRESENCE_REPEAT_TICKS == 0:
+                self._arm_states[name] = arm_state
+                self.pub[name].put(
+                    codec.encode_operating_state(stamp_ns, arm_state.value, True, False)
+                )
 
     def _publish_truth(self, runner: SimRunner) -> None:
         tr = runner.truth()

@@ -69,6 +69,7 @@ def test_crtk_topics_decode_as_the_ros2_types_they_claim():
         keys.footpedals.clutch,
         keys.footpedals.operator_present,
         keys.psm.operating_state,
+        keys.mtm.operating_state,
     }
     assert expected <= set(crtk)
     for key, payload in crtk.items():
