@@ -86,6 +86,8 @@ class StatusProbe:
                 )
             except MessageError as exc:
                 lines.append(f"  VF state unreadable: {exc}")
+        if p.slave_state in states:
+            lines.append(_slave_line(states[p.slave_state]))
         if trocar_raw is not None:
             lines.append(_trocar_line(trocar_raw))
         services = (
@@ -97,6 +99,16 @@ class StatusProbe:
         if inputs:
             lines.append(_inputs_line(inputs))
         return "\n".join(lines)
+
+
+def _slave_line(raw: bytes) -> str:
+    """The teleoperation's state, and whether the PSM takes the slave's commands."""
+    try:
+        s = decode(SlaveState, raw)
+    except MessageError as exc:
+        return f"  slave state unreadable: {exc}"
+    arm = "PSM ready" if s.arm_ready else "PSM not ready (operating state): not commanded"
+    return f"  slave: teleop {s.teleop_state}, {arm}"
 
 
 def _trocar_line(raw: bytes) -> str:

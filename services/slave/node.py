@@ -140,6 +140,7 @@ class SlaveService:
             keys.psm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
         self._arm_was_ready = True
+        self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -176,7 +177,8 @@ class SlaveService:
             # gap in the stream) changes nothing here: the command is the slave's own.
             # (The old clock's MTM samples are passed over by _mtm_sample.)
             self._settling = SETTLE_SAMPLES
-        if not self._arm_ready(t):
+        self.arm_ready = self._arm_ready(t)
+        if not self.arm_ready:
             # Nothing commanded (the arm does what its own controller says), the teleop
             # off; when the arm is ready again, it settles and anchors afresh as after a
             # restart, from where the arm then is.
@@ -296,6 +298,7 @@ class SlaveService:
                     rotation_slave_from_master=mat3(m.rotation_slave_from_master),
                     master_anchor_m=vec3(m.master_anchor_m),
                     slave_anchor_m=vec3(m.slave_anchor_m),
+                    arm_ready=self.arm_ready,
                     inputs_rejected=inputs.rejected,
                     inputs_dropped=inputs.dropped,
                     inputs_last_error=inputs.last_error,

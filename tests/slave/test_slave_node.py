@@ -246,6 +246,7 @@ def test_the_slave_commands_the_psm_only_while_its_operating_state_lets_it() -> 
             tick(30, q_a, "ENABLED", busy=True)  # homing: the arm moves on its own
             for k in range(31, 50):
                 tick(k, q_b)
+            assert not slave.arm_ready  # and says so (SlaveState.arm_ready)
             tick(50, q_b, "ENABLED")
             for k in range(51, 70):
                 tick(k, q_b)

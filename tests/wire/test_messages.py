@@ -52,7 +52,7 @@ def test_round_trip():
         ("x_m", [0.1, 0.2], "x_m"),
         ("x_m", "NaN", "x_m"),
         ("spring_energy_j", -1.0, "spring_energy_j"),
-        ("v", 3, "v"),
+        ("v", 4, "v"),
         ("seq", -5, "seq"),
         ("bogus", 1, "bogus"),
     ],
@@ -206,3 +206,23 @@ def test_status_names_what_the_trocar_rejected():
     assert "values 750 ms old" in line and "750 in a wrong frame" in line
     assert "expected 'PSM1'" in line and "taring" in line
     assert "unreadable" in _trocar_line(b"{}")
+
+
+def test_status_says_when_the_psm_takes_no_commands():
+    # The slave stops commanding a PSM whose operating state says it is not ready; the
+    # operator sees it in `pvf status` (SlaveState.arm_ready, schema version 3). A version
+    # 2 state, without the field, reads as ready.
+    from pvf.cli.status_view import _slave_line
+
+    z3, eye = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    state = SlaveState(
+        t_s=1.0, seq=0, teleop_state="disabled", tip_m=z3, scale=0.2,
+        rotation_slave_from_master=eye, master_anchor_m=z3, slave_anchor_m=z3, arm_ready=False,
+    )  # fmt: skip
+    assert "PSM not ready" in _slave_line(encode(state)) and "teleop disabled" in _slave_line(
+        encode(state)
+    )
+    v2 = json.loads(encode(state.model_copy(update={"arm_ready": True})))
+    del v2["arm_ready"]
+    v2["v"] = 2
+    assert decode(SlaveState, json.dumps(v2).encode()).arm_ready is True

@@ -29,18 +29,18 @@ from pvf.messages import (
     decode,
 )
 
-# Recorded with SCHEMA_VERSION = 2 (see fingerprint()).
-FINGERPRINTS_V2 = {
-    "MasterState": "83611015dc66",
-    "FixtureCommandMsg": "ab7ad2b295d1",
-    "TrocarState": "dec3b60eeb41",
-    "SlaveState": "c79b9616257e",
-    "ModeCommand": "a563b856d600",
-    "TareCommand": "a1c67225c3fa",
-    "VFState": "bbddabd3b755",
-    "FixtureGeometry": "ea50e76420c4",
-    "SimTick": "24ad26b7be7a",
-    "SimTruth": "0ebb4264d64d",
+# Recorded with SCHEMA_VERSION = 3 (see fingerprint()).
+FINGERPRINTS_V3 = {
+    "MasterState": "649153ca58bb",
+    "FixtureCommandMsg": "cda696cb55a4",
+    "TrocarState": "0ecb92858a36",
+    "SlaveState": "83bfe75835c5",
+    "ModeCommand": "5cd814392c48",
+    "TareCommand": "70612eef3086",
+    "VFState": "932b866e3526",
+    "FixtureGeometry": "a05741c4a3b8",
+    "SimTick": "76b920a0065c",
+    "SimTruth": "a7bac18256d0",
 }
 
 
@@ -75,9 +75,9 @@ def fingerprint(model: type[_Msg]) -> str:
 
 
 def test_wire_forms_are_those_recorded_for_this_version():
-    assert SCHEMA_VERSION == 2, "a new version: record FINGERPRINTS_V<n> for it here"
+    assert SCHEMA_VERSION == 3, "a new version: record FINGERPRINTS_V<n> for it here"
     found = {model.__name__: fingerprint(model) for model in ALL_MESSAGES}
-    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V2.get(name) != fp}
+    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V3.get(name) != fp}
     assert not changed, (
         f"wire form changed for {sorted(changed)}: bump SCHEMA_VERSION in pvf/messages.py, "
         f"keep the versions still readable in READABLE_VERSIONS, and record {changed}"
@@ -121,7 +121,7 @@ def test_a_version_1_state_without_the_later_fields_is_read_with_their_defaults(
     assert msg.engine_tank_j is None
 
 
-@pytest.mark.parametrize("version", [0, 3, 99])
+@pytest.mark.parametrize("version", [0, 4, 99])
 def test_other_versions_are_rejected_by_their_version(version: int):
     with pytest.raises(MessageError, match=r"MasterState: v: "):
         decode(MasterState, _master_json(v=version))
