@@ -66,6 +66,11 @@ class CommandWatch:
         """The producing service's liveliness token appeared (True) or went (False)."""
         if alive:
             self._gone_tripped = False
+        elif not self.armed:
+            # Gone while the arm is held already or takes no commands: nothing to trip
+            # now, and carried over it tripped a hold on the first command after
+            # re-arming, commands flowing (review finding).
+            self._gone_tripped = True
         self.producer_alive = alive
 
     def arm_state(self, ready: bool) -> None:

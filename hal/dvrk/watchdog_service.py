@@ -40,6 +40,11 @@ class WatchdogConfig(BaseModel):
     period_s: float = Field(
         0.002, gt=0.0, le=0.1, description="how often the streams are checked [s]"
     )
+    follow_arm_state: bool = Field(
+        True,
+        description="stand down while an arm's operating state says it takes no commands "
+        "(False: ignore the state, as for a slave with require_arm_ready: false)",
+    )
 
 
 @dataclass
@@ -107,9 +112,13 @@ class WatchdogService:
         for w in self.watched:
             if w.producer in self._alive:
                 w.watch.producer(self._alive[w.producer])
-            state = w.state.poll()
+            state = w.state.poll() if self.cfg.follow_arm_state else None
             if state is not None:
-                w.watch.arm_state(takes_commands(state))
+                ready = takes_commands(state)
+                if w.watch.arm_ready is not False and not ready:
+                    _log.info("%s takes no commands (%s, busy %s): stands down", w.arm,
+                              state.state, state.is_busy)  # fmt: skip
+                w.watch.arm_state(ready)
             if w.inbox.poll() is not None:
                 w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)

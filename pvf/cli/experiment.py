@@ -148,13 +148,20 @@ def seeds(
     duration: float = DURATION,
     jobs: int = JOBS,
     variants: str = typer.Option("ours,no_fixture", "--variants", help="comma-separated"),
+    drawing_wander: float = DRAWING_WANDER,
 ) -> None:
     """One experiment over several seeds: the path-error cut per seed, its mean and spread."""
-    run_guarded(lambda: _seeds(name, seed_list, out, duration, jobs, variants))
+    run_guarded(lambda: _seeds(name, seed_list, out, duration, jobs, variants, drawing_wander))
 
 
 def _seeds(
-    name: str, seed_list: str, out: Path, duration: float | None, jobs: int, variants: str
+    name: str,
+    seed_list: str,
+    out: Path,
+    duration: float | None,
+    jobs: int,
+    variants: str,
+    drawing_wander: float | None = None,
 ) -> None:
     from pvf.experiments.seeds import SeedListError, parse_seeds, run_seeds, seeds_table
     from pvf.experiments.spec import EXPERIMENTS
@@ -171,7 +178,8 @@ def _seeds(
         f"{name}: seeds {', '.join(map(str, chosen_seeds))}, variants "
         f"{', '.join(v.value for v in chosen)} → {folder}"
     )
-    sweep = run_seeds(EXPERIMENTS[name], chosen_seeds, folder, duration, chosen, jobs)
+    spec = EXPERIMENTS[name].with_drawing_wander(drawing_wander)
+    sweep = run_seeds(spec, chosen_seeds, folder, duration, chosen, jobs)
     typer.echo(seeds_table(sweep))
     typer.echo(f"wrote {folder / 'seeds.md'}, {folder / 'seeds.json'}")
 

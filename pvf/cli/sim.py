@@ -113,6 +113,11 @@ def _run(
         f"{stats.lockstep_timeouts} lockstep timeouts, "
         f"{stats.rejected_commands} rejected commands, {stats.watchdog_holds} watchdog holds, "
         + (
+            f"{stats.crtk_holds} CRTK holds taken, {stats.crtk_holds_ignored} ignored (lockstep), "
+            if stats.crtk_holds or stats.crtk_holds_ignored
+            else ""
+        )
+        + (
             f"{stats.wall_s:.2f} s wall ({stats.real_time_factor(sc.dt_s):.2f}× real time)"
             if stats.ticks
             else "no tick stepped"

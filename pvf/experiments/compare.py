@@ -42,7 +42,16 @@ def compare_table(summaries: list[dict[str, object]]) -> str:
     for s in summaries:
         runs: dict[str, dict[str, object]] = s["runs"]  # type: ignore[assignment]
         cols = [c for c in COLUMNS if c in runs]
-        out.append(f"### {s['experiment']} ({s['duration_s']:.0f} s simulated, seed {s['seed']})\n")
+        gains = s.get("drawing_wander_gains")
+        drawing = (
+            f", drawing wander ×{', '.join(f'{g:g}' for g in gains)}"
+            if isinstance(gains, list) and gains
+            else ""
+        )
+        out.append(
+            f"### {s['experiment']} ({s['duration_s']:.0f} s simulated, seed {s['seed']}"
+            f"{drawing})\n"
+        )
         out.append("| metric | " + " | ".join(cols) + " |")
         out.append("|---" * (len(cols) + 1) + "|")
         for label, key, scale, fmt in ROWS:

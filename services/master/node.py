@@ -8,9 +8,10 @@ command, and the core's watchdog fades a stale one out.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -46,16 +47,42 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
 
 
 # What an identified model may change: the links' inertias and the joints' friction.
-# Everything else (joints, DH, limits, ftmax, the tool frame) is the MTM's as every
-# service reads it: the slave computes the MTM's pose with the built-in kinematics, so a
-# file with other kinematics put the fixture 20 mm off (review finding).
+# Everything else (joints and their console names, DH, limits, ftmax, the tool frame, the
+# jaw) is the MTM's as every service reads it: the slave computes the MTM's pose with the
+# built-in kinematics, so a file with other kinematics put the fixture 20 mm off, and
+# permuted console names let the master read a misordered sample (review findings).
 _IDENTIFIED: Final = {"link", "damping", "coulomb_friction", "armature"}
+# Numbers written otherwise (π/2 for 1.5708, a degree round trip) are the same numbers.
+_ABS_TOL: Final = 1e-5
+
+
+def _first_difference(a: object, b: object, path: str) -> str | None:
+    """Where ``a`` and ``b`` (dumped models) differ beyond _ABS_TOL, or None."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in a.keys() | b.keys():
+            where = _first_difference(a.get(key), b.get(key), f"{path}.{key}".lstrip("."))
+            if where is not None:
+                return where
+        return None
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        if len(a) != len(b):
+            return path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            where = _first_difference(x, y, f"{path}[{i}]")
+            if where is not None:
+                return where
+        return None
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
+        return None if math.isclose(a, b, rel_tol=0.0, abs_tol=_ABS_TOL) else path
+    return None if a == b else path
 
 
 def mtm_description(path: Path | None) -> ArmDescription:
     """The MTM model the master computes with: the file at ``path`` (identified link
     inertias and joint friction), or the built-in one. A file that differs in anything
-    else (another arm's joints, other kinematics, limits or ftmax) is refused."""
+    else (another arm's joints, other kinematics, limits, ftmax or console names, to
+    within 1e-5) is refused, naming the first field that differs."""
     builtin = load_arm("mtm")
     if path is None:
         return builtin
@@ -65,20 +92,13 @@ def mtm_description(path: Path | None) -> ArmDescription:
             f"arm_model {path} has joints {list(desc.joint_names)}; an MTM model needs "
             f"{list(builtin.joint_names)}"
         )
-    for mine, ref in zip(desc.joints, builtin.joints, strict=True):
-        a, b = mine.model_dump(exclude=_IDENTIFIED), ref.model_dump(exclude=_IDENTIFIED)
-        if a != b:
-            field = next(k for k in a if a[k] != b[k])
-            raise DescriptionError(
-                f"arm_model {path}: joint {mine.name} {field} = {a[field]}, the MTM's is "
-                f"{b[field]}; a model may change only {sorted(_IDENTIFIED)}"
-            )
-    for field in ("convention", "tool_rotation", "tool_translation"):
-        if getattr(desc, field) != getattr(builtin, field):
-            raise DescriptionError(
-                f"arm_model {path}: {field} differs from the MTM's; a model may change only "
-                f"the joints' {sorted(_IDENTIFIED)}"
-            )
+    skip: Any = {"parameters_source": True, "joints": {"__all__": _IDENTIFIED}}
+    where = _first_difference(desc.model_dump(exclude=skip), builtin.model_dump(exclude=skip), "")
+    if where is not None:
+        raise DescriptionError(
+            f"arm_model {path}: {where} differs from the MTM's; a model may change only "
+            f"the joints' {sorted(_IDENTIFIED)}"
+        )
     return desc
 
 

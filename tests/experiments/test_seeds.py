@@ -129,3 +129,6 @@ def test_the_compare_table_shows_round_off_margins_as_zero_and_real_ones_signed(
     }
     table = compare_table([summary])
     assert "| passivity margin min [mJ] | +0.0000 | -1.3850 |" in table
+    assert "(60 s simulated, seed 1)" in table  # no drawing gains: none named
+    drawn = compare_table([{**summary, "drawing_wander_gains": [1.0, 1.0]}])
+    assert "seed 1, drawing wander ×1, 1)" in drawn  # review: a run's header said nothing

@@ -184,3 +184,47 @@ def test_the_simulator_takes_a_crtk_hold_as_the_dvrk_would() -> None:
         assert wait_until(tick_until_taken, TIMEOUT_S)
         server.run(5)
     assert server.stats.crtk_holds == 1  # taken once, then no more
+
+
+@pytest.mark.parametrize("while_", ["stale", "not_ready"])
+def test_a_token_that_goes_while_the_watch_is_down_trips_nothing_later(while_: str) -> None:
+    # Review finding: the token's going was carried over a stale trip (a cut link: the
+    # lease expires after the stream stopped) or a busy arm, and tripped a hold on the first
+    # command after re-arming, with commands flowing.
+    w = CommandWatch(timeout_s=0.03)
+    w.producer(True)
+    w.arm_state(True)
+    w.command(1.0)
+    if while_ == "stale":
+        assert w.check(1.05) is Trip.STALE
+    else:
+        w.arm_state(False)
+    w.producer(False)
+    w.arm_state(True)
+    for i in range(10):  # commands back (before the token): the stream is live
+        w.command(2.0 + 0.001 * i)
+        assert w.check(2.0 + 0.001 * i) is Trip.NONE
+    assert w.check(2.009 + 0.031) is Trip.STALE  # and still watched
+
+
+def test_the_service_can_be_told_to_ignore_the_arms_state() -> None:
+    # Review finding: a slave told to ignore an unreliable operating state commanded the
+    # PSM, while the watchdog stood down on that state: the PSM went unwatched.
+    keys = Keys(namespace="test_watchdog_ignore")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        stop = threading.Event()
+        with Node("watchdog", None, keys, session=session) as node:
+            dog = WatchdogService(node, WatchdogConfig(follow_arm_state=False))
+            th = threading.Thread(target=serve, args=(node, dog, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                busy = codec.encode_operating_state(1, "ENABLED", True, True)
+                session.put(keys.psm.operating_state, busy)
+                q = codec.encode_joint_state(1, load_arm("psm").joint_names, np.zeros(6))
+                session.put(keys.psm.servo_jp, q)
+                psm = dog.watched[1].watch
+                assert wait_until(lambda: psm.last_trip is Trip.STALE, TIMEOUT_S)
+                assert psm.arm_ready is None  # the state was never taken
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)

@@ -81,5 +81,28 @@ def test_a_model_with_other_kinematics_or_limits_is_refused_naming_the_field(
     data["joints"][1][field] = value
     path = tmp_path / "mtm_other.yaml"
     path.write_text(yaml.safe_dump(data))
-    with pytest.raises(DescriptionError, match=rf"joint shoulder_pitch {field} = {value}"):
+    with pytest.raises(DescriptionError, match=rf"joints\[1\]\.{field} differs"):
         mtm_description(path)
+
+
+def test_console_names_the_jaw_and_the_name_are_the_mtms_too(tmp_path: Path) -> None:
+    # Review finding: permuted console names were accepted (the master's decoder then read
+    # a misordered sample by position), and so were another jaw and name.
+    data = yaml.safe_load((MODELS / "mtm.yaml").read_text())
+    data["name"] = "PSM1"
+    path = tmp_path / "mtm_named.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(DescriptionError, match=r"name differs"):
+        mtm_description(path)
+
+
+def test_numbers_written_otherwise_are_the_same_numbers(tmp_path: Path) -> None:
+    # Review finding: π/2 for the file's 1.5708, or a degree round trip, was refused.
+    import math
+
+    data = yaml.safe_load((MODELS / "mtm.yaml").read_text())
+    data["joints"][0]["alpha"] = math.pi / 2  # 1.5708 in the file: 4e-6 off
+    data["joints"][2]["qmax"] = math.radians(math.degrees(data["joints"][2]["qmax"]))
+    path = tmp_path / "mtm_pi.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert mtm_description(path).joint_names == load_arm("mtm").joint_names
