@@ -103,6 +103,12 @@ class WatchdogService:
             node.session.liveliness().declare_subscriber(key, on_token, history=True)
             for key in by_key
         ]
+        _log.info(
+            "watching %s; hold after %.0f ms without a command, or when a producer goes%s",
+            ", ".join(f"{w.arm} commands (from {w.producer})" for w in self.watched),
+            cfg.timeout_s * 1e3,
+            "" if cfg.follow_arm_state else " (the arms' states ignored)",
+        )
 
     def step(self, wait_s: float) -> bool:
         """Wait one check period, then check every stream; True if a hold was sent."""
