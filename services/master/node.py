@@ -8,15 +8,14 @@ command, and the core's watchdog fades a stale one out.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Final
 
 import numpy as np
 
 from hal.crtk.codec import JointStateData, encode_joint_state
 from hal.models.description import ArmDescription, DescriptionError, load_arm
+from hal.models.identified import load_identified
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
     MEASURED_SPEED_LIMIT,
@@ -46,60 +45,16 @@ def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
     )
 
 
-# What an identified model may change: the links' inertias and the joints' friction.
-# Everything else (joints and their console names, DH, limits, ftmax, the tool frame, the
-# jaw) is the MTM's as every service reads it: the slave computes the MTM's pose with the
-# built-in kinematics, so a file with other kinematics put the fixture 20 mm off, and
-# permuted console names let the master read a misordered sample (review findings).
-_IDENTIFIED: Final = {"link", "damping", "coulomb_friction", "armature"}
-# Numbers written otherwise (π/2 for 1.5708, a degree round trip) are the same numbers.
-_ABS_TOL: Final = 1e-5
-
-
-def _first_difference(a: object, b: object, path: str) -> str | None:
-    """Where ``a`` and ``b`` (dumped models) differ beyond _ABS_TOL, or None."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in a.keys() | b.keys():
-            where = _first_difference(a.get(key), b.get(key), f"{path}.{key}".lstrip("."))
-            if where is not None:
-                return where
-        return None
-    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
-        if len(a) != len(b):
-            return path
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            where = _first_difference(x, y, f"{path}[{i}]")
-            if where is not None:
-                return where
-        return None
-    numbers = (int, float)
-    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
-        return None if math.isclose(a, b, rel_tol=0.0, abs_tol=_ABS_TOL) else path
-    return None if a == b else path
-
-
 def mtm_description(path: Path | None) -> ArmDescription:
-    """The MTM model the master computes with: the file at ``path`` (identified link
-    inertias and joint friction), or the built-in one. A file that differs in anything
-    else (another arm's joints, other kinematics, limits, ftmax or console names, to
-    within 1e-5) is refused, naming the first field that differs."""
-    builtin = load_arm("mtm")
+    """The MTM model the master computes with: the built-in one, or the identified one at
+    ``path`` (its own link inertias and joint friction only: :mod:`hal.models.identified`),
+    its errors naming the ``arm_model`` field."""
     if path is None:
-        return builtin
-    desc = load_arm(path)
-    if desc.joint_names != builtin.joint_names:
-        raise DescriptionError(
-            f"arm_model {path} has joints {list(desc.joint_names)}; an MTM model needs "
-            f"{list(builtin.joint_names)}"
-        )
-    skip: Any = {"parameters_source": True, "joints": {"__all__": _IDENTIFIED}}
-    where = _first_difference(desc.model_dump(exclude=skip), builtin.model_dump(exclude=skip), "")
-    if where is not None:
-        raise DescriptionError(
-            f"arm_model {path}: {where} differs from the MTM's; a model may change only "
-            f"the joints' {sorted(_IDENTIFIED)}"
-        )
-    return desc
+        return load_arm("mtm")
+    try:
+        return load_identified(path, "mtm")
+    except DescriptionError as exc:
+        raise DescriptionError(f"arm_model: {exc}") from None
 
 
 COMMAND_LATENCY_TICKS = 2  # lockstep: the engine's command at VF tick j applies from j + 2
