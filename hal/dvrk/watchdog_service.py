@@ -49,7 +49,8 @@ class WatchdogConfig(BaseModel):
 
 @dataclass
 class _Watched:
-    """One arm's command stream, its producer and its hold publisher."""
+    """One arm's command stream, its producer, its operating state and its hold
+    publisher."""
 
     arm: str
     producer: str

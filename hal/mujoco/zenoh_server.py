@@ -133,8 +133,8 @@ class SimServer(Lifecycle):
         # CRTK hold, as the dVRK takes it (a robot-side watchdog sends it): the arm stops
         # where it is until a servo command newer than the last one comes.
         self._holds = [
-            (node.inbox(k.mtm.hold, decode_hold), self._jf, "mtm"),
-            (node.inbox(k.psm.hold, decode_hold), self._jp, "psm"),
+            (node.inbox(k.mtm.hold, decode_hold), self._jf, self.runner.mtm),
+            (node.inbox(k.psm.hold, decode_hold), self._jp, self.runner.psm),
         ]
         self._holds_seen_s = [-float("inf")] * len(self._holds)
         node.announce()
@@ -190,7 +190,7 @@ class SimServer(Lifecycle):
         if self.after_publish is not None:
             self.after_publish()
         dt = runner.world.dt_s
-        self._take_holds(runner)
+        self._take_holds()
         self._apply(self._jf, runner.mtm, t, t, "MTM servo_jf", effort=True)
         # The PSM setpoint may lag one tick (its PID tracks it anyway): the slave then
         # computes while the world steps, instead of on the lockstep's critical path.
@@ -244,7 +244,7 @@ class SimServer(Lifecycle):
             self.stats.rejected_commands += 1
             self.stats.last_error = f"{what}: {exc}"
 
-    def _take_holds(self, runner: SimRunner) -> None:
+    def _take_holds(self) -> None:
         """Apply each CRTK hold that came since the last tick: the arm holds, and only a
         command stamped after the last one applied moves it again (as after the
         simulator's own watchdog). Not in a lockstep run that waits for its commands:
@@ -252,7 +252,7 @@ class SimServer(Lifecycle):
         hold sent on wall-clock timing, taken at whichever tick it arrived, made the run
         depend on that timing (review finding); such holds are counted, not applied."""
         deterministic = self.lockstep and self.wait_for_commands
-        for i, (inbox, cmd, arm_name) in enumerate(self._holds):
+        for i, (inbox, cmd, arm) in enumerate(self._holds):
             if inbox.poll() is None or inbox.received_mono_s <= self._holds_seen_s[i]:
                 continue
             self._holds_seen_s[i] = inbox.received_mono_s
@@ -261,7 +261,7 @@ class SimServer(Lifecycle):
                 continue
             self.stats.crtk_holds += 1
             cmd.holding = True
-            getattr(runner, arm_name).hold()
+            arm.hold()
 
     def _hold(self, cmd: _Command, arm: object) -> None:
         """Watchdog: no fresh command: the arm holds its setpoint (an effort-controlled

@@ -135,12 +135,6 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
     return best
 
 
-def hold_runs(log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02) -> list[float]:
-    """Durations [s] of the stretches where the tank held (or lowered) the stiffness
-    (see :func:`hold_spans`)."""
-    return [length for _, length in hold_spans(log, merge_gap_s, min_s)]
-
-
 def hold_spans(
     log: RunLog, merge_gap_s: float = 0.05, min_s: float = 0.02
 ) -> list[tuple[float, float]]:

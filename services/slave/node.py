@@ -139,7 +139,6 @@ class SlaveService:
         self.arm_state_in = node.inbox(
             keys.psm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
-        self._arm_was_ready = True
         self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
@@ -261,13 +260,11 @@ class SlaveService:
         guards is a change heard while it runs."""
         st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.pedal_window_s)
         ready = st is None or not self.cfg.require_arm_ready or takes_commands(st)
-        if st is not None and ready != self._arm_was_ready:
-            self._arm_was_ready = ready
-            if not ready:
-                _log.warning(
-                    "PSM not ready (%s, homed %s, busy %s): not commanding it",
-                    st.state, st.is_homed, st.is_busy,
-                )  # fmt: skip
+        if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
+            _log.warning(
+                "PSM not ready (%s, homed %s, busy %s): not commanding it",
+                st.state, st.is_homed, st.is_busy,
+            )  # fmt: skip
         return ready
 
     def _mtm_sample(self, t: float) -> JointStateData | None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pvf.experiments.log import RunLog, Series
-from pvf.experiments.metrics import energy_books, hold_runs, hold_spans
+from pvf.experiments.metrics import energy_books, hold_spans
 
 VF_DT_S = 0.005
 
@@ -56,8 +56,9 @@ def test_a_hold_lasts_as_many_vf_periods_as_it_has_flagged_ticks():
     held[50:54] = 1.0  # 4 ticks: 20 ms, the minimum, kept
     held[80:81] = 1.0  # 1 tick: 5 ms, dropped
     log = _log(tank_j=np.full(100, 0.002), work_j=np.zeros(100), held=held)
-    assert hold_runs(log) == pytest.approx([0.025, 0.020], abs=1e-12)
-    starts = [a for a, _ in hold_spans(log)]  # when they began: the flagged first ticks
+    spans = hold_spans(log)
+    assert [d for _, d in spans] == pytest.approx([0.025, 0.020], abs=1e-12)
+    starts = [a for a, _ in spans]  # when they began: the flagged first ticks
     assert starts == pytest.approx([log.vf.t_s[10], log.vf.t_s[50]], abs=1e-12)
 
 
