@@ -21,14 +21,15 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hal.crtk import recent
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 # Version 1 grew, unbumped, from its second form (e5df418) on by defaulted fields only
 # (the services' input health, the master's meter id, fixture share and engine tank, the
 # command's tank, the trocar's counters, the fixture origin): each of its messages parses
 # as version 2, which is its last form, except a VFState whose last_error ran past the
 # 256 characters version 2 caps it at (and a log of the very first form, dc1836e).
 # Version 3 adds SlaveState.arm_ready (defaulted): version 2 messages parse as version 3.
-READABLE_VERSIONS = (1, 2, 3)
+# Version 4 adds MasterState.arm_ready (defaulted): version 3 messages parse as version 4.
+READABLE_VERSIONS = (1, 2, 3, 4)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 
 # Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
@@ -50,7 +51,7 @@ class MessageError(ValueError):
 class _Msg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    v: Literal[1, 2, 3] = 3  # SCHEMA_VERSION; accepted: READABLE_VERSIONS
+    v: Literal[1, 2, 3, 4] = 4  # SCHEMA_VERSION; accepted: READABLE_VERSIONS
     t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
     seq: Int64 = Field(ge=0, description="per-publisher sequence number")
 
@@ -96,6 +97,11 @@ class MasterState(_ServiceState):
         None,
         description="tank energy of the last fixture command received [J] (None: none yet): "
         "what a restarted engine goes on from",
+    )
+    arm_ready: bool = Field(
+        True,
+        description="the MTM's operating state lets the master command it (ENABLED, homed, "
+        "not busy; never heard: True); False: the master sends it nothing, no fixture",
     )
 
 

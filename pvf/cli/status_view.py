@@ -86,6 +86,8 @@ class StatusProbe:
                 )
             except MessageError as exc:
                 lines.append(f"  VF state unreadable: {exc}")
+        if p.master_state in states:
+            lines.append(_master_line(states[p.master_state]))
         if p.slave_state in states:
             lines.append(_slave_line(states[p.slave_state]))
         if trocar_raw is not None:
@@ -99,6 +101,17 @@ class StatusProbe:
         if inputs:
             lines.append(_inputs_line(inputs))
         return "\n".join(lines)
+
+
+def _master_line(raw: bytes) -> str:
+    """The fixture the master renders, and whether the MTM takes its commands."""
+    try:
+        s = decode(MasterState, raw)
+    except MessageError as exc:
+        return f"  master state unreadable: {exc}"
+    arm = "MTM ready" if s.arm_ready else "MTM not ready (operating state): not commanded"
+    fresh = "fresh" if s.command_fresh else "stale or none"
+    return f"  master: {arm}, k {s.stiffness_n_per_m:.0f} N/m, fixture command {fresh}"
 
 
 def _slave_line(raw: bytes) -> str:

@@ -65,6 +65,11 @@ class MasterConfig(BaseModel):
     max_damping_force_n: float = Field(4.0, gt=0.0, le=30.0)
     command_timeout_s: float = Field(0.03, gt=0.0, le=1.0, description="watchdog [s]")
     stale_fade_s: float = Field(0.2, gt=0.0, le=5.0, description="fade-out when stale [s]")
+    require_arm_ready: bool = Field(
+        True,
+        description="command the MTM only while its operating_state says ENABLED, homed "
+        "and not busy, once one is heard (before: as ready; False: ignore it)",
+    )
 
     @property
     def limits(self) -> SpringLimits:
@@ -88,7 +93,7 @@ class MasterTick(NamedTuple):
         stiffness_n_per_m: Stiffness actually rendered (after fade and saturation).
         damping_power_w: Power dissipated by the fixture damper this tick, [W].
         fixture_share: α ∈ [0, 1]: the share of the fixture the joints' limits let
-            through this tick (1: all of it).
+            through this tick (1: all of it; 0 on a tick the arm took no commands).
     """
 
     tau: Vec
@@ -196,6 +201,32 @@ class MasterCore:
         report = self.meter.add(PortSample(x_m, f_vf, v, p, min(dt, MAX_METERED_DT_S)))
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
+        )
+
+    def release(self, t_s: float, q: Vec, qd: Vec) -> MasterTick:
+        """A tick at ``t_s`` [s] on which the MTM takes no commands (its operating state:
+        homing, disabled, faulted): nothing rendered, and nothing of it carried over.
+
+        The torque on the arm is its own controller's, unknown here, so the observer
+        restarts (fed the law's torque, its residual would read that controller as a hand
+        force); the port meters zero force; and the fixture comes back only as after a
+        stale episode, through a command computed from a report of this one."""
+        if self._stale_since_s is None:
+            self._stale_since_s = t_s
+        dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
+        self._t_prev = t_s
+        self.observer.reset()
+        self._tau = np.zeros(self.dynamics.n)
+        self._k_rendered = 0.0
+        terms = self.dynamics.terms(q, qd)
+        x_m, zero = terms.x_m, np.zeros(3)
+        if math.isfinite(sum(x_m.tolist())):
+            self._x_finite = x_m
+        elif self._x_finite is not None:
+            x_m = self._x_finite
+        report = self.meter.add(PortSample(x_m, zero, 0.0, 0.0, min(dt, MAX_METERED_DT_S)))
+        return MasterTick(
+            self._tau, terms.x_m, terms.xdot_m_per_s, zero, zero, report, False, 0.0, 0.0, 0.0
         )
 
     def restart_clock(self) -> None:

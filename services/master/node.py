@@ -8,12 +8,19 @@ command, and the core's watchdog fades a stale one out.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from hal.crtk.codec import JointStateData, encode_joint_state
+from hal.crtk.codec import (
+    JointStateData,
+    OperatingStateData,
+    decode_operating_state,
+    encode_joint_state,
+)
+from hal.crtk.data import takes_commands
 from hal.models.description import ArmDescription, DescriptionError, load_arm
 from hal.models.identified import load_identified
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
@@ -25,6 +32,7 @@ from pvf.node import (
     crtk_stamp_s,
     joint_state_decoder,
     msg_stamp_s,
+    pedal_window_s,
 )
 from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
@@ -32,6 +40,7 @@ from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
 
 SERVICE = "master"
+_log = logging.getLogger("pvf.master")
 
 
 def command_from_msg(msg: FixtureCommandMsg) -> FixtureCommand:
@@ -133,6 +142,13 @@ class MasterService:
         # Lockstep: in order, so that each tick gets exactly its scheduled command even
         # when the engine has already sent the next one.
         self.cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
+        # The arm's operating state (events, by stamp): the MTM is commanded only while it
+        # is ENABLED, homed and not busy; homing, its torque is its own controller's.
+        self.arm_state_in = node.inbox(
+            keys.mtm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
+        )
+        self.state_window_s = pedal_window_s(lockstep)
+        self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -187,17 +203,37 @@ class MasterService:
         if msg is not None and msg.seq != self.cmd_seq:
             self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
             self._engine_tank_j = msg.tank_energy_j
-        core = self.core
-        out = core.step(t, np.asarray(js.position), np.asarray(js.velocity), self.cmd)
-        # Within the joints' limits already: the core saturates, so that the fixture force
-        # it reports (and the tank accounts) is the one this torque renders.
-        self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], out.tau))
+        q, qd = np.asarray(js.position), np.asarray(js.velocity)
+        self.arm_ready = self._arm_ready(t)
+        if self.arm_ready:
+            out = self.core.step(t, q, qd, self.cmd)
+            # Within the joints' limits already: the core saturates, so that the fixture
+            # force it reports (and the tank accounts) is the one this torque renders.
+            self.jf_pub.put(encode_joint_state(js.stamp_ns, self.names, [], [], out.tau))
+        else:
+            # Nothing sent: the arm does what its own controller says (a torque sent to a
+            # homing MTM would fight its homing), and no fixture is metered or kept.
+            out = self.core.release(t, q, qd)
         # A cut on any tick, not only on the state ticks, must reach the engine.
         self._share_min = min(self._share_min, out.fixture_share)
         if self.pacer.due(t):
             self._publish_state(t, out)
             self._share_min = 1.0
         return True
+
+    def _arm_ready(self, t: float) -> bool:
+        """Whether the MTM's operating state (the newest stamped at or before ``t`` [s])
+        lets the master command it: ENABLED, homed, not busy. A state never heard counts as
+        ready: the dVRK publishes it on change, and a master started after the arm was
+        enabled (the usual order) would otherwise never command it."""
+        st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.state_window_s)
+        ready = st is None or not self.core.config.require_arm_ready or takes_commands(st)
+        if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
+            _log.warning(
+                "MTM not ready (%s, homed %s, busy %s): not commanding it",
+                st.state, st.is_homed, st.is_busy,
+            )  # fmt: skip
+        return ready
 
     def _scheduled_command(self, need_t: float) -> FixtureCommandMsg | None:
         """Lockstep: the command stamped at or after ``need_t`` [s], in order, up to a few
@@ -216,7 +252,7 @@ class MasterService:
         stops: the arm holds its last effort until its watchdog (30 ms), and a last torque
         with the fixture in it would give the hand energy no meter accounts."""
         js = self._served  # not the inbox's newest: that may be a sample the gate holds
-        if js is None:
+        if js is None or not self.arm_ready:  # (not ready: it was sent nothing, nor is now)
             return
         tau = self.core.gravity_torque(np.asarray(js.position))
         # Stamped just after the last command, so that the arm takes it as the newer one.
@@ -244,6 +280,7 @@ class MasterService:
                     command_fresh=out.command_fresh,
                     meter_id=r.meter_id,
                     fixture_share=self._share_min,
+                    arm_ready=self.arm_ready,
                     engine_tank_j=self._engine_tank_j,
                     inputs_rejected=inputs.rejected,
                     inputs_dropped=inputs.dropped,

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from pvf.messages import (
     ALL_MESSAGES,
+    SCHEMA_VERSION,
     FixtureCommandMsg,
     FixtureGeometry,
     MasterState,
@@ -52,7 +53,7 @@ def test_round_trip():
         ("x_m", [0.1, 0.2], "x_m"),
         ("x_m", "NaN", "x_m"),
         ("spring_energy_j", -1.0, "spring_energy_j"),
-        ("v", 4, "v"),
+        ("v", SCHEMA_VERSION + 1, "v"),
         ("seq", -5, "seq"),
         ("bogus", 1, "bogus"),
     ],
@@ -226,3 +227,18 @@ def test_status_says_when_the_psm_takes_no_commands():
     del v2["arm_ready"]
     v2["v"] = 2
     assert decode(SlaveState, json.dumps(v2).encode()).arm_ready is True
+
+
+def test_status_says_when_the_mtm_takes_no_commands():
+    # The master sends nothing to an MTM whose operating state says it is not ready
+    # (MasterState.arm_ready, schema version 4). A version 3 state, without the field,
+    # reads as ready.
+    from pvf.cli.status_view import _master_line
+
+    state = MASTER.model_copy(update={"arm_ready": False})
+    assert "MTM not ready" in _master_line(encode(state))
+    assert "MTM ready" in _master_line(encode(MASTER)) and "unreadable" in _master_line(b"{}")
+    v3 = json.loads(encode(MASTER))
+    del v3["arm_ready"]
+    v3["v"] = 3
+    assert decode(MasterState, json.dumps(v3).encode()).arm_ready is True

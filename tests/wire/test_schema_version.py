@@ -29,18 +29,18 @@ from pvf.messages import (
     decode,
 )
 
-# Recorded with SCHEMA_VERSION = 3 (see fingerprint()).
-FINGERPRINTS_V3 = {
-    "MasterState": "649153ca58bb",
-    "FixtureCommandMsg": "cda696cb55a4",
-    "TrocarState": "0ecb92858a36",
-    "SlaveState": "83bfe75835c5",
-    "ModeCommand": "5cd814392c48",
-    "TareCommand": "70612eef3086",
-    "VFState": "932b866e3526",
-    "FixtureGeometry": "a05741c4a3b8",
-    "SimTick": "76b920a0065c",
-    "SimTruth": "a7bac18256d0",
+# Recorded with SCHEMA_VERSION = 4 (see fingerprint()).
+FINGERPRINTS_V4 = {
+    "MasterState": "e9e85cf6e057",
+    "FixtureCommandMsg": "5eedb1a894c1",
+    "TrocarState": "8d619918d4d4",
+    "SlaveState": "22d8f93397b4",
+    "ModeCommand": "1530bd9c84bc",
+    "TareCommand": "433b89f1405e",
+    "VFState": "a23be9a2f71d",
+    "FixtureGeometry": "a0008201db5e",
+    "SimTick": "7a2f45e0a3a8",
+    "SimTruth": "59cb6391da7d",
 }
 
 
@@ -75,9 +75,9 @@ def fingerprint(model: type[_Msg]) -> str:
 
 
 def test_wire_forms_are_those_recorded_for_this_version():
-    assert SCHEMA_VERSION == 3, "a new version: record FINGERPRINTS_V<n> for it here"
+    assert SCHEMA_VERSION == 4, "a new version: record FINGERPRINTS_V<n> for it here"
     found = {model.__name__: fingerprint(model) for model in ALL_MESSAGES}
-    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V3.get(name) != fp}
+    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V4.get(name) != fp}
     assert not changed, (
         f"wire form changed for {sorted(changed)}: bump SCHEMA_VERSION in pvf/messages.py, "
         f"keep the versions still readable in READABLE_VERSIONS, and record {changed}"
@@ -121,7 +121,7 @@ def test_a_version_1_state_without_the_later_fields_is_read_with_their_defaults(
     assert msg.engine_tank_j is None
 
 
-@pytest.mark.parametrize("version", [0, 4, 99])
+@pytest.mark.parametrize("version", [0, SCHEMA_VERSION + 1, 99])
 def test_other_versions_are_rejected_by_their_version(version: int):
     with pytest.raises(MessageError, match=r"MasterState: v: "):
         decode(MasterState, _master_json(v=version))
