@@ -194,10 +194,13 @@ class VFEngineCore:
         )
 
     def _track_stiffness(self, k_d: float, dt: float) -> float:
-        """Discrete (27) with α = 1: k + Λ_k dt (k_d − k) + Δk_d, clipped to [0, K_max]."""
+        """(27) with α = 1 by forward Euler: k + Λ_k dt (k_d,prev − k) + Δk_d, clipped to
+        [0, K_max]. So the error k − k_d decays by (1 − Λ_k dt) per tick, as (27)'s does;
+        with the new k_d in the proportional term it also grew by Λ_k dt Δk_d, and a
+        rising k_d was overshot by up to Λ_k dt (10 % at 200 Hz: math review finding)."""
         c = self.config
         gain = min(1.0, c.stiffness_gain_per_s * dt)
-        k = self._k + gain * (k_d - self._k) + (k_d - self._k_d_prev)
+        k = self._k + gain * (self._k_d_prev - self._k) + (k_d - self._k_d_prev)
         return min(max(k, 0.0), c.k_max_n_per_m)
 
     def _gate(

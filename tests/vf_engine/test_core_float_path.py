@@ -244,3 +244,25 @@ def test_the_pose_step_follows_a_new_target_at_once():
         gains = (c.pose_gain_position_per_s, c.pose_gain_orientation_per_s)
         o, R = track_pose(line.origin_m, line.R, *target, *gains, core._dt)
         assert np.array_equal(moved.origin_m, o) and np.array_equal(moved.R, R)
+
+
+def test_a_stiffness_on_its_desired_value_stays_on_it_and_an_error_decays_as_in_27():
+    # Eq. (27), K̇ = Λ (K_d − K) + K̇_d, makes the error e = K − K_d obey ė = −Λ e, whatever
+    # K_d does. Its forward-Euler form keeps e(n+1) = (1 − Λ dt) e(n): a stiffness that
+    # starts on K_d follows it exactly (no tank gating here: the tracking law alone). With
+    # the new K_d in the proportional term, a rising K_d was overshot by up to Λ dt
+    # (math review finding). Seed 7; tolerance 1e-9 N/m.
+    core = VFEngineCore(STIFF_AT_ONCE)
+    k_max, dt = core.config.k_max_n_per_m, 0.005
+    gain = core.config.stiffness_gain_per_s * dt
+    rng = np.random.default_rng(7)
+    k_d_seq = np.clip(np.cumsum(rng.normal(0.0, 60.0, 200)), 0.0, k_max)
+    core._k = core._k_d_prev = 0.0
+    for k_d in k_d_seq:
+        core._k = core._track_stiffness(float(k_d), dt)
+        assert abs(core._k - k_d) < 1e-9
+        core._k_d_prev = float(k_d)
+    core._k, core._k_d_prev = 100.0, 300.0  # 200 N/m below, K_d then still
+    for n in range(1, 6):
+        core._k = core._track_stiffness(300.0, dt)
+        assert abs((core._k - 300.0) - (-200.0) * (1.0 - gain) ** n) < 1e-9
