@@ -201,8 +201,18 @@ class MasterService:
         else:
             msg = self._scheduled_command(need_t)
         if msg is not None and msg.seq != self.cmd_seq:
-            self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
-            self._engine_tank_j = msg.tank_energy_j
+            if self.cmd is not None and not msg.t_s > self.cmd.t_s:
+                # Computed before the one in hand and delivered after it: taken, it
+                # rendered a stiffness the engine had already withdrawn (review finding:
+                # 500 N/m back on the hand during a clutch). Counted, once per command.
+                self.cmd_seq = msg.seq
+                self.cmd_in.reject(
+                    f"fixture command seq {msg.seq} stamped {msg.t_s:.6f} s is not newer "
+                    f"than the one in hand ({self.cmd.t_s:.6f} s)"
+                )
+            else:
+                self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
+                self._engine_tank_j = msg.tank_energy_j
         q, qd = np.asarray(js.position), np.asarray(js.velocity)
         self.arm_ready = self._arm_ready(t)
         if self.arm_ready:

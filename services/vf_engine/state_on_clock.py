@@ -39,18 +39,25 @@ class OnClock(Generic[S]):
 
     def pick(self, inbox: Inbox[S], new: S | None, t_s: float) -> S | None:
         """The state to use at the master's time ``t_s`` [s], given the inbox's newest
-        ``new``; a refused one is counted as rejected by ``inbox``, once."""
-        if new is None or is_fresh(t_s, state_stamp_s(new), self.timeout_s):
-            if new is not None:
-                self.last = new
-            return new
+        ``new``; a refused one is counted as rejected by ``inbox``, once.
+
+        A fresh state stamped before the one in use (delivered late, out of order) is
+        refused too: a "following" sent before a "clutched" would otherwise stand for it."""
+        if new is None:
+            return None
         last = self.last
-        if last is None or not is_fresh(t_s, state_stamp_s(last), self.timeout_s):
+        last_fresh = last is not None and is_fresh(t_s, state_stamp_s(last), self.timeout_s)
+        fresh = is_fresh(t_s, state_stamp_s(new), self.timeout_s)
+        older = last is not None and last_fresh and state_stamp_s(new) < state_stamp_s(last)
+        if fresh and not older:
+            self.last = new
+            return new
+        if last is None or not last_fresh:
             return new  # nothing fresh to fall back on: stale, as it is
         if self._refused is not new:
             self._refused = new
+            why = "is off the master's clock" if not fresh else "is older than the state in use"
             inbox.reject(
-                f"stamp {state_stamp_s(new):.6f} s is off the master's clock "
-                f"({t_s:.6f} s); the state before it stands"
+                f"stamp {state_stamp_s(new):.6f} s {why} ({t_s:.6f} s); the state before it stands"
             )
         return last

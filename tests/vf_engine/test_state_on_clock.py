@@ -60,3 +60,16 @@ def test_a_trocar_state_is_as_old_as_its_raw_sample():
     clock.pick(inbox, good, 1.0)
     # Published on time, but its values are from a sample 0.5 s old: off the clock.
     assert clock.pick(inbox, _state(1.005, sample_t_s=0.505), 1.005) is good
+
+
+def test_a_fresh_state_delivered_after_a_newer_one_is_refused_counted_once():
+    # Review finding: a "following" slave state sent before a "clutched" one and delivered
+    # after it, still within the timeout, stood for it for a VF tick.
+    clock, inbox = OnClock[TrocarState](TIMEOUT_S), _inbox()
+    newer, late = _state(0.995), _state(0.990)
+    assert clock.pick(inbox, newer, 1.000) is newer
+    for t in (1.000, 1.005):
+        assert clock.pick(inbox, late, t) is newer
+    assert inbox.rejected == 1 and "older than the state in use" in inbox.last_error
+    assert clock.pick(inbox, newer, 1.010) is newer  # the same one again is no refusal
+    assert inbox.rejected == 1
