@@ -125,6 +125,7 @@ class MasterCore:
         self._neg_ftmax = -self._ftmax
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
+        self._cut_at_s: float | None = None  # newest tick the joints cut the fixture [s]
         self._command_stamp_s = math.nan  # stamp of the newest command seen [s] ...
         self._command_arrived_s = math.nan  # ... and the tick it first arrived [s]
         self._x_finite: Vec | None = None  # the last finite handle position metered [m]
@@ -189,6 +190,11 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
+            # Until a command computed from a report of this cut arrives, no tick renders
+            # stiffer than this one: α back at 1 on the next tick, under the same command,
+            # was a rise no tank gated (review finding: the spring's 20 mJ counted released
+            # at the cut's report, then back on the hand, the tank at −10.3 mJ).
+            self._cut_at_s = t_s
         # What a stale command may never exceed is the stiffness this tick rendered,
         # after the joints' cut and the non-finite fallback: capping against the one asked
         # for let a command that stopped coming step back up once a cut ended, a rise no
@@ -239,6 +245,7 @@ class MasterCore:
         command back at 600 N/m after a restart onto a time just before its stamp)."""
         self._t_prev = None
         self._command_stamp_s = self._command_arrived_s = math.nan
+        self._cut_at_s = None  # (a first tick renders nothing before a new command anyway)
 
     def within_limits(self, tau: Vec) -> Vec:
         """``tau`` (n,) [N m] clipped to the joints' limits (±ftmax)."""
@@ -291,6 +298,12 @@ class MasterCore:
                 self._stale_since_s = None
             else:
                 k, fresh = min(k, self._k_rendered), False
+        cut = self._cut_at_s
+        if cut is not None and command is not None:
+            if cut <= command.t_s <= self._command_arrived_s:
+                self._cut_at_s = None  # the engine has seen the cut, and gates any rise
+            else:
+                k = min(k, self._k_rendered)
         return k, fresh
 
     def _watchdog(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:

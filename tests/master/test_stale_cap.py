@@ -118,3 +118,29 @@ def test_a_non_finite_command_leaves_no_stamp_to_give_the_next_a_fresh_arrival()
         t += DT
     # Non-increasing throughout (tolerance 0: the cap is a min()).
     assert all(b <= a for a, b in itertools.pairwise(rendered)), rendered[25:]
+
+
+@pytest.mark.parametrize("lead_s", [0.0, 0.0025])
+def test_after_a_joint_cut_a_fresh_command_renders_no_stiffer_until_one_computed_after_it(
+    lead_s: float,
+) -> None:
+    # Review finding: the joints cut the fixture for one tick (share 0), and on the next,
+    # under the same fresh command, α was back at 1: a rise no tank gated; counted as
+    # released at the cut's report, the spring's 20 mJ came back on the hand, the tank at
+    # −10.3 mJ. Now, until a command stamped at or after the cut arrives (the engine's,
+    # computed from the report that carries the cut), no tick renders stiffer than the
+    # tick before, though the command in hand stays fresh. Tolerance: 0 (a min()).
+    master, cmd, t = _master_pulled_4_mm()
+    t_cut = t + 2 * DT
+    rendered, fresh = [], []
+    for i in range(12):
+        if i >= 3:  # commands computed before the cut, still arriving (a slow engine)
+            cmd = FixtureCommand(t_cut - 0.001 + 1e-5 * i, cmd.x_d_m, cmd.projector, 500.0, 0.0)
+        tick = master.step(t, Q, _glitch("joint_cut") if i == 2 else np.zeros(7), cmd)
+        rendered.append(tick.stiffness_n_per_m)
+        fresh.append(tick.command_fresh)
+        t += DT
+    assert rendered[2] < 0.5 * rendered[1] and all(fresh)  # cut, the command still fresh
+    assert all(b <= a for a, b in itertools.pairwise(rendered[2:])), rendered
+    after = FixtureCommand(t_cut + lead_s, cmd.x_d_m, cmd.projector, 500.0, 0.0)
+    assert master.step(t, Q, np.zeros(7), after).stiffness_n_per_m == 500.0
