@@ -62,7 +62,8 @@ class ServerStats:
 @dataclass
 class _Command:
     inbox: Inbox[codec.JointStateData]
-    last_t: float = -1.0
+    last_t: float = -1.0  # stamp of the newest command handled (applied or refused) [s]
+    applied_t: float = -float("inf")  # stamp of the newest command applied [s]
     holding: bool = False  # the watchdog fired: the arm holds until commands come again
 
 
@@ -228,21 +229,25 @@ class SimServer(Lifecycle):
         if msg is None or t - stamp > self.watchdog_s:
             self._hold(cmd, arm)
             return
-        if stamp <= cmd.last_t:
-            return  # already applied; the arm keeps it (effort or PID setpoint)
-        cmd.last_t = stamp
-        cmd.holding = False
-        values = np.asarray(msg.effort if effort else msg.position)
-        names = msg.names or None
-        try:
-            command = arm.servo_jf if effort else arm.servo_jp  # type: ignore[attr-defined]
-            sent = command(values, names)
-            if sent.clamped:
-                self.stats.clamped_commands += 1
-        except SimError as exc:
-            self._device_rejected += 1
-            self.stats.rejected_commands += 1
-            self.stats.last_error = f"{what}: {exc}"
+        if stamp > cmd.last_t:  # else handled already; the arm keeps what it has
+            cmd.last_t = stamp
+            values = np.asarray(msg.effort if effort else msg.position)
+            names = msg.names or None
+            try:
+                command = arm.servo_jf if effort else arm.servo_jp  # type: ignore[attr-defined]
+                sent = command(values, names)
+                cmd.applied_t, cmd.holding = stamp, False
+                if sent.clamped:
+                    self.stats.clamped_commands += 1
+            except SimError as exc:
+                self._device_rejected += 1
+                self.stats.rejected_commands += 1
+                self.stats.last_error = f"{what}: {exc}"
+        # The watchdog ages the last command applied: a stream of commands the arm
+        # refuses (wrong size, names, range) kept it from ever holding, the MTM on its
+        # last valid torque for as long as they came (review finding).
+        if t - cmd.applied_t > self.watchdog_s:
+            self._hold(cmd, arm)
 
     def _take_holds(self) -> None:
         """Apply each CRTK hold that came since the last tick: the arm holds, and only a

@@ -188,3 +188,39 @@ def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
         assert applied[10:] == [0.1] * 49  # the next valid command at once, every tick
         assert server.stats.rejected_commands == 1
         assert "in the future" in server.stats.last_error
+
+
+def test_commands_the_arm_refuses_do_not_keep_the_watchdog_from_holding(
+    static_scenario: Scenario,
+) -> None:
+    # Review finding: the watchdog aged the newest command received, applied or not, so
+    # a stream of servo_jf the arm refuses (6 efforts for 7 joints) kept the MTM on its
+    # last valid torque for as long as it came. Now it ages the last one applied: held
+    # once the watchdog's 30 ms have passed since then, as with no commands at all.
+    from hal.crtk import codec
+    from hal.mujoco.zenoh_server import SimServer, _Command
+    from pvf.channels import ReceivedSample
+    from pvf.inbox import Inbox
+    from pvf.keys import Keys
+    from pvf.node import crtk_stamp_s
+    from pvf.zenoh_session import loopback_router_settings
+
+    with SimRunner(static_scenario) as runner:
+        server = SimServer(runner, loopback_router_settings(7447), Keys(), lockstep=False)
+        server._jf = _Command(Inbox("MTMR/servo_jf", codec.decode_joint_state, crtk_stamp_s))
+        server._jp = _Command(Inbox("PSM1/servo_jp", codec.decode_joint_state, crtk_stamp_s))
+        arm, names = runner.mtm, runner.mtm.joint_names
+        tau = np.zeros(7)
+        tau[1] = 0.1  # [N m]
+        for k in range(1, 80):
+            good = k == 1
+            payload = codec.encode_joint_state(
+                k * 1_000_000, names if good else names[:6], [], [], tau if good else tau[:6]
+            )
+            server._jf.inbox.channel.put(ReceivedSample("MTMR/servo_jf", payload, None, 0))
+            server._apply(server._jf, arm, k * 1e-3, k * 1e-3, "MTM servo_jf", effort=True)
+            if k == 30:
+                assert not server._jf.holding  # within the watchdog: the torque stands
+        assert server._jf.holding and server.stats.watchdog_holds > 0
+        assert arm._plant.mode.value == "position"  # held where it was, no torque
+        assert server.stats.rejected_commands == 78
