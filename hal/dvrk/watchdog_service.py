@@ -13,17 +13,24 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
-from hal.crtk.codec import decode_joint_state, decode_operating_state
+from hal.crtk.codec import JointStateData, decode_joint_state, decode_operating_state
 from hal.crtk.command_codec import encode_hold
 from hal.crtk.data import OperatingStateData, takes_commands
 from hal.dvrk.command_watchdog import CommandWatch, Trip
+from hal.models.description import ArmDescription, load_arm
 from pvf.inbox import Inbox
-from pvf.node import Node
+from pvf.node import Node, crtk_stamp_s
+from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, Admission, StampGate, stream_gate
+
+HOLD = Admission.HOLD
+CommandField = Literal["effort", "position"]  # what a command stream carries
 
 SERVICE = "watchdog"
 _log = logging.getLogger("pvf.watchdog")
@@ -47,6 +54,26 @@ class WatchdogConfig(BaseModel):
     )
 
 
+def command_decoder(desc: ArmDescription, field: CommandField) -> Callable[[bytes], JointStateData]:
+    """A decoder of the commands ``desc``'s arm can use: ``field`` with one value per
+    joint, and the arm's joint names (or the console's, or none). Only such a command
+    re-arms a watch: re-armed on arrival alone, a command with no effort, another arm's,
+    or one of the wrong size kept the watch from holding an arm on its last torque (fuzz
+    finding)."""
+    n, names, console = desc.n_joints, tuple(desc.joint_names), desc.console_joint_names
+
+    def decode(payload: bytes) -> JointStateData:
+        js = decode_joint_state(payload)
+        values = js.effort if field == "effort" else js.position
+        if values.shape != (n,):
+            raise ValueError(f"command needs {n} {field} values, got {values.shape[0]}")
+        if js.names and js.names != names and js.names != console:
+            raise ValueError(f"command joint names {list(js.names)[:8]}; expected {list(names)}")
+        return js
+
+    return decode
+
+
 @dataclass
 class _Watched:
     """One arm's command stream, its producer, its operating state and its hold
@@ -54,10 +81,13 @@ class _Watched:
 
     arm: str
     producer: str
-    inbox: Inbox[object]
+    inbox: Inbox[JointStateData]
     state: Inbox[OperatingStateData]
     hold: zenoh.Publisher
     watch: CommandWatch
+    # Commands re-arm the watch only when newer than the last that did (or on a
+    # restarted clock): one old payload replayed over and over re-armed it (fuzz finding).
+    gate: StampGate
 
 
 class WatchdogService:
@@ -75,19 +105,22 @@ class WatchdogService:
         self.node = node
         self.cfg = cfg = config or WatchdogConfig()
         k = node.keys
+        m, p = k.mtm, k.psm
+        arms: tuple[tuple[str, str, CommandField, str, str, str, str], ...] = (
+            ("MTM", "mtm", "effort", "master", m.servo_jf, m.operating_state, m.hold),
+            ("PSM", "psm", "position", "slave", p.servo_jp, p.operating_state, p.hold),
+        )
         self.watched = [
             _Watched(
                 arm,
                 producer,
-                node.inbox(cmd, decode_joint_state),
+                node.inbox(cmd, command_decoder(load_arm(model), field)),
                 node.inbox(state, decode_operating_state),
                 node.event_publisher(hold),
                 CommandWatch(cfg.timeout_s),
+                stream_gate(JOINT_STATE_MAX_LEAD_S),
             )
-            for arm, producer, cmd, state, hold in (
-                ("MTM", "master", k.mtm.servo_jf, k.mtm.operating_state, k.mtm.hold),
-                ("PSM", "slave", k.psm.servo_jp, k.psm.operating_state, k.psm.hold),
-            )
+            for arm, model, field, producer, cmd, state, hold in arms
         ]
         self.holds_sent = 0
         self._tick = threading.Event()  # never set: the check period's wait
@@ -126,7 +159,9 @@ class WatchdogService:
                     _log.info("%s takes no commands (%s, busy %s): stands down", w.arm,
                               state.state, state.is_busy)  # fmt: skip
                 w.watch.arm_state(ready)
-            if w.inbox.poll() is not None:
+            cmd = w.inbox.poll()
+            stamp = None if cmd is None else crtk_stamp_s(cmd)
+            if stamp is not None and w.gate.wants(stamp) and w.gate.admit(stamp) is not HOLD:
                 w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)
             if trip is not Trip.NONE:

@@ -228,3 +228,44 @@ def test_the_service_can_be_told_to_ignore_the_arms_state() -> None:
             finally:
                 stop.set()
                 th.join(TIMEOUT_S)
+
+
+@pytest.mark.parametrize("kind", ["no_effort", "wrong_size", "psm_names", "replayed"])
+def test_commands_the_arm_cannot_use_do_not_keep_the_watch_from_holding(kind: str) -> None:
+    # Fuzz finding: the watch was re-armed by any JointState on servo_jf, so a stream of
+    # ones with no effort, too few efforts, another arm's joint names, or one old payload
+    # replayed over and over kept the MTM on its last torque with no hold. Now only a
+    # command the arm can use, newer than the last, re-arms it. Waits on the hold.
+    keys = Keys(namespace=f"test_watchdog_unusable_{kind}")
+    mtm, psm = load_arm("mtm"), load_arm("psm")
+    holds: list[int] = []
+    valid = codec.encode_joint_state(1_000_000, mtm.joint_names, [], [], np.zeros(7))
+    bad = {
+        "no_effort": codec.encode_joint_state(2_000_000, mtm.joint_names, np.zeros(7)),
+        "wrong_size": codec.encode_joint_state(2_000_000, mtm.joint_names[:3], [], [], [0.0] * 3),
+        "psm_names": codec.encode_joint_state(2_000_000, psm.joint_names, [], [], np.zeros(6)),
+        "replayed": valid,
+    }[kind]
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        sub = session.declare_subscriber(keys.mtm.hold, lambda s: holds.append(1))
+        stop = threading.Event()
+        with Node("watchdog", None, keys, session=session) as node:
+            dog = WatchdogService(node)  # 30 ms
+            th = threading.Thread(target=serve, args=(node, dog, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                session.put(keys.mtm.servo_jf, valid)
+                mtm_watch = dog.watched[0].watch
+                assert wait_until(lambda: mtm_watch.armed, TIMEOUT_S)
+                # The unusable commands keep coming, one every ~2 ms, until the hold.
+                for _ in range(int(TIMEOUT_S / 0.002)):
+                    session.put(keys.mtm.servo_jf, bad)
+                    if wait_until(lambda: bool(holds), 0.002):
+                        break
+                assert holds and mtm_watch.last_trip is Trip.STALE
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)
+        sub.undeclare()
+    if kind != "replayed":
+        assert dog.watched[0].inbox.rejected > 0  # refused by the decoder, counted
