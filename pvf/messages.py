@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from hal.crtk import recent
+from services.config_types import POSITION_LIMIT_M
 
 SCHEMA_VERSION = 4
 # Version 1 grew, unbumped, from its second form (e5df418) on by defaulted fields only
@@ -28,7 +29,8 @@ SCHEMA_VERSION = 4
 # as version 2, which is its last form, except a VFState whose last_error ran past the
 # 256 characters version 2 caps it at (and a log of the very first form, dc1836e).
 # Version 3 adds SlaveState.arm_ready (defaulted): version 2 messages parse as version 3.
-# Version 4 adds MasterState.arm_ready (defaulted): version 3 messages parse as version 4.
+# Version 4 adds MasterState.arm_ready (defaulted) and bounds positions and energies
+# (MAX_POSITION_M, MAX_ENERGY_J): version 3 messages within them parse as version 4.
 READABLE_VERSIONS = (1, 2, 3, 4)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 
@@ -38,6 +40,17 @@ INT64_MAX = 2**63 - 1
 Int64 = Annotated[int, Field(le=INT64_MAX)]
 
 Vec3 = Annotated[tuple[float, float, float], Field(description="(3,)")]
+# Positions and energies are bounded far beyond anything the arms can reach or store, so
+# that a schema-valid sample cannot overflow what is computed from it: a position at
+# 1e200 m gave an infinite distance that killed the VF engine, and two work sums of
+# ±1.5e308 J an infinite tank (fuzz findings). Forces and velocities are not: the
+# producers' own estimates (the observer's f̂_h) may spike, and must not fail to publish.
+MAX_POSITION_M = POSITION_LIMIT_M  # any coordinate [m]: an arm reaches < 1 m from its base
+MAX_ENERGY_J = 1e9  # any energy or running sum of one [J]: a session's are below 1e4
+Coordinate = Annotated[float, Field(ge=-MAX_POSITION_M, le=MAX_POSITION_M)]
+Position3 = Annotated[tuple[Coordinate, Coordinate, Coordinate], Field(description="(3,) [m]")]
+Energy = Annotated[float, Field(ge=-MAX_ENERGY_J, le=MAX_ENERGY_J)]
+StoredEnergy = Annotated[float, Field(ge=0.0, le=MAX_ENERGY_J)]
 Mat3 = Annotated[
     tuple[float, float, float, float, float, float, float, float, float],
     Field(description="(3, 3) row-major"),
@@ -73,15 +86,15 @@ class _ServiceState(_Msg):
 class MasterState(_ServiceState):
     """Master → VF engine, every 5 ms (the master runs at 1 kHz), master base frame."""
 
-    x_m: Vec3
+    x_m: Position3
     xdot_m_per_s: Vec3
     f_h_hat_n: Vec3 = Field(description="momentum-observer estimate of the hand force [N]")
     f_vf_n: Vec3 = Field(description="fixture force actually applied this tick [N]")
-    spring_energy_j: float = Field(ge=0.0, description="V of the rendered spring [J]")
+    spring_energy_j: StoredEnergy = Field(description="V of the rendered spring [J]")
     damping_power_w: float = Field(ge=0.0, description="power dissipated by the damper [W]")
     ticks: Int64 = Field(ge=1, description="master ticks metered so far")
-    work_j: float = Field(description="running Σ f_vfᵀ Δx: energy given to the master [J]")
-    dissipated_j: float = Field(ge=0.0, description="running damper dissipation [J]")
+    work_j: Energy = Field(description="running Σ f_vfᵀ Δx: energy given to the master [J]")
+    dissipated_j: StoredEnergy = Field(description="running damper dissipation [J]")
     stiffness_n_per_m: float = Field(ge=0.0, description="stiffness rendered this tick")
     dt_s: float = Field(gt=0.0, description="tick period [s]")
     command_seq: Int64 = Field(ge=-1, description="seq of the fixture command used (-1: none)")
@@ -93,7 +106,7 @@ class MasterState(_ServiceState):
         le=1.0,
         description="least share of the fixture the joint limits let through since the last state",
     )
-    engine_tank_j: float | None = Field(
+    engine_tank_j: Energy | None = Field(
         None,
         description="tank energy of the last fixture command received [J] (None: none yet): "
         "what a restarted engine goes on from",
@@ -108,11 +121,11 @@ class MasterState(_ServiceState):
 class FixtureCommandMsg(_Msg):
     """VF engine → master (200 Hz): f = k P (x_d − x) − 2 sqrt(m k) P ẋ, master frame."""
 
-    x_d_m: Vec3
+    x_d_m: Position3
     projector: Mat3
     stiffness_n_per_m: float = Field(ge=0.0)
     damping_n_s_per_m: float = Field(ge=0.0)
-    tank_energy_j: float | None = Field(
+    tank_energy_j: Energy | None = Field(
         None,
         description="the engine's tank when it sent this [J]: the master keeps it for a "
         "restarted engine",
@@ -152,11 +165,11 @@ class SlaveState(_ServiceState):
     """Slave → VF engine: teleoperation state, tool tip and the master ↔ slave map."""
 
     teleop_state: Literal["disabled", "aligning", "following", "clutched"]
-    tip_m: Vec3 = Field(description="PSM tool tip, slave base frame [m]")
-    scale: float = Field(gt=0.0)
+    tip_m: Position3 = Field(description="PSM tool tip, slave base frame [m]")
+    scale: float = Field(ge=0.01, le=1.0, description="position scale (TeleopConfig's range)")
     rotation_slave_from_master: Mat3
-    master_anchor_m: Vec3
-    slave_anchor_m: Vec3
+    master_anchor_m: Position3
+    slave_anchor_m: Position3
     arm_ready: bool = Field(
         True,
         description="the PSM's operating state lets the slave command it (ENABLED, homed, "
@@ -187,14 +200,14 @@ class VFState(_ServiceState):
     k_n_per_m: float = Field(ge=0.0)
     stiffness_held: bool
     motion_scale: float = Field(ge=0.0, le=1.0)
-    tank_energy_j: float
+    tank_energy_j: Energy
     tank_underflows: Int64 = Field(ge=0)
     n_points: Int64 = Field(ge=0)
-    distance_m: float | None = None
+    distance_m: float | None = Field(None, ge=0.0, le=4.0 * MAX_POSITION_M)
     last_error: str = Field(
         "", max_length=MAX_ERROR_CHARS, description="why the engine renders nothing now"
     )
-    fixture_origin_m: Vec3 | None = Field(None, description="fixture centre, slave frame [m]")
+    fixture_origin_m: Position3 | None = Field(None, description="fixture centre, slave frame [m]")
 
 
 class FixtureGeometry(_Msg):
@@ -203,8 +216,8 @@ class FixtureGeometry(_Msg):
 
     version: Int64 = Field(ge=0)
     kind: Literal["line", "curve"]
-    samples_m: tuple[Vec3, ...] = Field(description="points along Γ(s), s uniform in [0, 1]")
-    points_m: tuple[Vec3, ...] = Field(
+    samples_m: tuple[Position3, ...] = Field(description="points along Γ(s), s uniform in [0, 1]")
+    points_m: tuple[Position3, ...] = Field(
         description="the interaction points it was fitted to (a pose line: its newest n_p)"
     )
 
@@ -220,9 +233,9 @@ class SimTruth(_Msg):
 
     hand_force_n: Vec3 = Field(description="true hand force on the MTM handle, MTM base [N]")
     contact_force_n: Vec3 = Field(description="true tissue force on the tool, PSM base [N]")
-    phantom_position_m: Vec3
-    psm_tip_m: Vec3
-    mtm_handle_m: Vec3
+    phantom_position_m: Position3
+    psm_tip_m: Position3
+    mtm_handle_m: Position3
 
 
 M = TypeVar("M", bound=_Msg)

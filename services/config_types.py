@@ -35,6 +35,10 @@ RotationRowMajor = Annotated[
     AfterValidator(_check_rotation),
 ]
 
+# Any coordinate of a position the services exchange, in [m]: far beyond either arm's
+# reach (< 1 m from its base); the wire bounds positions by it (pvf.messages).
+POSITION_LIMIT_M = 10.0
+
 # A position in a robot's base frame: finite and within a workspace of ±2 m.
 WorkspaceCoordinate = Annotated[float, Field(ge=-2.0, le=2.0, allow_inf_nan=False)]
 Position3 = tuple[WorkspaceCoordinate, WorkspaceCoordinate, WorkspaceCoordinate]

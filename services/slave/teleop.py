@@ -38,7 +38,7 @@ class TeleopConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    scale: float = Field(0.2, gt=0.0, le=1.0, description="position scale")
+    scale: float = Field(0.2, ge=0.01, le=1.0, description="position scale, in [0.01, 1]")
     align_tolerance_rad: float = Field(math.radians(5.0), gt=0.0, le=math.pi)
     align_orientation: bool = Field(True, description="require alignment before following")
     relative_orientation: bool = Field(

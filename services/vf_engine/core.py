@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from services.config_types import POSITION_LIMIT_M
 from services.vf_engine import newton_projection, so3
 from services.vf_engine.candidate import Candidate, render_candidate
 from services.vf_engine.config import EngineConfig
@@ -158,7 +159,7 @@ class VFEngineCore:
         self._k_d_prev = k_d
         command = self._make_command(inp.t_s, cand, self._k, x_m)
         if command is None:
-            return self._zero_output(inp, "non-finite fixture command withheld")
+            return self._zero_output(inp, "non-finite or far-off fixture command withheld")
         self._command = command
         state = self._state(inp, life.fixture, cand, beta_s, beta_t, k_d, k_cand, scale)
         return EngineOutput(command, state)
@@ -251,14 +252,16 @@ class VFEngineCore:
     def _make_command(
         self, t: float, cand: Candidate | None, k: float, x_m: F3
     ) -> FixtureCommand | None:
-        """The command to render, or ``None`` if any of its numbers is not finite."""
+        """The command to render, or ``None`` if any of its numbers is not finite or its
+        point is beyond ±POSITION_LIMIT_M (a scale or anchor far off would put it there;
+        the wire refuses such a command, and building it had stopped the engine)."""
         if cand is None or k <= 0.0:
             k = d = 0.0
             x_d, P = (x_m, _ZERO_P) if cand is None else (cand.x_d_m, cand.projector)
         else:
             x_d, P, d = cand.x_d_m, cand.projector, damping_gain(k, self.config.mass_kg)
         # One sum: NaN and inf propagate through it (inf − inf is NaN).
-        if not math.isfinite(k + sum(x_d) + sum(P)):
+        if not math.isfinite(k + sum(x_d) + sum(P)) or max(map(abs, x_d)) > POSITION_LIMIT_M:
             return None
         return FixtureCommand(t, np.array(x_d), np.array(P).reshape(3, 3), k, d)
 

@@ -184,7 +184,9 @@ class FixtureLifecycle:
             return None
         try:
             curve = fit_curve(pts, m=c.curve_m, rho=c.curve_rho)
-        except VFError as exc:
+        except (VFError, ValueError) as exc:  # (numpy's and scipy's LinAlgError included)
+            # No new fixture: SciPy's own refusals (e.g. cho_factor's "must not contain
+            # infs or NaNs") had escaped the engine's step at every tick (fuzz finding).
             self.last_error = f"curve fit failed: {exc}"
             return None
         self.last_error = ""

@@ -266,3 +266,24 @@ def test_a_stiffness_on_its_desired_value_stays_on_it_and_an_error_decays_as_in_
     for n in range(1, 6):
         core._k = core._track_stiffness(300.0, dt)
         assert abs((core._k - 300.0) - (-200.0) * (1.0 - gain) ** n) < 1e-9
+
+
+def test_a_fixture_point_beyond_the_wire_bound_is_withheld_not_sent():
+    # Fuzz finding: a slave state of scale 1e-150 (or an anchor far off) put the fixture's
+    # point in master space at 1e150 m; building the wire's command (bounded at
+    # ±POSITION_LIMIT_M) then raised and stopped the engine. Now the core withholds it.
+    from services.config_types import POSITION_LIMIT_M
+
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=LineFixture(np.zeros(3), np.eye(3), 0.1))
+    meter = PortMeter()
+    far = TeleopMap(0.2, np.eye(3), np.zeros(3), np.array([-3.0, 0.0, 0.0]))  # x_d ≈ 15 m
+    for i in range(20):
+        report = meter.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.005))
+        inp = EngineInputs(
+            0.005 * (i + 1), Mode.POSE, False, report, np.zeros(3), np.zeros(3), True,
+            np.array([0.0, 0.0, 1.0]), far,
+        )  # fmt: skip
+        out = core.step(inp)
+        assert out.command.stiffness_n_per_m == 0.0
+        assert max(map(abs, out.command.x_d_m)) <= POSITION_LIMIT_M
+    assert "far-off" in out.state.last_error

@@ -245,3 +245,24 @@ def test_the_tank_a_successor_inherits_is_net_of_the_spring_just_commanded():
     v_new = spring_energy(c.stiffness_n_per_m, s.distance_m, loop.core.config.max_spring_force_n)
     assert v_new > v_reported  # the command raises the spring
     assert s.tank_committed_j == pytest.approx(s.tank_energy_j - (v_new - v_reported), abs=1e-15)
+
+
+def test_a_fit_scipy_refuses_is_no_new_fixture_and_is_not_retried(monkeypatch):
+    # Fuzz finding: SciPy's cho_factor refused the drawing ("array must not contain infs
+    # or NaNs"); the ValueError escaped the engine's step on the release and on every tick
+    # after it. Now the release fits nothing, says why, and the engine goes on.
+    from services.vf_engine import lifecycle
+
+    calls: list[int] = []
+
+    def refuse(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        raise ValueError("array must not contain infs or NaNs")
+
+    monkeypatch.setattr(lifecycle, "fit_curve", refuse)
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=50)
+    out = loop.tick(HOLD, Mode.GEOMETRY, False)
+    assert calls == [1]  # tried once, on the release
+    assert "curve fit failed" in out.state.last_error and out.state.fixture_version == 0
+    assert max(loop.k) == 0.0  # nothing rendered

@@ -53,6 +53,11 @@ def test_round_trip():
         ("x_m", [0.1, 0.2], "x_m"),
         ("x_m", "NaN", "x_m"),
         ("spring_energy_j", -1.0, "spring_energy_j"),
+        # Bounded so that what is computed from them cannot overflow (fuzz findings: a
+        # position at 1e200 m killed the engine, work sums of ±1.5e308 J its tank).
+        ("x_m", [1e200, 0.0, 0.0], "x_m"),
+        ("work_j", 1.5e308, "work_j"),
+        ("dissipated_j", 2e9, "dissipated_j"),
         ("v", SCHEMA_VERSION + 1, "v"),
         ("seq", -5, "seq"),
         ("bogus", 1, "bogus"),

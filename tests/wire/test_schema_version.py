@@ -31,16 +31,16 @@ from pvf.messages import (
 
 # Recorded with SCHEMA_VERSION = 4 (see fingerprint()).
 FINGERPRINTS_V4 = {
-    "MasterState": "e9e85cf6e057",
-    "FixtureCommandMsg": "5eedb1a894c1",
+    "MasterState": "c863ab626715",
+    "FixtureCommandMsg": "b0b5c4eadef4",
     "TrocarState": "8d619918d4d4",
-    "SlaveState": "22d8f93397b4",
+    "SlaveState": "0ec5aed1b6f0",
     "ModeCommand": "1530bd9c84bc",
     "TareCommand": "433b89f1405e",
-    "VFState": "a23be9a2f71d",
-    "FixtureGeometry": "a0008201db5e",
+    "VFState": "65f9d47b9076",
+    "FixtureGeometry": "6b5e30eab47d",
     "SimTick": "7a2f45e0a3a8",
-    "SimTruth": "59cb6391da7d",
+    "SimTruth": "9ac6949ebbd1",
 }
 
 
