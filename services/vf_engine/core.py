@@ -26,6 +26,7 @@ from services.vf_engine.io_types import (
     EngineState,
     FixtureCommand,
     Mode,
+    Phase,
 )
 from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
@@ -41,6 +42,8 @@ Mat3 = NDArray[np.float64]
 F3 = tuple[float, float, float]
 
 NOMINAL_DT_S = 0.005  # VF loop period of the paper, used before two ticks are seen
+# While the fixture fades out (a switch, a drawing), its engagement factor may not rise.
+FADING_OUT = (Phase.SWITCHING, Phase.RECORDING)
 MOTION_SCALES = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.0)  # pose steps tried when the tank is low
 
 
@@ -72,6 +75,7 @@ class VFEngineCore:
         self._k = 0.0
         self._k_d_prev = 0.0
         self._engagement = Engagement(c.engage_fade_s)
+        self._engaged_prev = 0.0  # the engagement factor of the last tick with a fixture
         self._near_prev: NearestPoint | None = None  # warm start, with its certificate
         self._t_prev: float | None = None
         self._command: FixtureCommand | None = None
@@ -145,7 +149,13 @@ class VFEngineCore:
         self._outside_prev = cand is not None and beta_s == 0.0
         beta_t = life.beta_time(inp.t_s)
         if cand is not None and fx is not None:
-            beta_t *= self._engagement.beta(inp.t_s, self._may_render(fx, cand, inp))
+            may_render, engagement = self._may_render(fx, cand, inp), self._engagement
+            if life.phase in FADING_OUT:
+                factor = engagement.held(inp.t_s, may_render, self._engaged_prev)
+            else:
+                factor = engagement.beta(inp.t_s, may_render)
+            self._engaged_prev = factor
+            beta_t *= factor
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         if self.tank.law is TankLaw.PORT:  # ours; the baselines are the laws as published

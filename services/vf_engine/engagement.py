@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from services.vf_engine.shaping import fade_in
+from services.vf_engine.shaping import fade_in, fade_in_start_for
 
 
 @dataclass
@@ -39,6 +39,17 @@ class Engagement:
         if self.fade_s == 0.0 or t_s - self.t_engaged_s >= self.fade_s:
             return 1.0
         return fade_in(t_s, self.t_engaged_s, self.fade_s)
+
+    def held(self, t_s: float, may_render: bool, factor_s: float) -> float:
+        """The factor at ``t_s`` [s] while the fixture fades out: never above
+        ``factor_s``, the factor of the tick before, so that it cannot rise while
+        (18) lowers the temporal factor; a later fade-in goes on from where it stood.
+        (Left rising, a switch begun while it was low, or selected during a clutch,
+        climbed back to 90 % of K_max in mode off: review finding.)"""
+        factor = min(self.beta(t_s, may_render), factor_s)
+        if may_render and self.fade_s > 0.0 and factor < 1.0:
+            self.t_engaged_s = fade_in_start_for(t_s, factor, self.fade_s)
+        return factor
 
     def interrupt(self) -> None:
         """The fixture stopped rendering (a zero command): the next render fades in."""

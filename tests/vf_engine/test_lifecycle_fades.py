@@ -45,6 +45,7 @@ class Loop:
         contact: bool = False,
         tip: np.ndarray | None = None,
         force: np.ndarray | None = None,
+        fresh: bool = True,
     ) -> EngineOutput:
         c = self.cmd
         for _ in range(5):
@@ -57,8 +58,9 @@ class Loop:
         tip = self.tm.to_slave(x) if tip is None else tip
         force = np.array([0.0, 0.0, 1.0]) if force is None else force
         inp = EngineInputs(
-            self.ticks * 0.001, mode, coag, report, np.zeros(3), tip, contact, force, self.tm
-        )
+            self.ticks * 0.001, mode, coag, report, np.zeros(3), tip, contact, force, self.tm,
+            inputs_fresh=fresh,
+        )  # fmt: skip
         out = self.core.step(inp)
         self.cmd = out.command
         self.k.append(out.command.stiffness_n_per_m)
@@ -266,3 +268,25 @@ def test_a_fit_scipy_refuses_is_no_new_fixture_and_is_not_retried(monkeypatch):
     assert calls == [1]  # tried once, on the release
     assert "curve fit failed" in out.state.last_error and out.state.fixture_version == 0
     assert max(loop.k) == 0.0  # nothing rendered
+
+
+@pytest.mark.parametrize("off_at", [100, 210, 250])
+def test_off_chosen_during_or_after_a_clutch_never_renders_stiffer_than_when_chosen(off_at):
+    # Review finding: the fade-out started from the life cycle's temporal factor alone,
+    # while the engagement fade-in (after a clutch: inputs withheld for 1 s) kept rising
+    # under it; off chosen during the clutch, or 50 ms after it, climbed to 545–555 N/m
+    # in mode off. Now the engagement factor cannot rise while the fixture fades out.
+    # Ticks of 5 ms; the clutch is VF ticks 0–199; tolerance 1e-9 N/m.
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=700)  # fully faded in
+    assert loop.k[-1] > 590.0
+    k_at_choice = None
+    for j in range(800):
+        mode = Mode.OFF if j >= off_at else Mode.GEOMETRY
+        if j == off_at:
+            k_at_choice = loop.k[-1]
+        loop.tick(HOLD, mode, False, fresh=not 0 <= j < 200)
+    assert k_at_choice is not None
+    k_off = loop.k[-(800 - off_at) :]
+    assert max(k_off) <= k_at_choice + 1e-9, (k_at_choice, max(k_off))
+    assert loop.k[-1] == 0.0
