@@ -8,6 +8,7 @@ counts what it rejects, so a malformed or non-finite sample never reaches a core
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -133,7 +134,9 @@ class Inbox(Generic[T]):
             raise TypeError(f"inbox {self.key!r} has no stamp function")
         return self.stamp_s
 
-    def poll_through(self, t_s: float, same_clock_s: float) -> T | None:
+    def poll_through(
+        self, t_s: float, same_clock_s: float, replay_s: float | None = None
+    ) -> T | None:
         """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the
         newest value taken (or the previous one).
 
@@ -147,8 +150,13 @@ class Inbox(Generic[T]):
         sample stamped more than that before ``t_s`` is an old event replayed (on this
         clock, events are taken at their own tick): counted as rejected, never applied (a
         replayed "released" let the PSM follow while the clutch was held: fault campaign
-        finding). Needs a FIFO channel and ``stamp_s``.
+        finding). ``replay_s`` [s] sets that bound apart from ``same_clock_s`` (real time:
+        nothing waits, yet a "released" or "DISABLED" stamped 10 s before the arm's own
+        sample is no event of now: fuzz finding); None: ``same_clock_s`` if > 0, else no
+        bound. Needs a FIFO channel and ``stamp_s``.
         """
+        if replay_s is None:
+            replay_s = same_clock_s if same_clock_s > 0.0 else math.inf
         stamp = self.stamp_s
         if stamp is None or not self.channel.in_order:
             raise TypeError(f"inbox {self.key!r}: poll_through needs a FIFO channel and stamps")
@@ -166,7 +174,7 @@ class Inbox(Generic[T]):
             if t_s < at <= t_s + same_clock_s:
                 return self.value  # its tick has not come yet: it stays pending
             self.pending = None
-            if same_clock_s > 0.0 and at < t_s - same_clock_s:
+            if at < t_s - replay_s:
                 self.reject(f"event stamped {at:.6f} s is older than this tick ({t_s:.6f} s)")
                 continue
             self.value = value

@@ -9,7 +9,7 @@ non-finite sample never reaches a core.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import zenoh
 
@@ -62,13 +62,28 @@ TICK_S = 0.001
 PEDAL_SAME_CLOCK_S = 0.05
 
 
-def pedal_window_s(lockstep: bool) -> float:
-    """The ``same_clock_s`` of :meth:`Inbox.poll_through` for pedal events, in [s].
+# Real time: an event (pedal, operating state) stamped this far before the arm's own
+# sample is an old one replayed: refused, counted. They come from the console that stamps
+# the arm's samples, on its clock; none waits for its tick (hosts' clocks may be skewed).
+EVENT_REPLAY_S = 1.0
 
-    Lockstep: each event at the tick its stamp falls in. Real time: 0, every event as it
-    arrives (none waits: clocks of other hosts may be skewed).
+
+class EventWindow(NamedTuple):
+    """The ``same_clock_s`` and ``replay_s`` of :meth:`Inbox.poll_through`, in [s]."""
+
+    same_clock_s: float
+    replay_s: float
+
+
+def event_window(lockstep: bool) -> EventWindow:
+    """How event streams (pedals, operating states) are taken against a loop's clock.
+
+    Lockstep: each event at the tick its stamp falls in, one older than its tick
+    refused. Real time: every event as it arrives, one older than EVENT_REPLAY_S refused.
     """
-    return PEDAL_SAME_CLOCK_S if lockstep else 0.0
+    if lockstep:
+        return EventWindow(PEDAL_SAME_CLOCK_S, PEDAL_SAME_CLOCK_S)
+    return EventWindow(0.0, EVENT_REPLAY_S)
 
 
 def on_state_tick(t_s: float, period_ticks: int = STATE_PERIOD_TICKS) -> bool:

@@ -26,7 +26,7 @@ from hal.crtk.data import OperatingStateData, takes_commands
 from hal.dvrk.command_watchdog import CommandWatch, Trip
 from hal.models.description import ArmDescription, load_arm
 from pvf.inbox import Inbox
-from pvf.node import Node, crtk_stamp_s
+from pvf.node import EVENT_REPLAY_S, Node, crtk_stamp_s
 from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, Admission, StampGate, stream_gate
 
 HOLD = Admission.HOLD
@@ -88,6 +88,7 @@ class _Watched:
     # Commands re-arm the watch only when newer than the last that did (or on a
     # restarted clock): one old payload replayed over and over re-armed it (fuzz finding).
     gate: StampGate
+    state_taken: OperatingStateData | None = None  # the newest state judged
 
 
 class WatchdogService:
@@ -153,12 +154,9 @@ class WatchdogService:
             if w.producer in self._alive:
                 w.watch.producer(self._alive[w.producer])
             state = w.state.poll() if self.cfg.follow_arm_state else None
-            if state is not None:
-                ready = takes_commands(state)
-                if w.watch.arm_ready is not False and not ready:
-                    _log.info("%s takes no commands (%s, busy %s): stands down", w.arm,
-                              state.state, state.is_busy)  # fmt: skip
-                w.watch.arm_state(ready)
+            if state is not None and state is not w.state_taken:
+                w.state_taken = state
+                self._take_state(w, state)
             cmd = w.inbox.poll()
             stamp = None if cmd is None else crtk_stamp_s(cmd)
             if stamp is not None and w.gate.wants(stamp) and w.gate.admit(stamp) is not HOLD:
@@ -173,6 +171,21 @@ class WatchdogService:
                     "%s: %s (last command %.0f ms ago): hold sent", w.arm, trip.value, gap_ms
                 )
         return sent
+
+    def _take_state(self, w: _Watched, state: OperatingStateData) -> None:
+        """Follow a newly arrived operating state, unless it is stamped more than
+        EVENT_REPLAY_S before the arm's own clock (its newest command's stamp): an old
+        "DISABLED" replayed had stood the watch down, the arm on its last torque (fuzz
+        finding)."""
+        at = crtk_stamp_s(state)
+        if at < w.gate.last_s - EVENT_REPLAY_S:
+            w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {w.gate.last_s:.6f} s")
+            return
+        ready = takes_commands(state)
+        if w.watch.arm_ready is not False and not ready:
+            _log.info("%s takes no commands (%s, busy %s): stands down", w.arm,
+                      state.state, state.is_busy)  # fmt: skip
+        w.watch.arm_state(ready)
 
     def on_stop(self) -> None:
         """Undeclare the token subscribers (the session closes with the node)."""

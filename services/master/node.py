@@ -30,9 +30,9 @@ from pvf.node import (
     TICK_S,
     Node,
     crtk_stamp_s,
+    event_window,
     joint_state_decoder,
     msg_stamp_s,
-    pedal_window_s,
 )
 from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
@@ -147,7 +147,7 @@ class MasterService:
         self.arm_state_in = node.inbox(
             keys.mtm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
-        self.state_window_s = pedal_window_s(lockstep)
+        self.events = event_window(lockstep)
         self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
@@ -236,7 +236,7 @@ class MasterService:
         lets the master command it: ENABLED, homed, not busy. A state never heard counts as
         ready: the dVRK publishes it on change, and a master started after the arm was
         enabled (the usual order) would otherwise never command it."""
-        st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.state_window_s)
+        st: OperatingStateData | None = self.arm_state_in.poll_through(t, *self.events)
         ready = st is None or not self.core.config.require_arm_ready or takes_commands(st)
         if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
             _log.warning(

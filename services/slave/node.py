@@ -27,9 +27,9 @@ from pvf.node import (
     TICK_S,
     Node,
     crtk_stamp_s,
+    event_window,
     is_fresh,
     joint_state_decoder,
-    pedal_window_s,
 )
 from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
@@ -109,7 +109,7 @@ class SlaveService:
         self.names = tuple(desc.console_joint_names or desc.joint_names)
         self.lockstep = lockstep
         self.wait_s = wait_s
-        self.pedal_window_s = pedal_window_s(lockstep)
+        self.events = event_window(lockstep)
         # Lockstep: the simulator lets the slave lag a tick (its setpoint is applied one
         # tick later), so it must see every sample in order to stay deterministic.
         self.psm_in = node.inbox(
@@ -206,12 +206,12 @@ class SlaveService:
             and mtm is not None
             and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         )
-        clutch_joy = self.clutch_in.poll_through(t, self.pedal_window_s)
+        clutch_joy = self.clutch_in.poll_through(t, *self.events)
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
         # sends pedals only on change): following then could drag the PSM along while
         # the MTM is being repositioned, so it holds until it hears the pedal.
         clutch = pedal_pressed(clutch_joy) or (clutch_joy is None and cfg.restarted)
-        present = pedal_pressed(self.present_in.poll_through(t, self.pedal_window_s))
+        present = pedal_pressed(self.present_in.poll_through(t, *self.events))
         # Without this tick's MTM sample (a lockstep wait that timed out), the teleop still
         # sees the last one, not fresh: it disables, and re-anchors when the stream comes
         # back. Skipping the update kept it following, and the PSM then lurched by the
@@ -258,7 +258,7 @@ class SlaveService:
         it, and in lockstep every tick without a command stalls the simulator (review
         finding). Such a slave starts from the measured joints anyway; what the gate
         guards is a change heard while it runs."""
-        st: OperatingStateData | None = self.arm_state_in.poll_through(t, self.pedal_window_s)
+        st: OperatingStateData | None = self.arm_state_in.poll_through(t, *self.events)
         ready = st is None or not self.cfg.require_arm_ready or takes_commands(st)
         if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
             _log.warning(

@@ -32,9 +32,9 @@ from pvf.messages import (
 from pvf.node import (
     Node,
     crtk_stamp_s,
+    event_window,
     is_fresh,
     msg_stamp_s,
-    pedal_window_s,
 )
 from pvf.stamp_gate import STATE_MAX_LEAD_S, Admission, stream_gate
 from pvf.state_pacer import StatePacer
@@ -105,7 +105,7 @@ class EngineService:
         self.cfg = cfg = config or EngineNodeConfig()
         self.core = VFEngineCore(cfg.engine, _initial_line(cfg), restarted=cfg.restarted)
         self.lockstep = lockstep
-        self.pedal_window_s = pedal_window_s(lockstep)
+        self.events = event_window(lockstep)
         self.wait_s = wait_s
         self.master_in = node.inbox(
             keys.pvf.master_state, lambda b: decode(MasterState, b), msg_stamp_s
@@ -153,7 +153,7 @@ class EngineService:
         m = self.mode_in.poll()
         if m is not None:
             self.mode = Mode(m.mode)
-        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, self.pedal_window_s))
+        coag = pedal_pressed(self.coag_in.poll_through(ms.t_s, *self.events))
         out = self.core.step(_inputs(ms, sl, tr, self.mode, coag, self.cfg))
         self.cmd_pub.put(encode(_command_msg(out, self.seq)))
         self.state_pub.put(encode(_state_msg(out, self.seq, self.node.input_health())))

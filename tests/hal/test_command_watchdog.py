@@ -269,3 +269,39 @@ def test_commands_the_arm_cannot_use_do_not_keep_the_watch_from_holding(kind: st
         sub.undeclare()
     if kind != "replayed":
         assert dog.watched[0].inbox.rejected > 0  # refused by the decoder, counted
+
+
+def test_an_old_operating_state_replayed_does_not_stand_the_watch_down() -> None:
+    # Fuzz finding: a "DISABLED" stamped 10 s before the MTM's commands stood the watch
+    # down (and the master stopped commanding), while the real arm, still enabled, kept
+    # its last torque. A state more than EVENT_REPLAY_S behind the arm's clock (its newest
+    # command's stamp) is refused and counted; the watch then holds when the commands stop.
+    keys = Keys(namespace="test_watchdog_old_state")
+    mtm = load_arm("mtm")
+    holds: list[int] = []
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        sub = session.declare_subscriber(keys.mtm.hold, lambda s: holds.append(1))
+        stop = threading.Event()
+        with Node("watchdog", None, keys, session=session) as node:
+            dog = WatchdogService(node)
+            th = threading.Thread(target=serve, args=(node, dog, stop), kwargs={"wait_s": 0.01})
+            th.start()
+            try:
+                watched = dog.watched[0]
+                for k in range(3):  # the arm's clock at 10 s
+                    tau = codec.encode_joint_state(
+                        10_000_000_000 + k * 1_000_000, mtm.joint_names, [], [], np.zeros(7)
+                    )
+                    session.put(keys.mtm.servo_jf, tau)
+                    t_k = 10.0 + k * 1e-3
+                    assert wait_until(lambda t_k=t_k: watched.gate.last_s >= t_k, TIMEOUT_S)
+                old = codec.encode_operating_state(0, "DISABLED", True, False)
+                session.put(keys.mtm.operating_state, old)
+                assert wait_until(lambda: watched.state.rejected == 1, TIMEOUT_S)
+                assert watched.watch.arm_ready is not False  # still watched ...
+                assert wait_until(lambda: bool(holds), TIMEOUT_S)  # ... held as they stop
+            finally:
+                stop.set()
+                th.join(TIMEOUT_S)
+        sub.undeclare()
+    assert watched.watch.last_trip is Trip.STALE

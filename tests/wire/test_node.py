@@ -103,6 +103,22 @@ def test_poll_through_refuses_an_old_event_replayed_on_this_clock() -> None:
     assert box.rejected == 0
 
 
+def test_real_time_events_are_taken_at_once_but_an_old_one_replayed_is_refused() -> None:
+    # Fuzz finding: in real time nothing bounded an event's age, so a "released" clutch
+    # stamped 10 s before the arm's sample made the PSM follow while the clutch was held,
+    # and an old "DISABLED" stopped the master commanding an enabled MTM. Pedals and
+    # operating states come from the console that stamps the arm's samples: an event
+    # more than EVENT_REPLAY_S (1 s) behind is refused; one ahead is taken at once.
+    from pvf.node import EVENT_REPLAY_S, event_window
+
+    window = event_window(lockstep=False)
+    assert window == (0.0, EVENT_REPLAY_S) and event_window(lockstep=True)[1] > 0.0
+    box = _fifo_inbox([14_000, 5_000, 14_500, 20_000])  # stamps [ms], seen at 15.0 s
+    got = box.poll_through(15.0, *window)
+    assert got is not None and got.stamp_ns == 20_000_000_000  # ahead: not waited for
+    assert box.rejected == 1 and "older than this tick" in box.last_error  # the 5 s one
+
+
 def test_poll_through_counts_a_bad_sample_and_needs_a_stamped_fifo() -> None:
     box = _fifo_inbox([])
     box.channel.put(ReceivedSample("k", b"\x00\x01\x00\x00bad", None, 0))
