@@ -221,6 +221,6 @@ def load_arm(name_or_path: str | Path) -> ArmDescription:
             )
     try:
         data = load_yaml(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as err:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise DescriptionError(f"cannot read robot description {path}: {err}") from err
     return parse_arm(data, str(path))

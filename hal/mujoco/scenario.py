@@ -232,7 +232,7 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         text = p.read_text(encoding="utf-8")
         data = json.loads(text) if p.suffix == ".json" else load_yaml(text)
-    except (OSError, yaml.YAMLError, json.JSONDecodeError) as err:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
         raise ScenarioError(f"cannot read scenario {p}: {err}") from err
     return parse_scenario(data, str(p))
 

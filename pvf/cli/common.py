@@ -59,11 +59,16 @@ def client_settings(connect: str | None) -> ZenohSettings:
         return ZenohSettings.model_validate(
             {**settings.model_dump(), "connect": _endpoints(connect)}
         )
-    return ZenohSettings(mode="client", connect=_endpoints(connect or endpoint_default()))
+    return ZenohSettings(
+        mode="client", connect=_endpoints(endpoint_default() if connect is None else connect)
+    )
 
 
 def _endpoints(text: str) -> tuple[str, ...]:
-    return tuple(e.strip() for e in text.split(",") if e.strip())
+    endpoints = tuple(e.strip() for e in text.split(",") if e.strip())
+    if not endpoints:  # ('' fell back to the default endpoint, unsaid: fuzz finding)
+        raise CLIError(f"--connect {text!r}: no endpoint; give e.g. tcp/127.0.0.1:7447")
+    return endpoints
 
 
 def zenoh_reason(exc: BaseException) -> str:
@@ -106,6 +111,8 @@ def load_config(model: type[M], path: Path | None) -> M:
         data = load_yaml(path.read_text()) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise CLIError(f"cannot read config {path}: {exc}") from None
+    except RecursionError:
+        raise CLIError(f"cannot read config {path}: nested too deeply") from None
     try:
         return model.model_validate(data)
     except ValidationError as exc:

@@ -193,7 +193,9 @@ def _serve(service, model, connect, namespace, config, lockstep, rt_priority) ->
 def _supervisor_restarts() -> str:
     """How often the compose supervisor restarted this service ($PVF_RESTARTS), or ""."""
     restarts = os.environ.get("PVF_RESTARTS", "")
-    return "" if restarts in ("", "0") else restarts
+    if restarts and not restarts.isdigit():  # (taken for a restart: fuzz finding)
+        raise CLIError(f"PVF_RESTARTS={restarts!r}: valid: a count of restarts, an integer >= 0")
+    return "" if restarts in ("", "0") or int(restarts) == 0 else restarts
 
 
 def _serve_with(service, cfg, connect, namespace, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]

@@ -167,3 +167,57 @@ def test_the_slave_refuses_to_start_without_a_registration(
     given = CliRunner().invoke(app, ["slave", "--config", str(cfg)])
     assert given.exit_code == 0, given.output
     assert list(served[0].rotation_slave_from_master) == rotation  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    ("args", "env", "expected"),
+    [
+        (["status", "--connect", ""], {}, "--connect '': no endpoint"),
+        (["slave", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "abc"},
+         "PVF_RESTARTS='abc': valid: a count of restarts"),
+        (["vf", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "-1"},
+         "PVF_RESTARTS='-1': valid"),
+    ],
+)  # fmt: skip
+def test_an_empty_endpoint_or_a_bad_restart_count_is_an_error_not_a_default(
+    args: list[str], env: dict[str, str], expected: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Fuzz finding: `--connect ''` fell back to the default endpoint unsaid, and
+    # PVF_RESTARTS=abc (or -1) was taken for a restart. Nothing is dialled here.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert expected in res.output and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("what", ["config", "arm_model", "scenario", "deep"])
+def test_a_file_that_is_not_utf8_or_nests_too_deeply_is_one_line_naming_it(
+    tmp_path: Path, what: str
+) -> None:
+    # Fuzz finding: a config, arm model or scenario file that is not UTF-8 (or a YAML
+    # nested 100k deep) printed the decoder's message alone, naming no file.
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    bad = tmp_path / "bad.yaml"
+    if what == "deep":
+        bad.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    else:
+        bad.write_bytes(b"mass_kg: \xff\xfe\n")
+    if what == "arm_model":
+        cfg = tmp_path / "master.yaml"
+        cfg.write_text(f"arm_model: {bad}\n")
+        args = ["master", "--config", str(cfg)]
+    elif what == "scenario":
+        args = ["sim", "--scenario", str(bad), "--duration", "0.01"]
+    else:
+        args = ["master", "--config", str(bad)]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert str(bad) in res.output and "Traceback" not in res.output, res.output
