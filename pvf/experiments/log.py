@@ -109,7 +109,12 @@ def _columns(msgs: list[m._Msg], model: type[m._Msg], fields: tuple[str, ...]) -
 
 
 def _is_vec3(model: type[m._Msg], name: str) -> bool:
-    """Whether ``model.name`` is a :data:`pvf.messages.Vec3` (optional or not)."""
+    """Whether ``model.name`` is a :data:`pvf.messages.Vec3` or :data:`~pvf.messages.Position3`
+    (optional or not)."""
     annotation = model.model_fields[name].annotation
-    # pydantic unwraps the alias (Annotated) of a plain Vec3 field, not inside Optional.
-    return annotation == typing.get_args(m.Vec3)[0] or m.Vec3 in typing.get_args(annotation)
+    # pydantic unwraps the alias (Annotated) of a plain field, not inside Optional.
+    kinds = (m.Vec3, m.Position3)
+    return any(
+        annotation == typing.get_args(kind)[0] or kind in typing.get_args(annotation)
+        for kind in kinds
+    )
