@@ -217,7 +217,9 @@ class MasterCore:
         restarts (fed the law's torque, its residual would read that controller as a hand
         force); the port meters zero force; and the fixture comes back only as after a
         stale episode, through a command computed from a report of this one."""
-        if self._stale_since_s is None:
+        if self._t_prev is None or self._stale_since_s is None:
+            # (A first tick, as after a clock restart: an episode kept from the old
+            # clock could be ended by no command of the new one: review finding.)
             self._stale_since_s = t_s
         dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
         self._t_prev = t_s

@@ -34,7 +34,13 @@ from pvf.node import (
     joint_state_decoder,
     msg_stamp_s,
 )
-from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, STATE_MAX_LEAD_S, Admission, stream_gate
+from pvf.stamp_gate import (
+    CLOCK_RESTART_GAP_S,
+    JOINT_STATE_MAX_LEAD_S,
+    STATE_MAX_LEAD_S,
+    Admission,
+    stream_gate,
+)
 from pvf.state_pacer import StatePacer
 from services.master.core import MasterConfig, MasterCore, MasterTick
 from services.vf_engine.io_types import FixtureCommand
@@ -201,15 +207,10 @@ class MasterService:
         else:
             msg = self._scheduled_command(need_t)
         if msg is not None and msg.seq != self.cmd_seq:
-            if self.cmd is not None and not msg.t_s > self.cmd.t_s:
-                # Computed before the one in hand and delivered after it: taken, it
-                # rendered a stiffness the engine had already withdrawn (review finding:
-                # 500 N/m back on the hand during a clutch). Counted, once per command.
-                self.cmd_seq = msg.seq
-                self.cmd_in.reject(
-                    f"fixture command seq {msg.seq} stamped {msg.t_s:.6f} s is not newer "
-                    f"than the one in hand ({self.cmd.t_s:.6f} s)"
-                )
+            refused = self._refusal(msg, t)
+            if refused:
+                self.cmd_seq = msg.seq  # counted once per command
+                self.cmd_in.reject(refused)
             else:
                 self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
                 self._engine_tank_j = msg.tank_energy_j
@@ -230,6 +231,26 @@ class MasterService:
             self._publish_state(t, out)
             self._share_min = 1.0
         return True
+
+    def _refusal(self, msg: FixtureCommandMsg, t: float) -> str:
+        """Why the command ``msg`` may not become the one in hand at tick ``t`` [s], or "".
+
+        One computed before the one in hand and delivered after it (on the same clock):
+        taken, it rendered a stiffness the engine had already withdrawn (review finding:
+        500 N/m back on the hand during a clutch). One stamped ahead of this tick by more
+        than the command timeout answers no report of this clock (another clock's, a
+        glitch): taken, it made every later command look older, and refused, for as long
+        as its lead (review finding: the fixture off for 100 s)."""
+        lead = msg.t_s - t
+        if lead > self.core.config.command_timeout_s:
+            return f"fixture command seq {msg.seq} stamped {lead:.6f} s ahead of this tick"
+        held = self.cmd
+        if held is not None and 0.0 <= held.t_s - msg.t_s < CLOCK_RESTART_GAP_S:
+            return (
+                f"fixture command seq {msg.seq} stamped {msg.t_s:.6f} s is not newer than "
+                f"the one in hand ({held.t_s:.6f} s)"
+            )
+        return ""
 
     def _arm_ready(self, t: float) -> bool:
         """Whether the MTM's operating state (the newest stamped at or before ``t`` [s])

@@ -65,9 +65,9 @@ def _run(
                 if k in (20, 40):
                     payload = codec.encode_operating_state(ns, "ENABLED", True, k == 20)
                     session.put(keys.mtm.operating_state, payload)
-                if 2 <= k < 20 or k >= 46:  # the engine's commands, computed a tick before
+                if 2 <= k < 19 or k >= 46:  # the engine's commands, computed a tick before
                     command(k, k * 1e-3 - 0.5e-3)
-                elif 40 <= k < 46:  # one computed before the spell, arriving late
+                elif 40 <= k < 46:  # one computed before the spell, arriving after it
                     command(19, 18.5e-3)
                 q = Q_HOMED if k > 20 else Q0
                 session.put(
@@ -114,3 +114,31 @@ def test_the_operating_state_can_be_ignored():
     _, k_at, sent, _ = _run(MasterConfig(require_arm_ready=False))
     assert set(range(1, 71)) <= set(sent)
     assert k_at[30] == 500.0
+
+
+def test_a_not_ready_spell_across_a_clock_restart_ends_on_the_new_clock():
+    # Review finding: release() kept the stale episode of the old clock when the first
+    # ticks after a restart were not ready, so no command of the new clock could end it
+    # (the fixture off for good). Pure master core. Tolerance: exact.
+    from services.master.core import MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+
+    core = MasterCore(load_arm("mtm"))
+    x0 = core.dynamics.terms(Q0, np.zeros(7)).x_m
+    P = np.eye(3)
+
+    def cmd(t_s: float) -> FixtureCommand:
+        return FixtureCommand(t_s, x0 + np.array([0.004, 0.0, 0.0]), P, 500.0, 0.0)
+
+    for k in range(1, 60):  # the old clock at 10 s
+        t = 10.0 + k * 1e-3
+        tick = core.step(t, Q0, np.zeros(7), cmd(t - 0.5e-3))
+    assert tick.stiffness_n_per_m == 500.0
+    for k in range(60, 63):  # the arm faults on the old clock: a spell begins there
+        core.release(10.0 + k * 1e-3, Q0, np.zeros(7))
+    core.restart_clock()
+    for k in range(1, 4):  # the new clock, the arm not ready yet
+        core.release(k * 1e-3, Q0, np.zeros(7))
+    ks = [core.step(k * 1e-3, Q0, np.zeros(7), cmd(k * 1e-3 - 0.5e-3)).stiffness_n_per_m
+          for k in range(4, 10)]  # fmt: skip
+    assert ks[-1] == 500.0

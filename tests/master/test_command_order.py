@@ -54,3 +54,38 @@ def test_a_command_older_than_the_one_in_hand_is_refused_and_counted():
             assert svc.cmd_in.rejected == rejected + 1 and "not newer" in svc.cmd_in.last_error
             assert tick(21) == 0.0 and svc.cmd_in.rejected == rejected + 1  # counted once
             assert tick(22, (101, 21.5e-3, 500.0)) == 500.0  # a newer one is taken
+
+
+def test_a_command_stamped_far_ahead_is_refused_and_does_not_lock_the_later_ones_out():
+    # Review finding: a command stamped 100 s ahead (a glitch, another clock's: an engine
+    # command computed before a clock restart, arriving after it) became the one in hand,
+    # and every later command, "not newer" than it, was refused for its whole lead: the
+    # fixture off. One stamped ahead of the tick by more than the command timeout is
+    # refused itself and counted. Tolerance: exact.
+    keys = Keys(namespace="test_master_command_ahead")
+    desc = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("master", None, keys, session=session, ordered=True) as node:
+            svc = MasterService(node)
+            x0 = svc.core.dynamics.terms(Q0, np.zeros(7)).x_m
+
+            def tick(k: int, seq: int, t_s: float) -> float:
+                msg = FixtureCommandMsg(
+                    t_s=t_s, seq=seq, x_d_m=vec3(x0 + np.array([0.004, 0.0, 0.0])),
+                    projector=EYE, stiffness_n_per_m=500.0, damping_n_s_per_m=0.0,
+                )  # fmt: skip
+                session.put(keys.pvf.vf_command, encode(msg))
+                js = codec.encode_joint_state(k * 1_000_000, desc.joint_names, Q0, np.zeros(7))
+                session.put(keys.mtm.measured_js, js)
+                assert svc.step(TIMEOUT_S)
+                return svc.core._k_rendered
+
+            for k in range(1, 10):
+                assert tick(k, k, k * 1e-3 - 0.5e-3) == 500.0 or k == 1
+            rejected = svc.cmd_in.rejected
+            tick(10, 10_000, 100.0)  # 100 s ahead
+            assert (
+                svc.cmd_in.rejected == rejected + 1
+                and "ahead of this tick" in svc.cmd_in.last_error
+            )
+            assert [tick(k, k, k * 1e-3 - 0.5e-3) for k in range(11, 20)] == [500.0] * 9
