@@ -11,6 +11,7 @@ simulation the simulator takes the hold as the dVRK would.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -27,9 +28,8 @@ from hal.dvrk.command_watchdog import CommandWatch, Trip
 from hal.models.description import ArmDescription, load_arm
 from pvf.inbox import Inbox
 from pvf.node import EVENT_REPLAY_S, Node, crtk_stamp_s
-from pvf.stamp_gate import JOINT_STATE_MAX_LEAD_S, Admission, StampGate, stream_gate
+from pvf.stamp_gate import CLOCK_RESTART_GAP_S
 
-HOLD = Admission.HOLD
 CommandField = Literal["effort", "position"]  # what a command stream carries
 
 SERVICE = "watchdog"
@@ -85,10 +85,18 @@ class _Watched:
     state: Inbox[OperatingStateData]
     hold: zenoh.Publisher
     watch: CommandWatch
-    # Commands re-arm the watch only when newer than the last that did (or on a
-    # restarted clock): one old payload replayed over and over re-armed it (fuzz finding).
-    gate: StampGate
+    # Commands re-arm the watch only when stamped after the last that did, or far
+    # before it (a restarted clock): one old payload replayed over and over re-armed it
+    # (fuzz finding). Not through a stamp gate: its hold-back of a sample far ahead, after
+    # a late check, tripped holds with commands flowing (review finding).
+    last_stamp_s: float = -math.inf
     state_taken: OperatingStateData | None = None  # the newest state judged
+
+
+def _rearms(stamp_s: float, last_s: float) -> bool:
+    """Whether a command stamped ``stamp_s`` [s] re-arms a watch last re-armed by one
+    stamped ``last_s``: newer, or behind by more than a restarted clock's gap."""
+    return stamp_s > last_s or stamp_s < last_s - CLOCK_RESTART_GAP_S
 
 
 class WatchdogService:
@@ -119,7 +127,6 @@ class WatchdogService:
                 node.inbox(state, decode_operating_state),
                 node.event_publisher(hold),
                 CommandWatch(cfg.timeout_s),
-                stream_gate(JOINT_STATE_MAX_LEAD_S),
             )
             for arm, model, field, producer, cmd, state, hold in arms
         ]
@@ -158,8 +165,8 @@ class WatchdogService:
                 w.state_taken = state
                 self._take_state(w, state)
             cmd = w.inbox.poll()
-            stamp = None if cmd is None else crtk_stamp_s(cmd)
-            if stamp is not None and w.gate.wants(stamp) and w.gate.admit(stamp) is not HOLD:
+            if cmd is not None and _rearms(crtk_stamp_s(cmd), w.last_stamp_s):
+                w.last_stamp_s = crtk_stamp_s(cmd)
                 w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)
             if trip is not Trip.NONE:
@@ -178,8 +185,8 @@ class WatchdogService:
         "DISABLED" replayed had stood the watch down, the arm on its last torque (fuzz
         finding)."""
         at = crtk_stamp_s(state)
-        if at < w.gate.last_s - EVENT_REPLAY_S:
-            w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {w.gate.last_s:.6f} s")
+        if at < w.last_stamp_s - EVENT_REPLAY_S:
+            w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {w.last_stamp_s:.6f} s")
             return
         ready = takes_commands(state)
         if w.watch.arm_ready is not False and not ready:

@@ -294,7 +294,7 @@ def test_an_old_operating_state_replayed_does_not_stand_the_watch_down() -> None
                     )
                     session.put(keys.mtm.servo_jf, tau)
                     t_k = 10.0 + k * 1e-3
-                    assert wait_until(lambda t_k=t_k: watched.gate.last_s >= t_k, TIMEOUT_S)
+                    assert wait_until(lambda t_k=t_k: watched.last_stamp_s >= t_k, TIMEOUT_S)
                 old = codec.encode_operating_state(0, "DISABLED", True, False)
                 session.put(keys.mtm.operating_state, old)
                 assert wait_until(lambda: watched.state.rejected == 1, TIMEOUT_S)
@@ -305,3 +305,27 @@ def test_an_old_operating_state_replayed_does_not_stand_the_watch_down() -> None
                 th.join(TIMEOUT_S)
         sub.undeclare()
     assert watched.watch.last_trip is Trip.STALE
+
+
+def test_a_command_far_after_the_last_one_seen_rearms_the_watch() -> None:
+    # Review finding: through a stamp gate, a command 40 ms after the last one the watch
+    # saw (its own loop late: a GC pause, a busy core) was held back, not taken as one,
+    # and the watch tripped a hold with commands flowing. Any newer command re-arms it.
+    keys = Keys(namespace="test_watchdog_late_check")
+    mtm = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("watchdog", None, keys, session=session, ordered=True) as node:
+            dog = WatchdogService(node)
+            watched = dog.watched[0]
+            arrivals = []
+            for stamp_ms in (1, 41):  # the samples between them were never looked at
+                tau = codec.encode_joint_state(
+                    stamp_ms * 1_000_000, mtm.joint_names, [], [], np.zeros(7)
+                )
+                session.put(keys.mtm.servo_jf, tau)
+                assert wait_until(lambda s=stamp_ms: watched.inbox.poll() is not None
+                                  and watched.inbox.poll().stamp_ns == s * 1_000_000, TIMEOUT_S)  # type: ignore[union-attr]  # fmt: skip
+                dog.step(0.0)
+                arrivals.append(watched.inbox.received_mono_s)
+            assert watched.last_stamp_s == 0.041
+            assert watched.watch.last_command_s == arrivals[-1] and dog.holds_sent == 0
