@@ -8,6 +8,7 @@ command (no force from a stale teleoperation map); a stale trocar state means no
 from __future__ import annotations
 
 import functools
+import logging
 import math
 
 import numpy as np
@@ -17,6 +18,7 @@ from hal.crtk.codec import decode_pedal, pedal_pressed
 from pvf.input_health import InputHealth
 from pvf.messages import (
     MAX_ERROR_CHARS,
+    MAX_POSITION_M,
     FixtureCommandMsg,
     FixtureGeometry,
     MasterState,
@@ -50,6 +52,7 @@ from services.vf_engine.port import PortReport
 from services.vf_engine.state_on_clock import OnClock, state_stamp_s
 
 SERVICE = "vf_engine"
+_log = logging.getLogger("pvf.vf_engine")
 # A pose line moves with its fit every tick: logged as it moves, at this period [s].
 MOVED_FIXTURE_PERIOD_S = 0.5
 
@@ -184,6 +187,13 @@ class EngineService:
             pts = core.drawing_points()
         else:  # the points of the pose fit it tracks
             pts = core.life.pose_points.points(last=core.config.pose_points)
+        if not (_on_the_wire(samples) and _on_the_wire(pts)):
+            # Telemetry only, and never a reason to stop: a line fitted to tips near the
+            # wire's bound reached past it, and building the message stopped the engine
+            # (review finding). The fixture is then not shown; it renders as it may.
+            _log.warning("fixture %d reaches beyond ±%g m: not published", fx.version,
+                         MAX_POSITION_M)  # fmt: skip
+            return
         self.geom_pub.put(
             encode(
                 FixtureGeometry(
@@ -303,10 +313,21 @@ def _state_msg(out: EngineOutput, seq: int, inputs: InputHealth) -> VFState:
         tank_energy_j=s.tank_energy_j,
         tank_underflows=s.tank_underflows,
         n_points=s.n_points,
-        distance_m=None if math.isnan(s.distance_m) else s.distance_m,
+        # Telemetry beyond the wire's bounds (a fixture reaching past them) is left out.
+        distance_m=s.distance_m if 0.0 <= s.distance_m <= 4.0 * MAX_POSITION_M else None,
         last_error=s.last_error[:MAX_ERROR_CHARS],
-        fixture_origin_m=None if s.fixture_origin_m is None else vec3(s.fixture_origin_m),
+        fixture_origin_m=(
+            vec3(s.fixture_origin_m)
+            if s.fixture_origin_m is not None and _on_the_wire([s.fixture_origin_m])
+            else None
+        ),
         inputs_rejected=inputs.rejected,
         inputs_dropped=inputs.dropped,
         inputs_last_error=inputs.last_error,
     )
+
+
+def _on_the_wire(points: object) -> bool:
+    """Whether every coordinate of ``points`` (N, 3) is within ±MAX_POSITION_M [m]."""
+    a = np.asarray(points, dtype=np.float64)
+    return a.size == 0 or bool(np.all(np.abs(a) <= MAX_POSITION_M))

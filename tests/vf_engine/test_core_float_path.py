@@ -287,3 +287,34 @@ def test_a_fixture_point_beyond_the_wire_bound_is_withheld_not_sent():
         assert out.command.stiffness_n_per_m == 0.0
         assert max(map(abs, out.command.x_d_m)) <= POSITION_LIMIT_M
     assert "far-off" in out.state.last_error
+
+
+def test_a_fixture_reaching_past_the_wire_bound_is_not_published_and_stops_nothing():
+    # Review finding: tips within the wire's ±10 m gave a pose line whose end lay at
+    # 10.02 m; building its FixtureGeometry then raised and stopped the engine. Telemetry
+    # beyond the bound is left out (the engine node's publisher, on a stub).
+    import types
+
+    from services.vf_engine.config import EngineConfig
+    from services.vf_engine.node import EngineService
+
+    core = VFEngineCore(EngineConfig())
+    meter, tm = PortMeter(), TeleopMap(scale=0.2)
+    for i in range(80):
+        tip = np.array([9.95 + 0.0006 * i, 0.0, 0.0])  # [m], within the bound
+        report = meter.add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.005))
+        inp = EngineInputs(
+            0.005 * (i + 1), Mode.POSE, False, report, np.zeros(3), tip, True,
+            np.array([0.0, 0.0, 2.0]), tm,
+        )  # fmt: skip
+        core.step(inp)
+    assert core.fixture is not None
+    assert abs(np.asarray(core.fixture.geometry.position(1.0))).max() > 10.0
+    sent: list[bytes] = []
+    stub = types.SimpleNamespace(
+        core=core, _published=None, _t_published=0.0, _geom_seq=0,
+        cfg=types.SimpleNamespace(geometry_samples=50),
+        geom_pub=types.SimpleNamespace(put=sent.append),
+    )  # fmt: skip
+    EngineService._publish_new_fixture(stub, 0.4)  # type: ignore[arg-type]
+    assert sent == [] and stub._published is core.fixture
