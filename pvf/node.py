@@ -63,8 +63,10 @@ PEDAL_SAME_CLOCK_S = 0.05
 
 
 # Real time: an event (pedal, operating state) stamped this far before the arm's own
-# sample is an old one replayed: refused, counted. They come from the console that stamps
-# the arm's samples, on its clock; none waits for its tick (hosts' clocks may be skewed).
+# sample is an old one replayed: refused, counted. The dVRK console stamps them on the
+# arm's clock; `pvf pedal` stamps its own host's, which must then be kept within this of
+# the robot's (chrony, PTP: as the real-dVRK setup requires for every stamp compared).
+# None waits for its tick (a host's clock may run ahead).
 EVENT_REPLAY_S = 1.0
 
 

@@ -223,4 +223,6 @@ def load_arm(name_or_path: str | Path) -> ArmDescription:
         data = load_yaml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise DescriptionError(f"cannot read robot description {path}: {err}") from err
+    except RecursionError:
+        raise DescriptionError(f"cannot read robot description {path}: nested too deeply") from None
     return parse_arm(data, str(path))

@@ -234,6 +234,8 @@ def load_scenario(path: str | Path) -> Scenario:
         data = json.loads(text) if p.suffix == ".json" else load_yaml(text)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
         raise ScenarioError(f"cannot read scenario {p}: {err}") from err
+    except RecursionError:
+        raise ScenarioError(f"cannot read scenario {p}: nested too deeply") from None
     return parse_scenario(data, str(p))
 
 

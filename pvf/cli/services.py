@@ -193,7 +193,7 @@ def _serve(service, model, connect, namespace, config, lockstep, rt_priority) ->
 def _supervisor_restarts() -> str:
     """How often the compose supervisor restarted this service ($PVF_RESTARTS), or ""."""
     restarts = os.environ.get("PVF_RESTARTS", "")
-    if restarts and not restarts.isdigit():  # (taken for a restart: fuzz finding)
+    if restarts and not (restarts.isascii() and restarts.isdigit()):  # (fuzz finding)
         raise CLIError(f"PVF_RESTARTS={restarts!r}: valid: a count of restarts, an integer >= 0")
     return "" if restarts in ("", "0") or int(restarts) == 0 else restarts
 

@@ -177,6 +177,8 @@ def test_the_slave_refuses_to_start_without_a_registration(
          "PVF_RESTARTS='abc': valid: a count of restarts"),
         (["vf", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "-1"},
          "PVF_RESTARTS='-1': valid"),
+        (["vf", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "²"},
+         "PVF_RESTARTS='²': valid"),
     ],
 )  # fmt: skip
 def test_an_empty_endpoint_or_a_bad_restart_count_is_an_error_not_a_default(
@@ -195,7 +197,9 @@ def test_an_empty_endpoint_or_a_bad_restart_count_is_an_error_not_a_default(
     assert expected in res.output and "Traceback" not in res.output
 
 
-@pytest.mark.parametrize("what", ["config", "arm_model", "scenario", "deep"])
+@pytest.mark.parametrize(
+    "what", ["config", "arm_model", "scenario", "deep", "deep_arm_model", "deep_scenario"]
+)
 def test_a_file_that_is_not_utf8_or_nests_too_deeply_is_one_line_naming_it(
     tmp_path: Path, what: str
 ) -> None:
@@ -206,15 +210,15 @@ def test_a_file_that_is_not_utf8_or_nests_too_deeply_is_one_line_naming_it(
     from pvf.cli.main import app
 
     bad = tmp_path / "bad.yaml"
-    if what == "deep":
+    if what.startswith("deep"):
         bad.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
     else:
         bad.write_bytes(b"mass_kg: \xff\xfe\n")
-    if what == "arm_model":
+    if what.endswith("arm_model"):
         cfg = tmp_path / "master.yaml"
         cfg.write_text(f"arm_model: {bad}\n")
         args = ["master", "--config", str(cfg)]
-    elif what == "scenario":
+    elif what.endswith("scenario"):
         args = ["sim", "--scenario", str(bad), "--duration", "0.01"]
     else:
         args = ["master", "--config", str(bad)]
