@@ -81,6 +81,8 @@ def _run(
                     assert svc.core.observer.residual.tolist() == [0.0] * 7  # restarted
             svc.on_stop()
             assert wait_until(lambda: states and states[-1].t_s >= 0.065, TIMEOUT_S)
+            # The last tick's torque, then the stop torque (the arm is ready): both in.
+            assert wait_until(lambda: sent.count(70) == 2, TIMEOUT_S), sent[-3:]
         for sub in subs:
             sub.undeclare()
     return svc, k_at, sent, states
@@ -91,7 +93,6 @@ def test_nothing_is_sent_to_a_busy_mtm_and_the_fixture_returns_only_through_a_ne
     assert k_at[10] == 500.0 and k_at[19] == 500.0  # rendered while ready
     assert not [k for k in sent if 20 <= k < 40]  # nothing while homing ...
     assert 1 in sent and 40 in sent and 70 in sent  # ... before and after it
-    assert sent.count(70) == 2  # the last tick, then the stop torque (the arm is ready)
     # A command computed before the spell renders nothing after it (the stale cap), ...
     assert all(k_at[k] == 0.0 for k in range(20, 46))
     # ... one computed after it brings the fixture back.
