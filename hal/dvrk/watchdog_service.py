@@ -11,11 +11,10 @@ simulation the simulator takes the hold as the dVRK would.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import zenoh
@@ -24,11 +23,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from hal.crtk.codec import JointStateData, decode_joint_state, decode_operating_state
 from hal.crtk.command_codec import encode_hold
 from hal.crtk.data import OperatingStateData, takes_commands
+from hal.dvrk.command_clock import CommandClock
 from hal.dvrk.command_watchdog import CommandWatch, Trip
 from hal.models.description import ArmDescription, load_arm
 from pvf.inbox import Inbox
 from pvf.node import EVENT_REPLAY_S, Node, crtk_stamp_s
-from pvf.stamp_gate import CLOCK_RESTART_GAP_S
 
 CommandField = Literal["effort", "position"]  # what a command stream carries
 
@@ -85,18 +84,13 @@ class _Watched:
     state: Inbox[OperatingStateData]
     hold: zenoh.Publisher
     watch: CommandWatch
-    # Commands re-arm the watch only when stamped after the last that did, or far
-    # before it (a restarted clock): one old payload replayed over and over re-armed it
-    # (fuzz finding). Not through a stamp gate: its hold-back of a sample far ahead, after
-    # a late check, tripped holds with commands flowing (review finding).
-    last_stamp_s: float = -math.inf
+    # Only live commands re-arm the watch (hal.dvrk.command_clock): replays, glitches
+    # ahead, and a late check's jump are told apart by stamps and arrival times.
+    clock: CommandClock = field(default_factory=CommandClock)
+    cmd_offered: JointStateData | None = None  # the newest command offered to the clock
     state_taken: OperatingStateData | None = None  # the newest state judged
-
-
-def _rearms(stamp_s: float, last_s: float) -> bool:
-    """Whether a command stamped ``stamp_s`` [s] re-arms a watch last re-armed by one
-    stamped ``last_s``: newer, or behind by more than a restarted clock's gap."""
-    return stamp_s > last_s or stamp_s < last_s - CLOCK_RESTART_GAP_S
+    state_refused: OperatingStateData | None = None  # refused as old: judged again after
+    # a restarted clock is confirmed (it may be the new clock's, heard first)
 
 
 class WatchdogService:
@@ -165,9 +159,14 @@ class WatchdogService:
                 w.state_taken = state
                 self._take_state(w, state)
             cmd = w.inbox.poll()
-            if cmd is not None and _rearms(crtk_stamp_s(cmd), w.last_stamp_s):
-                w.last_stamp_s = crtk_stamp_s(cmd)
-                w.watch.command(w.inbox.received_mono_s)
+            if cmd is not None and cmd is not w.cmd_offered:
+                w.cmd_offered = cmd
+                restarts = w.clock.restarts
+                if w.clock.offer(crtk_stamp_s(cmd), w.inbox.received_mono_s):
+                    refused = w.state_refused
+                    if w.clock.restarts != restarts and refused is not None:
+                        self._take_state(w, refused)  # before the command: it may arm
+                    w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)
             if trip is not Trip.NONE:
                 w.hold.put(encode_hold())
@@ -184,9 +183,11 @@ class WatchdogService:
         EVENT_REPLAY_S before the arm's own clock (its newest command's stamp): an old
         "DISABLED" replayed had stood the watch down, the arm on its last torque (fuzz
         finding)."""
-        at = crtk_stamp_s(state)
-        if at < w.last_stamp_s - EVENT_REPLAY_S:
-            w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {w.last_stamp_s:.6f} s")
+        at, clock_s = crtk_stamp_s(state), w.clock.ref_s
+        w.state_refused = None
+        if at < clock_s - EVENT_REPLAY_S:
+            w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {clock_s:.6f} s")
+            w.state_refused = state
             return
         ready = takes_commands(state)
         if w.watch.arm_ready is not False and not ready:

@@ -294,7 +294,7 @@ def test_an_old_operating_state_replayed_does_not_stand_the_watch_down() -> None
                     )
                     session.put(keys.mtm.servo_jf, tau)
                     t_k = 10.0 + k * 1e-3
-                    assert wait_until(lambda t_k=t_k: watched.last_stamp_s >= t_k, TIMEOUT_S)
+                    assert wait_until(lambda t_k=t_k: watched.clock.ref_s >= t_k, TIMEOUT_S)
                 old = codec.encode_operating_state(0, "DISABLED", True, False)
                 session.put(keys.mtm.operating_state, old)
                 assert wait_until(lambda: watched.state.rejected == 1, TIMEOUT_S)
@@ -327,5 +327,41 @@ def test_a_command_far_after_the_last_one_seen_rearms_the_watch() -> None:
                                   and watched.inbox.poll().stamp_ns == s * 1_000_000, TIMEOUT_S)  # type: ignore[union-attr]  # fmt: skip
                 dog.step(0.0)
                 arrivals.append(watched.inbox.received_mono_s)
-            assert watched.last_stamp_s == 0.041
+            assert watched.clock.ref_s == 0.041
             assert watched.watch.last_command_s == arrivals[-1] and dog.holds_sent == 0
+
+
+def test_a_state_heard_before_a_restarted_clock_is_confirmed_is_taken_once_it_is() -> None:
+    # Review finding: after the arm's clock went back, an "ENABLED" stamped on the new
+    # clock, heard before its first commands, was refused as a replay for good (the
+    # dVRK sends states on change only): the watch stood down and never held. It is kept
+    # and judged again once the new clock's commands confirm it.
+    keys = Keys(namespace="test_watchdog_state_restart")
+    mtm = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("watchdog", None, keys, session=session, ordered=True) as node:
+            dog = WatchdogService(node)
+            watched = dog.watched[0]
+
+            def put(key: str, payload: bytes) -> None:
+                session.put(key, payload)
+                dog.step(0.0)
+
+            def command(stamp_ns: int) -> bytes:
+                return codec.encode_joint_state(stamp_ns, mtm.joint_names, [], [], np.zeros(7))
+
+            put(keys.mtm.servo_jf, command(100_000_000_000))
+            put(
+                keys.mtm.operating_state,
+                codec.encode_operating_state(100_000_000_000, "DISABLED", True, False),
+            )
+            assert watched.watch.arm_ready is False
+            put(
+                keys.mtm.operating_state,
+                codec.encode_operating_state(3_000_000_000, "ENABLED", True, False),
+            )
+            assert watched.state.rejected == 1 and watched.watch.arm_ready is False
+            put(keys.mtm.servo_jf, command(3_001_000_000))
+            put(keys.mtm.servo_jf, command(3_002_000_000))  # the new clock, confirmed
+            assert watched.clock.restarts == 1 and watched.watch.arm_ready is True
+            assert watched.watch.armed
