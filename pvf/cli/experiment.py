@@ -211,6 +211,8 @@ def _summary(path: Path) -> dict[str, object]:
         summary = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise CLIError(f"{path}: not a readable summary ({e})") from None
+    except RecursionError:
+        raise CLIError(f"{path}: not a readable summary (nested too deeply)") from None
     missing = [k for k in SUMMARY_KEYS if not isinstance(summary, dict) or k not in summary]
     runs = summary.get("runs") if isinstance(summary, dict) else None
     if (

@@ -193,7 +193,8 @@ def _serve(service, model, connect, namespace, config, lockstep, rt_priority) ->
 def _supervisor_restarts() -> str:
     """How often the compose supervisor restarted this service ($PVF_RESTARTS), or ""."""
     restarts = os.environ.get("PVF_RESTARTS", "")
-    if restarts and not (restarts.isascii() and restarts.isdigit()):  # (fuzz finding)
+    valid = restarts.isascii() and restarts.isdigit() and len(restarts) <= 18  # (int64)
+    if restarts and not valid:  # (taken for a restart, or int() failing: fuzz findings)
         raise CLIError(f"PVF_RESTARTS={restarts!r}: valid: a count of restarts, an integer >= 0")
     return "" if restarts in ("", "0") or int(restarts) == 0 else restarts
 

@@ -35,7 +35,6 @@ from pvf.node import (
     msg_stamp_s,
 )
 from pvf.stamp_gate import (
-    CLOCK_RESTART_GAP_S,
     JOINT_STATE_MAX_LEAD_S,
     STATE_MAX_LEAD_S,
     Admission,
@@ -235,17 +234,18 @@ class MasterService:
     def _refusal(self, msg: FixtureCommandMsg, t: float) -> str:
         """Why the command ``msg`` may not become the one in hand at tick ``t`` [s], or "".
 
-        One computed before the one in hand and delivered after it (on the same clock):
-        taken, it rendered a stiffness the engine had already withdrawn (review finding:
-        500 N/m back on the hand during a clutch). One stamped ahead of this tick by more
-        than the command timeout answers no report of this clock (another clock's, a
-        glitch): taken, it made every later command look older, and refused, for as long
-        as its lead (review finding: the fixture off for 100 s)."""
+        One computed before the one in hand and delivered after it: taken, it rendered a
+        stiffness the engine had already withdrawn (review finding: 500 N/m back on the
+        hand during a clutch; one 0.6 s old, with its old tank, made the engine fade in
+        again); a clock restart clears the one in hand (:meth:`step`). One stamped ahead
+        of this tick by more than the command timeout answers no report of this clock
+        (another clock's, a glitch): taken, it made every later command look older, and
+        refused, for as long as its lead (review finding: the fixture off for 100 s)."""
         lead = msg.t_s - t
         if lead > self.core.config.command_timeout_s:
             return f"fixture command seq {msg.seq} stamped {lead:.6f} s ahead of this tick"
         held = self.cmd
-        if held is not None and 0.0 <= held.t_s - msg.t_s < CLOCK_RESTART_GAP_S:
+        if held is not None and not msg.t_s > held.t_s:  # (a restarted clock cleared it)
             return (
                 f"fixture command seq {msg.seq} stamped {msg.t_s:.6f} s is not newer than "
                 f"the one in hand ({held.t_s:.6f} s)"

@@ -179,6 +179,8 @@ def test_the_slave_refuses_to_start_without_a_registration(
          "PVF_RESTARTS='-1': valid"),
         (["vf", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "²"},
          "PVF_RESTARTS='²': valid"),
+        (["vf", "--connect", "tcp/127.0.0.1:1"], {"PVF_RESTARTS": "9" * 5000},
+         "PVF_RESTARTS='999"),
     ],
 )  # fmt: skip
 def test_an_empty_endpoint_or_a_bad_restart_count_is_an_error_not_a_default(
@@ -225,3 +227,18 @@ def test_a_file_that_is_not_utf8_or_nests_too_deeply_is_one_line_naming_it(
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 2, res.output
     assert str(bad) in res.output and "Traceback" not in res.output, res.output
+
+
+def test_a_summary_nested_too_deeply_is_one_line_naming_it(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    # Fuzz finding: Python's recursion error, naming no file.
+    bad = tmp_path / "geometry-adaptation" / "summary.json"
+    bad.parent.mkdir()
+    bad.write_text("[" * 100_000 + "]" * 100_000)
+    res = CliRunner().invoke(app, ["experiment", "compare", "--out", str(tmp_path)])
+    assert res.exit_code == 2, res.output
+    assert f"{bad}: not a readable summary (nested too deeply)" in res.output
+    assert "Traceback" not in res.output

@@ -54,6 +54,10 @@ def test_a_command_older_than_the_one_in_hand_is_refused_and_counted():
             assert svc.cmd_in.rejected == rejected + 1 and "not newer" in svc.cmd_in.last_error
             assert tick(21) == 0.0 and svc.cmd_in.rejected == rejected + 1  # counted once
             assert tick(22, (101, 21.5e-3, 500.0)) == 500.0  # a newer one is taken
+            for k in range(23, 700):  # fresh commands on; then one 0.6 s old, delivered late
+                tick(k, (k, k * 1e-3 - 0.5e-3, 500.0))
+            assert tick(700, (99_000, 0.0995, 0.0)) == 500.0  # refused: not newer
+            assert "not newer" in svc.cmd_in.last_error and svc.cmd.t_s > 0.69
 
 
 def test_a_command_stamped_far_ahead_is_refused_and_does_not_lock_the_later_ones_out():
