@@ -18,7 +18,12 @@ real jump). So:
 - a check that comes late (a GC pause) sees a stamp far after the reference, but just as
   far in arrival time: live.
 
-A stream restarted on a clock that went back is live again from its second command.
+A stream restarted on a clock that went back is live again from its second command, but
+such a restart (a candidate at or behind the reference) is confirmed at most once per
+``restart_every_s`` of arrival time: two old commands 1 ms apart replayed in turn follow
+each other, and confirmed each time, kept a stopped arm's watch armed (review finding).
+A candidate ahead of the reference (a jump) is always confirmed, so a live stream takes
+the clock back after a false restart.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from typing import Final
 # live one, in [s]: the jitter of the arm's and the bridge's publishing, and a simulator
 # running faster than real time over one check of the watch.
 TOLERANCE_S: Final = 0.1
+RESTART_EVERY_S: Final = 1.0  # least arrival time between two restarts confirmed [s]
 
 
 class CommandClock:
@@ -37,17 +43,20 @@ class CommandClock:
 
     Attributes:
         ref_s: Stamp of the newest live command, in [s] (-inf before the first).
-        restarts: Times a candidate was confirmed (a restarted clock, a jump).
+        restarts: Times a clock that went back was confirmed.
     """
 
-    def __init__(self, tolerance_s: float = TOLERANCE_S) -> None:
+    def __init__(
+        self, tolerance_s: float = TOLERANCE_S, restart_every_s: float = RESTART_EVERY_S
+    ) -> None:
         if not 0.0 < tolerance_s < math.inf:
             raise ValueError(f"CommandClock: tolerance_s {tolerance_s!r}; valid: (0, inf) [s]")
-        self.tolerance_s = tolerance_s
+        self.tolerance_s, self.restart_every_s = tolerance_s, restart_every_s
         self.ref_s = -math.inf
         self.restarts = 0
         self._ref_arrival_s = -math.inf
         self._candidate: tuple[float, float] | None = None
+        self._restarted_at_s = -math.inf  # arrival of the last restart confirmed [s]
 
     def offer(self, stamp_s: float, arrival_s: float) -> bool:
         """Whether the command stamped ``stamp_s`` [s] on the arm's clock, arrived at
@@ -59,9 +68,13 @@ class CommandClock:
             return True
         candidate = self._candidate
         if candidate is not None and self._follows(stamp_s, arrival_s, *candidate):
-            self.restarts += 1
-            self._take(stamp_s, arrival_s)
-            return True
+            back = stamp_s <= self.ref_s
+            if not back or arrival_s - self._restarted_at_s >= self.restart_every_s:
+                if back:
+                    self.restarts += 1
+                    self._restarted_at_s = arrival_s
+                self._take(stamp_s, arrival_s)
+                return True
         self._candidate = (stamp_s, arrival_s)
         return False
 

@@ -93,6 +93,16 @@ class _Watched:
     # a restarted clock is confirmed (it may be the new clock's, heard first)
 
 
+def _of_the_new_clock(state: OperatingStateData, clock: CommandClock) -> bool:
+    """Whether a state refused as old is to be taken now that ``clock`` restarted: the
+    new clock's (within EVENT_REPLAY_S of it: an old clock's "DISABLED", 95 s ahead of
+    the new one, was taken) and one that lets the arm be commanded (a replayed pair of
+    commands confirming a restart revived a refused "DISABLED", the watch stood down for
+    good; only an "ENABLED" heard before the new clock's commands is the case: review
+    findings). Taking a state wrongly then risks a hold too many, never one too few."""
+    return abs(crtk_stamp_s(state) - clock.ref_s) <= EVENT_REPLAY_S and takes_commands(state)
+
+
 class WatchdogService:
     """The watchdog's loop body on an open node (see the module docstring)."""
 
@@ -163,8 +173,8 @@ class WatchdogService:
                 w.cmd_offered = cmd
                 restarts = w.clock.restarts
                 if w.clock.offer(crtk_stamp_s(cmd), w.inbox.received_mono_s):
-                    refused = w.state_refused
-                    if w.clock.restarts != restarts and refused is not None:
+                    refused, restarted = w.state_refused, w.clock.restarts != restarts
+                    if restarted and refused is not None and _of_the_new_clock(refused, w.clock):
                         self._take_state(w, refused)  # before the command: it may arm
                     w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)

@@ -59,3 +59,19 @@ def test_stamps_running_ahead_of_arrival_by_more_than_the_tolerance_are_not_live
     assert not clock.offer(10.0 + 0.001 + TOLERANCE_S + 1e-6, 0.001)
     with pytest.raises(ValueError, match="valid"):
         CommandClock(tolerance_s=0.0)
+
+
+def test_two_close_old_commands_replayed_in_turn_restart_the_clock_once_a_second() -> None:
+    # Review finding: 90.000 s and 90.001 s replayed in turn follow each other, and each
+    # pair was confirmed as a restarted clock: a stopped arm's watch stayed armed. A
+    # restart back is confirmed at most once per RESTART_EVERY_S of arrival time.
+    from hal.dvrk.command_clock import RESTART_EVERY_S
+
+    clock = CommandClock()
+    clock.offer(100.0, 0.0)
+    offers = [((90.0, 90.001)[k % 2], 0.001 * k) for k in range(1, 400)]  # 0.4 s of them
+    assert sum(_live(clock, offers)) == 1 and clock.restarts == 1
+    later = 0.4 + RESTART_EVERY_S
+    assert _live(clock, [(90.0, later), (90.001, later + 0.001)]) == [False, True]
+    # A jump ahead is always confirmed: a live stream takes the clock back at once.
+    assert _live(clock, [(100.5, later + 0.002), (100.501, later + 0.003)]) == [False, True]

@@ -365,3 +365,46 @@ def test_a_state_heard_before_a_restarted_clock_is_confirmed_is_taken_once_it_is
             put(keys.mtm.servo_jf, command(3_002_000_000))  # the new clock, confirmed
             assert watched.clock.restarts == 1 and watched.watch.arm_ready is True
             assert watched.watch.armed
+
+
+@pytest.mark.parametrize("case", ["replayed_pair", "old_clock_state"])
+def test_a_refused_disabled_is_never_revived_by_a_restart(case: str) -> None:
+    # Review findings: a state refused as old was judged again after any restart: a
+    # replayed pair of old commands (confirming a "restart" to 90 s) revived a replayed
+    # "DISABLED" stamped 90 s, and after a real restart to 3 s an old clock's "DISABLED"
+    # (98 s, now far ahead) was taken; the watch stood down and never held. Only a state
+    # that lets the arm be commanded, stamped on the new clock, is judged again.
+    keys = Keys(namespace=f"test_watchdog_revive_{case}")
+    mtm = load_arm("mtm")
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("watchdog", None, keys, session=session, ordered=True) as node:
+            dog = WatchdogService(node)
+            watched = dog.watched[0]
+
+            def put(key: str, payload: bytes) -> None:
+                session.put(key, payload)
+                dog.step(0.0)
+
+            def command(t_s: float) -> None:
+                js = codec.encode_joint_state(
+                    round(t_s * 1e9), mtm.joint_names, [], [], np.zeros(7)
+                )
+                put(keys.mtm.servo_jf, js)
+
+            def state(t_s: float, name: str) -> None:
+                put(
+                    keys.mtm.operating_state,
+                    codec.encode_operating_state(round(t_s * 1e9), name, True, False),
+                )
+
+            for k in range(1, 6):
+                command(100.0 + 0.001 * k)
+            old_t, again = (
+                (90.0, (90.0, 90.001)) if case == "replayed_pair" else (98.0, (3.0, 3.001))
+            )
+            state(old_t, "DISABLED")
+            assert watched.state.rejected == 1 and watched.watch.arm_ready is not False
+            for t in again:
+                command(t)
+            assert watched.clock.restarts == 1
+            assert watched.watch.arm_ready is not False and watched.watch.armed
