@@ -126,6 +126,7 @@ class MasterCore:
         self._k_rendered = 0.0  # stiffness of the last tick [N/m]
         self._stale_since_s: float | None = None  # first stale tick of an episode [s]
         self._cut_at_s: float | None = None  # newest tick the joints cut the fixture [s]
+        self._cap_share = 1.0  # this tick's stiffness under the cut's cap / the one asked
         self._command_stamp_s = math.nan  # stamp of the newest command seen [s] ...
         self._command_arrived_s = math.nan  # ... and the tick it first arrived [s]
         self._x_finite: Vec | None = None  # the last finite handle position metered [m]
@@ -205,6 +206,10 @@ class MasterCore:
         # would credit dissipation over a period in which the device's watchdog had cut
         # the torque. Metering less than was dissipated is always passive.
         report = self.meter.add(PortSample(x_m, f_vf, v, p, min(dt, MAX_METERED_DT_S)))
+        # The share reported counts the cut's cap too (the stiffness rendered over the one
+        # asked): told the joints' share alone, 1 while the cap held the stiffness down,
+        # the engine kept asking 578 N/m where 512 rendered, a rise it never budgeted.
+        share *= self._cap_share
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
         )
@@ -300,12 +305,12 @@ class MasterCore:
                 self._stale_since_s = None
             else:
                 k, fresh = min(k, self._k_rendered), False
-        cut = self._cut_at_s
+        cut, self._cap_share = self._cut_at_s, 1.0
         if cut is not None and command is not None:
             if cut <= command.t_s <= self._command_arrived_s:
                 self._cut_at_s = None  # the engine has seen the cut, and gates any rise
-            else:
-                k = min(k, self._k_rendered)
+            elif k > self._k_rendered:
+                self._cap_share, k = self._k_rendered / k, self._k_rendered
         return k, fresh
 
     def _watchdog(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:

@@ -132,15 +132,20 @@ def test_after_a_joint_cut_a_fresh_command_renders_no_stiffer_until_one_computed
     # tick before, though the command in hand stays fresh. Tolerance: 0 (a min()).
     master, cmd, t = _master_pulled_4_mm()
     t_cut = t + 2 * DT
-    rendered, fresh = [], []
+    rendered, fresh, shares = [], [], []
     for i in range(12):
         if i >= 3:  # commands computed before the cut, still arriving (a slow engine)
             cmd = FixtureCommand(t_cut - 0.001 + 1e-5 * i, cmd.x_d_m, cmd.projector, 500.0, 0.0)
         tick = master.step(t, Q, _glitch("joint_cut") if i == 2 else np.zeros(7), cmd)
         rendered.append(tick.stiffness_n_per_m)
         fresh.append(tick.command_fresh)
+        shares.append(tick.fixture_share)
         t += DT
     assert rendered[2] < 0.5 * rendered[1] and all(fresh)  # cut, the command still fresh
     assert all(b <= a for a, b in itertools.pairwise(rendered[2:])), rendered
+    # The share reported is the stiffness rendered over the one asked, the cap included:
+    # told 1 while the cap held it down, the engine asked more than rendered (its own k
+    # at 578 N/m where 512 rendered), a rise it would never have budgeted.
+    assert all(abs(sh * 500.0 - k) < 1e-9 for sh, k in zip(shares[3:], rendered[3:], strict=True))
     after = FixtureCommand(t_cut + lead_s, cmd.x_d_m, cmd.projector, 500.0, 0.0)
     assert master.step(t, Q, np.zeros(7), after).stiffness_n_per_m == 500.0
