@@ -1,22 +1,8 @@
 """One master tick (1 kHz): observer, fixture force, impedance torque, port metering.
 
 Pure: measured joints and the newest fixture command in, joint torque and the port
-report out. A stale command is faded out, never kept: past ``command_timeout_s`` its
-stiffness falls to zero over ``stale_fade_s`` (SPEC: "stale fixture command → the master
-fades the fixture out"; lowering the stiffness releases spring energy, so the fade is
-passive), and it is ignored outright once older than ``command_timeout_s + stale_fade_s``
-or when stamped in the future.
-
-Once a stale episode has begun, a command may raise the stiffness again only if it was
-stamped at or after the episode's first stale tick. The engine stamps a command with the
-time of the master report it was computed from, and every report of the episode says
-``command_fresh = False``, on which the engine starts again from zero stiffness: such a
-command fades the fixture back in. A command computed before the engine could know (in
-flight when the fade began) would step the stiffness back up on the hand and spend tank
-energy the engine did not budget for (the fade's released energy may have been discarded
-at a full tank), so it is rendered no stiffer than the last tick and the episode goes on.
-So is a command stamped later than it arrived (it was stamped in the future, on no report
-of this master), and any command that is not fresh: a stale command only ever fades.
+report out. Which stiffness the command may render (its age, stale episodes, the cap
+after a joint-limit cut) is :mod:`services.master.command_gate`'s.
 """
 
 from __future__ import annotations
@@ -30,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, FilePath
 
 from hal.models.description import ArmDescription
 from services.compiled import kernel
+from services.master.command_gate import CommandGate
 from services.master.dynamics import ArmDynamics
 from services.master.impedance import ImpedanceParams, impedance_torque_split
 from services.master.observer import MomentumObserver
@@ -123,12 +110,7 @@ class MasterCore:
         self._t_prev: float | None = None
         self._ftmax = np.asarray(desc.ftmax, dtype=np.float64)  # joint torque limits [N m]
         self._neg_ftmax = -self._ftmax
-        self._k_rendered = 0.0  # stiffness of the last tick [N/m]
-        self._stale_since_s: float | None = None  # first stale tick of an episode [s]
-        self._cut_at_s: float | None = None  # newest tick the joints cut the fixture [s]
-        self._cap_share = 1.0  # this tick's stiffness under the cut's cap / the one asked
-        self._command_stamp_s = math.nan  # stamp of the newest command seen [s] ...
-        self._command_arrived_s = math.nan  # ... and the tick it first arrived [s]
+        self.gate = CommandGate(c.command_timeout_s, c.stale_fade_s, c.max_stiffness_n_per_m)
         self._x_finite: Vec | None = None  # the last finite handle position metered [m]
         # The compiled parts of the law are compiled (or loaded from their cache) now,
         # not in the first 1 kHz tick.
@@ -145,13 +127,13 @@ class MasterCore:
             # A (re)started master renders nothing computed before it ran: a command
             # already in flight then (from an engine that has not yet seen this master's
             # new port meter) would otherwise step the stiffness at full K.
-            self._stale_since_s = t_s
+            self.gate.begin_episode(t_s, first_tick=True)
         dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
         self._t_prev = t_s
         terms = self.dynamics.terms(q, qd)
         r = self.observer.update(terms, qd, self._tau, dt)
         f_h = MomentumObserver.cartesian_force(terms, r)
-        k, fresh = self._stiffness(t_s, command)
+        k, fresh = self.gate.stiffness(t_s, command)
         if command is not None and k > 0.0:
             rendered = render_fixture_force(
                 terms.x_m,
@@ -191,16 +173,7 @@ class MasterCore:
             # α = 0, it fell from 10 to 0.2 mJ, below ε.) The engine, told α, lowers its
             # stiffness to α k, so that α recovering is a stiffness increase it gates.
             f_vf, v, p, k = share * f_vf, share * v, share * p, share * k
-            # Until a command computed from a report of this cut arrives, no tick renders
-            # stiffer than this one: α back at 1 on the next tick, under the same command,
-            # was a rise no tank gated (review finding: the spring's 20 mJ counted released
-            # at the cut's report, then back on the hand, the tank at −10.3 mJ).
-            self._cut_at_s = t_s
-        # What a stale command may never exceed is the stiffness this tick rendered,
-        # after the joints' cut and the non-finite fallback: capping against the one asked
-        # for let a command that stopped coming step back up once a cut ended, a rise no
-        # tank gated (review finding: 0 → 491 N/m stale, the tank at −5.6 mJ).
-        self._k_rendered = k
+        self.gate.rendered(t_s, k, cut=share < 1.0)  # (until then, no tick renders stiffer)
         # The damper's dissipation (which the paper's tank law harvests) is metered over
         # at most MAX_METERED_DT_S: a stalled loop or a glitched stamp (100 s ahead)
         # would credit dissipation over a period in which the device's watchdog had cut
@@ -209,7 +182,7 @@ class MasterCore:
         # The share reported counts the cut's cap too (the stiffness rendered over the one
         # asked): told the joints' share alone, 1 while the cap held the stiffness down,
         # the engine kept asking 578 N/m where 512 rendered, a rise it never budgeted.
-        share *= self._cap_share
+        share *= self.gate.cap_share
         return MasterTick(
             self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
         )
@@ -222,15 +195,12 @@ class MasterCore:
         restarts (fed the law's torque, its residual would read that controller as a hand
         force); the port meters zero force; and the fixture comes back only as after a
         stale episode, through a command computed from a report of this one."""
-        if self._t_prev is None or self._stale_since_s is None:
-            # (A first tick, as after a clock restart: an episode kept from the old
-            # clock could be ended by no command of the new one: review finding.)
-            self._stale_since_s = t_s
+        self.gate.begin_episode(t_s, first_tick=self._t_prev is None)
         dt = 0.001 if self._t_prev is None else max(t_s - self._t_prev, 1e-6)
         self._t_prev = t_s
         self.observer.reset()
         self._tau = np.zeros(self.dynamics.n)
-        self._k_rendered = 0.0
+        self.gate.k_rendered = 0.0
         terms = self.dynamics.terms(q, qd)
         x_m, zero = terms.x_m, np.zeros(3)
         if math.isfinite(sum(x_m.tolist())):
@@ -251,8 +221,7 @@ class MasterCore:
         and, having arrived within the new stale episode, end it (review finding: a faded
         command back at 600 N/m after a restart onto a time just before its stamp)."""
         self._t_prev = None
-        self._command_stamp_s = self._command_arrived_s = math.nan
-        self._cut_at_s = None  # (a first tick renders nothing before a new command anyway)
+        self.gate.restart_clock()
 
     def within_limits(self, tau: Vec) -> Vec:
         """``tau`` (n,) [N m] clipped to the joints' limits (±ftmax)."""
@@ -274,60 +243,6 @@ class MasterCore:
         tau = np.empty_like(tau_free)
         share = _saturate(tau_free, tau_fixture, self._neg_ftmax, self._ftmax, tau)
         return tau, share
-
-    def _stiffness(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
-        """(stiffness to render [N/m], whether the command is fresh) at ``t_s`` [s].
-
-        A command that is not fresh never renders stiffer than the last tick (it only
-        fades), and a stale episode ends only on a fresh command stamped within it and no
-        later than it first arrived here: the engine stamps a command with the time of the
-        master report it was computed from, so a command stamped after its arrival (a
-        future-stamped one, trusted once the clock caught up with it) came from no report
-        of this master, and one stamped before the episode was computed before the fade.
-        """
-        if command is not None and not math.isfinite(command.t_s + command.stiffness_n_per_m):
-            # No command (the wire's decoders keep NaN out; this guards the core on its
-            # own), before its stamp is stored: min/max pass a NaN through, a NaN kept as
-            # the last rendered stiffness disabled the stale cap (min(k, nan) is k), and a
-            # NaN kept as the newest stamp gave the next command a fresh arrival, which
-            # then ended a stale episode at full stiffness (review findings).
-            command = None
-        k, fresh = self._watchdog(t_s, command)
-        if command is not None and command.t_s != self._command_stamp_s:
-            self._command_stamp_s, self._command_arrived_s = command.t_s, t_s
-        since = self._stale_since_s
-        if not fresh:
-            k = min(k, self._k_rendered)
-            if since is None:
-                self._stale_since_s = t_s
-        elif since is not None and command is not None:  # (fresh implies a command)
-            if since <= command.t_s <= self._command_arrived_s:
-                self._stale_since_s = None
-            else:
-                k, fresh = min(k, self._k_rendered), False
-        cut, self._cap_share = self._cut_at_s, 1.0
-        if cut is not None and command is not None:
-            if cut <= command.t_s <= self._command_arrived_s:
-                self._cut_at_s = None  # the engine has seen the cut, and gates any rise
-            elif k > self._k_rendered:
-                self._cap_share, k = self._k_rendered / k, self._k_rendered
-        return k, fresh
-
-    def _watchdog(self, t_s: float, command: FixtureCommand | None) -> tuple[float, bool]:
-        """The command's stiffness [N/m] faded by its age, and whether it is fresh."""
-        if command is None:
-            return 0.0, False
-        c = self.config
-        age = t_s - command.t_s
-        k = min(max(command.stiffness_n_per_m, 0.0), c.max_stiffness_n_per_m)
-        if age < -c.command_timeout_s:
-            return 0.0, False  # stamped in the future: another clock, never trusted
-        if age <= c.command_timeout_s:
-            return k, True
-        u = (age - c.command_timeout_s) / c.stale_fade_s
-        if u >= 1.0:
-            return 0.0, False
-        return k * 0.5 * (1.0 + math.cos(math.pi * u)), False
 
 
 @kernel

@@ -75,7 +75,7 @@ def _run(
                     codec.encode_joint_state(ns, desc.joint_names, q, np.zeros(7)),
                 )
                 assert svc.step(TIMEOUT_S)
-                k_at[k] = svc.core._k_rendered
+                k_at[k] = svc.core.gate.k_rendered
                 if k == 30 and config.require_arm_ready:
                     assert not svc.arm_ready
                     assert svc.core.observer.residual.tolist() == [0.0] * 7  # restarted

@@ -43,7 +43,7 @@ def test_a_command_older_than_the_one_in_hand_is_refused_and_counted():
                 js = codec.encode_joint_state(k * 1_000_000, desc.joint_names, Q0, np.zeros(7))
                 session.put(keys.mtm.measured_js, js)
                 assert svc.step(TIMEOUT_S)
-                return svc.core._k_rendered
+                return svc.core.gate.k_rendered
 
             tick(1)
             for k in range(2, 19):  # the engine's commands, computed half a tick before
@@ -82,7 +82,7 @@ def test_a_command_stamped_far_ahead_is_refused_and_does_not_lock_the_later_ones
                 js = codec.encode_joint_state(k * 1_000_000, desc.joint_names, Q0, np.zeros(7))
                 session.put(keys.mtm.measured_js, js)
                 assert svc.step(TIMEOUT_S)
-                return svc.core._k_rendered
+                return svc.core.gate.k_rendered
 
             for k in range(1, 10):
                 assert tick(k, k, k * 1e-3 - 0.5e-3) == 500.0 or k == 1
