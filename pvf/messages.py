@@ -29,7 +29,8 @@ SCHEMA_VERSION = 4
 # as version 2, which is its last form, except a VFState whose last_error ran past the
 # 256 characters version 2 caps it at (and a log of the very first form, dc1836e).
 # Version 3 adds SlaveState.arm_ready (defaulted): version 2 messages parse as version 3.
-# Version 4 adds MasterState.arm_ready (defaulted) and bounds positions and energies
+# Version 4 adds MasterState.arm_ready and cut_stiffness_n_per_m (defaulted) and bounds
+# positions and energies
 # (MAX_POSITION_M, MAX_ENERGY_J): version 3 messages within them parse as version 4.
 READABLE_VERSIONS = (1, 2, 3, 4)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
@@ -105,6 +106,12 @@ class MasterState(_ServiceState):
         ge=0.0,
         le=1.0,
         description="least share of the fixture the joint limits let through since the last state",
+    )
+    cut_stiffness_n_per_m: float | None = Field(
+        None,
+        ge=0.0,
+        description="least stiffness rendered on a tick the joints cut the fixture (or the "
+        "cut's cap held it) since the last state [N/m]; None: no such tick",
     )
     engine_tank_j: Energy | None = Field(
         None,

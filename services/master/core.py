@@ -81,6 +81,10 @@ class MasterTick(NamedTuple):
         damping_power_w: Power dissipated by the fixture damper this tick, [W].
         fixture_share: α ∈ [0, 1]: the share of the fixture the joints' limits let
             through this tick (1: all of it; 0 on a tick the arm took no commands).
+        cut_stiffness_n_per_m: The stiffness rendered, if the joints cut the fixture or
+            the cut's cap held it down this tick; inf otherwise [N/m]. The engine keeps
+            its own below it: an absolute value, where α times the engine's newest
+            stiffness compounded (α² after two reports: review finding).
     """
 
     tau: Vec
@@ -93,6 +97,7 @@ class MasterTick(NamedTuple):
     stiffness_n_per_m: float
     damping_power_w: float
     fixture_share: float = 1.0
+    cut_stiffness_n_per_m: float = math.inf
 
 
 class MasterCore:
@@ -180,11 +185,13 @@ class MasterCore:
         # the torque. Metering less than was dissipated is always passive.
         report = self.meter.add(PortSample(x_m, f_vf, v, p, min(dt, MAX_METERED_DT_S)))
         # The share reported counts the cut's cap too (the stiffness rendered over the one
-        # asked): told the joints' share alone, 1 while the cap held the stiffness down,
-        # the engine kept asking 578 N/m where 512 rendered, a rise it never budgeted.
+        # asked), and the stiffness then rendered goes with it: told the joints' share
+        # alone, 1 while the cap held the stiffness down, the engine kept asking 578 N/m
+        # where 512 rendered, a rise it never budgeted.
         share *= self.gate.cap_share
+        k_cut = k if share < 1.0 else math.inf
         return MasterTick(
-            self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share
+            self._tau, terms.x_m, terms.xdot_m_per_s, f_h, f_vf, report, fresh, k, p, share, k_cut
         )
 
     def release(self, t_s: float, q: Vec, qd: Vec) -> MasterTick:
@@ -209,7 +216,7 @@ class MasterCore:
             x_m = self._x_finite
         report = self.meter.add(PortSample(x_m, zero, 0.0, 0.0, min(dt, MAX_METERED_DT_S)))
         return MasterTick(
-            self._tau, terms.x_m, terms.xdot_m_per_s, zero, zero, report, False, 0.0, 0.0, 0.0
+            self._tau, terms.x_m, terms.xdot_m_per_s, zero, zero, report, False, 0.0, 0.0, 0.0, 0.0
         )
 
     def restart_clock(self) -> None:

@@ -9,6 +9,7 @@ command, and the core's watchdog fades a stale one out.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -162,6 +163,7 @@ class MasterService:
         self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the MTM's stamps, as served
         self.cmd: FixtureCommand | None = None
         self._share_min = 1.0  # least fixture share since the last state (1 kHz → 200 Hz)
+        self._cut_k_min = math.inf  # least stiffness rendered on a cut tick since then
         # The engine's tank as of its last command: kept here, where it outlives an engine
         # restart, so that a new engine does not start with a full tank again.
         self._engine_tank_j: float | None = None
@@ -226,9 +228,10 @@ class MasterService:
             out = self.core.release(t, q, qd)
         # A cut on any tick, not only on the state ticks, must reach the engine.
         self._share_min = min(self._share_min, out.fixture_share)
+        self._cut_k_min = min(self._cut_k_min, out.cut_stiffness_n_per_m)
         if self.pacer.due(t):
             self._publish_state(t, out)
-            self._share_min = 1.0
+            self._share_min, self._cut_k_min = 1.0, math.inf
         return True
 
     def _refusal(self, msg: FixtureCommandMsg, t: float) -> str:
@@ -311,6 +314,7 @@ class MasterService:
                     command_fresh=out.command_fresh,
                     meter_id=r.meter_id,
                     fixture_share=self._share_min,
+                    cut_stiffness_n_per_m=None if self._cut_k_min == math.inf else self._cut_k_min,
                     arm_ready=self.arm_ready,
                     engine_tank_j=self._engine_tank_j,
                     inputs_rejected=inputs.rejected,

@@ -159,7 +159,7 @@ class VFEngineCore:
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
         if self.tank.law is TankLaw.PORT:  # ours; the baselines are the laws as published
-            k_cand = self._cap.limit(inp.t_s, inp.master_fixture_share, self._k, k_cand)
+            k_cand = self._cap.limit(inp.t_s, inp.master_cut_stiffness_n_per_m, k_cand)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
         if cand is not None:
             self._near_prev = cand.near

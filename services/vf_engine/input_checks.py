@@ -36,4 +36,5 @@ def finite_inputs(inp: EngineInputs) -> bool:
         + sum(inp.contact_force_n.tolist())
     )
     inherited = 0.0 if inp.predecessor_tank_j is None else inp.predecessor_tank_j
-    return math.isfinite(total + inp.master_fixture_share + inherited)
+    cut = inp.master_cut_stiffness_n_per_m  # (inf: no cut)
+    return math.isfinite(total + inherited) and not math.isnan(cut)

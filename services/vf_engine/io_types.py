@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -54,10 +55,11 @@ class EngineInputs:
             master again the fixture fades back in instead of stepping to the stiffness
             the engine last asked for (the master faded, the tank may have discarded
             the energy that released).
-        master_fixture_share: α ∈ [0, 1], the least share of the fixture the master's
-            joints let through since its last report (1: no cut). The engine then asks no
-            more than α k for a while (``saturation_cap.py``), so that the cut ending is a
-            stiffness increase its tank gates rather than a step of α it cannot see.
+        master_cut_stiffness_n_per_m: The least stiffness the master rendered since its
+            last report on a tick its joints cut the fixture (or the cut's cap held it),
+            in [N/m]; inf: no such tick. The engine then asks no more for a while
+            (``saturation_cap.py``), so that the cut ending is a stiffness increase its
+            tank gates rather than a step it cannot see.
         predecessor_tank_j: The tank energy in [J] of the engine that ran before this one,
             as the master kept it from its last command (``None``: no engine ran before).
             Taken once, at the first report: a restarted engine goes on from it rather
@@ -75,7 +77,7 @@ class EngineInputs:
     teleop: TeleopMap
     inputs_fresh: bool = True
     master_rendering: bool = True
-    master_fixture_share: float = 1.0
+    master_cut_stiffness_n_per_m: float = math.inf
     predecessor_tank_j: float | None = None
 
 

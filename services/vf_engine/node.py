@@ -278,7 +278,9 @@ def _inputs(
         teleop=teleop,
         inputs_fresh=slave_fresh and sl is not None and sl.teleop_state == "following",
         master_rendering=ms.command_fresh,
-        master_fixture_share=ms.fixture_share,
+        master_cut_stiffness_n_per_m=(
+            math.inf if ms.cut_stiffness_n_per_m is None else ms.cut_stiffness_n_per_m
+        ),
         predecessor_tank_j=ms.engine_tank_j,
     )
 

@@ -215,7 +215,7 @@ def test_a_master_whose_joints_cut_the_fixture_caps_the_engine_at_what_it_render
                 k * 0.005, Mode.POSE, False, report, np.zeros(3), tm.to_slave(x), True, f, tm
             )
             if k == 1000:  # 5 s in: faded in, at K_max; one report of a cut to α = 0.25
-                inp = dataclasses.replace(inp, master_fixture_share=0.25)
+                inp = dataclasses.replace(inp, master_cut_stiffness_n_per_m=0.25 * 600.0)
             ks.append(core.step(inp).command.stiffness_n_per_m)
         return ks
 

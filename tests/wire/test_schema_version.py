@@ -31,7 +31,7 @@ from pvf.messages import (
 
 # Recorded with SCHEMA_VERSION = 4 (see fingerprint()).
 FINGERPRINTS_V4 = {
-    "MasterState": "c863ab626715",
+    "MasterState": "7d6cc18289a7",
     "FixtureCommandMsg": "b0b5c4eadef4",
     "TrocarState": "8d619918d4d4",
     "SlaveState": "0ec5aed1b6f0",
