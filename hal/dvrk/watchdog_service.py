@@ -11,6 +11,7 @@ simulation the simulator takes the hold as the dVRK would.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -90,17 +91,24 @@ class _Watched:
     cmd_offered: JointStateData | None = None  # the newest command offered to the clock
     state_taken: OperatingStateData | None = None  # the newest state judged
     state_refused: OperatingStateData | None = None  # refused as old: judged again after
-    # a restarted clock is confirmed (it may be the new clock's, heard first)
+    # a restarted clock is confirmed (it may be the new clock's, heard first) ...
+    state_refused_arrival_s: float = -math.inf  # ... by when it arrived [s] (monotonic)
 
 
-def _of_the_new_clock(state: OperatingStateData, clock: CommandClock) -> bool:
-    """Whether a state refused as old is to be taken now that ``clock`` restarted: the
-    new clock's (within EVENT_REPLAY_S of it: an old clock's "DISABLED", 95 s ahead of
-    the new one, was taken) and one that lets the arm be commanded (a replayed pair of
-    commands confirming a restart revived a refused "DISABLED", the watch stood down for
-    good; only an "ENABLED" heard before the new clock's commands is the case: review
-    findings). Taking a state wrongly then risks a hold too many, never one too few."""
-    return abs(crtk_stamp_s(state) - clock.ref_s) <= EVENT_REPLAY_S and takes_commands(state)
+def of_the_new_clock(
+    state: OperatingStateData, arrived_s: float, clock_s: float, clock_arrival_s: float
+) -> bool:
+    """Whether a state refused as old, arrived at ``arrived_s`` [s] (monotonic), is to be
+    taken now that a restarted clock stands at ``clock_s`` [s] by a command arrived at
+    ``clock_arrival_s`` [s]: one that lets the arm be commanded (a replayed pair of
+    commands confirming a "restart" revived a refused "DISABLED", the watch stood down for
+    good), stamped where the new clock stood when it arrived, within EVENT_REPLAY_S (an
+    old clock's "DISABLED", 95 s ahead of the new one, was taken; a fixed window about
+    the clock's stamp refused an "ENABLED" heard 1.5 s before the new clock's first
+    commands, and that watch never armed: review findings). Taken wrongly, such a state
+    risks a hold too many, never one too few."""
+    expected_s = clock_s - (clock_arrival_s - arrived_s)
+    return takes_commands(state) and abs(crtk_stamp_s(state) - expected_s) <= EVENT_REPLAY_S
 
 
 class WatchdogService:
@@ -174,8 +182,13 @@ class WatchdogService:
                 restarts = w.clock.restarts
                 if w.clock.offer(crtk_stamp_s(cmd), w.inbox.received_mono_s):
                     refused, restarted = w.state_refused, w.clock.restarts != restarts
-                    if restarted and refused is not None and _of_the_new_clock(refused, w.clock):
-                        self._take_state(w, refused)  # before the command: it may arm
+                    arrived, now_arrival = w.state_refused_arrival_s, w.inbox.received_mono_s
+                    if (
+                        restarted
+                        and refused is not None
+                        and of_the_new_clock(refused, arrived, w.clock.ref_s, now_arrival)
+                    ):
+                        self._take_state(w, refused, check_age=False)  # before: it may arm
                     w.watch.command(w.inbox.received_mono_s)
             trip = w.watch.check(now)
             if trip is not Trip.NONE:
@@ -188,16 +201,16 @@ class WatchdogService:
                 )
         return sent
 
-    def _take_state(self, w: _Watched, state: OperatingStateData) -> None:
+    def _take_state(self, w: _Watched, state: OperatingStateData, check_age: bool = True) -> None:
         """Follow a newly arrived operating state, unless it is stamped more than
         EVENT_REPLAY_S before the arm's own clock (its newest command's stamp): an old
         "DISABLED" replayed had stood the watch down, the arm on its last torque (fuzz
         finding)."""
         at, clock_s = crtk_stamp_s(state), w.clock.ref_s
         w.state_refused = None
-        if at < clock_s - EVENT_REPLAY_S:
+        if check_age and at < clock_s - EVENT_REPLAY_S:
             w.state.reject(f"state stamped {at:.6f} s, the arm's clock at {clock_s:.6f} s")
-            w.state_refused = state
+            w.state_refused, w.state_refused_arrival_s = state, w.state.received_mono_s
             return
         ready = takes_commands(state)
         if w.watch.arm_ready is not False and not ready:

@@ -408,3 +408,22 @@ def test_a_refused_disabled_is_never_revived_by_a_restart(case: str) -> None:
                 command(t)
             assert watched.clock.restarts == 1
             assert watched.watch.arm_ready is not False and watched.watch.armed
+
+
+def test_a_refused_enabled_is_judged_by_where_the_new_clock_stood_when_it_arrived() -> None:
+    # Review finding: judged against a fixed 1 s window about the restarted clock's
+    # stamp, an "ENABLED" heard 1.5 s before the new clock's first commands stayed
+    # refused (the dVRK sends states on change only), and that watch never armed. Times
+    # [s]: the state stamped 3.0 arrived at 50.0 (monotonic); the command confirming the
+    # new clock, stamped 4.502, arrived at 51.5.
+    from hal.dvrk.watchdog_service import of_the_new_clock
+
+    enabled = codec.decode_operating_state(
+        codec.encode_operating_state(3_000_000_000, "ENABLED", True, False)
+    )
+    disabled = codec.decode_operating_state(
+        codec.encode_operating_state(3_000_000_000, "DISABLED", True, False)
+    )
+    assert of_the_new_clock(enabled, 50.0, 4.502, 51.5)
+    assert not of_the_new_clock(disabled, 50.0, 4.502, 51.5)  # would stand the watch down
+    assert not of_the_new_clock(enabled, 51.49, 4.502, 51.5)  # stamped 1.5 s before it came
