@@ -17,13 +17,12 @@ import numpy as np
 
 from hal.crtk.codec import (
     JointStateData,
-    OperatingStateData,
     decode_operating_state,
     encode_joint_state,
 )
-from hal.crtk.data import takes_commands
 from hal.models.description import ArmDescription, DescriptionError, load_arm
 from hal.models.identified import load_identified
+from pvf.arm_readiness import ArmReadiness
 from pvf.messages import FixtureCommandMsg, MasterState, decode, encode, vec3
 from pvf.node import (
     MEASURED_SPEED_LIMIT,
@@ -150,11 +149,12 @@ class MasterService:
         self.cmd_in = node.inbox(keys.pvf.vf_command, decode_command, msg_stamp_s, fifo=lockstep)
         # The arm's operating state (events, by stamp): the MTM is commanded only while it
         # is ENABLED, homed and not busy; homing, its torque is its own controller's.
-        self.arm_state_in = node.inbox(
+        self.events = event_window(lockstep)
+        state_in = node.inbox(
             keys.mtm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
-        self.events = event_window(lockstep)
-        self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
+        self.readiness = ArmReadiness(state_in, self.events, config.require_arm_ready, "MTM", _log)
+        self.arm_ready = True  # this tick's readiness (telemetry)
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -216,7 +216,7 @@ class MasterService:
                 self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
                 self._engine_tank_j = msg.tank_energy_j
         q, qd = np.asarray(js.position), np.asarray(js.velocity)
-        self.arm_ready = self._arm_ready(t)
+        self.arm_ready = self.readiness.update(t)
         if self.arm_ready:
             out = self.core.step(t, q, qd, self.cmd)
             # Within the joints' limits already: the core saturates, so that the fixture
@@ -254,20 +254,6 @@ class MasterService:
                 f"the one in hand ({held.t_s:.6f} s)"
             )
         return ""
-
-    def _arm_ready(self, t: float) -> bool:
-        """Whether the MTM's operating state (the newest stamped at or before ``t`` [s])
-        lets the master command it: ENABLED, homed, not busy. A state never heard counts as
-        ready: the dVRK publishes it on change, and a master started after the arm was
-        enabled (the usual order) would otherwise never command it."""
-        st: OperatingStateData | None = self.arm_state_in.poll_through(t, *self.events)
-        ready = st is None or not self.core.config.require_arm_ready or takes_commands(st)
-        if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
-            _log.warning(
-                "MTM not ready (%s, homed %s, busy %s): not commanding it",
-                st.state, st.is_homed, st.is_busy,
-            )  # fmt: skip
-        return ready
 
     def _scheduled_command(self, need_t: float) -> FixtureCommandMsg | None:
         """Lockstep: the command stamped at or after ``need_t`` [s], in order, up to a few

@@ -14,14 +14,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hal.crtk.codec import (
     JointStateData,
-    OperatingStateData,
     decode_operating_state,
     decode_pedal,
     encode_joint_state,
     pedal_pressed,
 )
-from hal.crtk.data import takes_commands
 from hal.models.description import load_arm
+from pvf.arm_readiness import ArmReadiness
 from pvf.messages import SlaveState, encode, mat3, vec3
 from pvf.node import (
     TICK_S,
@@ -136,10 +135,13 @@ class SlaveService:
         # while it is ENABLED, homed and not busy. Streamed regardless, the hold setpoint
         # stepped an arm moved meanwhile (homing, its own clutch button) back to it the
         # moment it took commands again (review finding).
-        self.arm_state_in = node.inbox(
+        state_in = node.inbox(
             keys.psm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
-        self.arm_ready = True  # this tick's answer of _arm_ready (telemetry)
+        self.readiness = ArmReadiness(
+            state_in, self.events, self.cfg.require_arm_ready, "PSM", _log
+        )
+        self.arm_ready = True  # this tick's readiness (telemetry)
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -176,7 +178,7 @@ class SlaveService:
             # gap in the stream) changes nothing here: the command is the slave's own.
             # (The old clock's MTM samples are passed over by _mtm_sample.)
             self._settling = SETTLE_SAMPLES
-        self.arm_ready = self._arm_ready(t)
+        self.arm_ready = self.readiness.update(t)
         if not self.arm_ready:
             # Nothing commanded (the arm does what its own controller says), the teleop
             # off; when the arm is ready again, it settles and anchors afresh as after a
@@ -248,24 +250,6 @@ class SlaveService:
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True
-
-    def _arm_ready(self, t: float) -> bool:
-        """Whether the PSM's operating state (the newest stamped at or before ``t`` [s])
-        lets the slave command it: ENABLED, homed, not busy.
-
-        A state never heard counts as ready: the dVRK publishes it on change, so a slave
-        started after the arm was enabled (the usual order) would otherwise never command
-        it, and in lockstep every tick without a command stalls the simulator (review
-        finding). Such a slave starts from the measured joints anyway; what the gate
-        guards is a change heard while it runs."""
-        st: OperatingStateData | None = self.arm_state_in.poll_through(t, *self.events)
-        ready = st is None or not self.cfg.require_arm_ready or takes_commands(st)
-        if st is not None and self.arm_ready and not ready:  # (arm_ready: the last tick's)
-            _log.warning(
-                "PSM not ready (%s, homed %s, busy %s): not commanding it",
-                st.state, st.is_homed, st.is_busy,
-            )  # fmt: skip
-        return ready
 
     def _mtm_sample(self, t: float) -> JointStateData | None:
         """The MTM sample for the PSM sample stamped ``t`` [s]: in lockstep the one of the
