@@ -33,6 +33,7 @@ from pvf.keys import Keys
 from pvf.mcap_log import McapLog, Record
 
 REPORT_PREFIX = "pvf-mcap-log-report "  # the report is the stdout line that starts so
+READY_LINE = b"pvf-mcap-log-ready\n"  # the child's first line, once its file is open
 
 
 class McapLogError(RuntimeError):
@@ -69,6 +70,31 @@ class McapLogProcess:
         )
         self._pipe = cast(IO[bytes], self._proc.stdin)
         self._finished = False
+        self._await_ready(finish_timeout_s)
+
+    def _await_ready(self, timeout_s: float) -> None:
+        """Wait until the child has its file open: a child still importing (a fresh
+        clone compiles its modules first) left the recorder's drain blocked on a full
+        pipe, and Zenoh's ring of samples behind it overflowed (seen in CI: "the
+        recorder's queue filled 1 times"). Read byte by byte from the descriptor, so
+        that nothing of the final report is buffered away from :meth:`_collect`.
+
+        Raises:
+            McapLogError: the child failed before it was ready, or took over ``timeout_s``.
+        """
+        fd, line = cast(IO[bytes], self._proc.stdout).fileno(), b""
+        while not line.endswith(b"\n"):
+            readable, _, _ = select.select([fd], [], [], timeout_s)
+            chunk = os.read(fd, 1) if readable else b""
+            if not chunk:
+                break
+            line += chunk
+        if line != READY_LINE:
+            self._finished = True
+            if not readable:
+                self.abort()
+            reason = self._collect()
+            raise McapLogError(f"the MCAP writer of {self.path} did not start: {reason}")
 
     def write(self, records: list[Record]) -> None:
         """Hand ``records`` to the child (blocks while it is a pipe's worth behind; see
@@ -166,6 +192,8 @@ def main(argv: list[str]) -> None:
     try:
         _leave_the_control_cpus(cpus)
         log = McapLog(Path(path), Keys(namespace, mtm, psm), json.loads(metadata))
+        sys.stdout.buffer.write(READY_LINE)
+        sys.stdout.flush()
         error = _serve(log, sys.stdin.buffer)
     except BaseException as e:  # reported to the parent, which raises it
         error = f"{type(e).__name__}: {e}"

@@ -56,11 +56,18 @@ def test_the_child_writes_every_record_in_order_and_counts_unknown_keys(tmp_path
 
 
 def test_a_child_that_cannot_open_its_file_is_reported_with_the_path(tmp_path):
+    # The writer waits until its child has the file open (a child still importing left
+    # the recorder's drain blocked, and Zenoh's ring overflowed: seen in CI), so a child
+    # that cannot open it fails the writer's construction, with the child's reason.
     path = tmp_path / "no" / "such" / "dir" / "log.mcap"
-    log = McapLogProcess(path, KEYS)
-    # The child may die before or after the batch reaches it: either way, the error.
-    with pytest.raises(McapLogError, match=r"FileNotFoundError.*log\.mcap"):
-        _write_then_finish(log, batches=1)
+    with pytest.raises(McapLogError, match=r"did not start: FileNotFoundError.*log\.mcap"):
+        McapLogProcess(path, KEYS)
+
+
+def test_the_writer_is_ready_when_it_is_built(tmp_path):
+    log = McapLogProcess(tmp_path / "log.mcap", KEYS)
+    assert (tmp_path / "log.mcap").exists()  # open before the first batch is sent
+    _write_then_finish(log, batches=1)
 
 
 def test_a_killed_child_fails_the_log(tmp_path):
