@@ -8,7 +8,9 @@ the simulator taking a CRTK hold. Waits are on conditions with timeouts.
 
 from __future__ import annotations
 
+import contextlib
 import threading
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -331,40 +333,52 @@ def test_a_command_far_after_the_last_one_seen_rearms_the_watch() -> None:
             assert watched.watch.last_command_s == arrivals[-1] and dog.holds_sent == 0
 
 
+class _SteppedWatchdog:
+    """A watchdog service stepped by hand on a loopback session (no thread): each
+    message is put, then one check runs. For the MTM's watch; times in [s]."""
+
+    def __init__(self, session, dog: WatchdogService, keys: Keys) -> None:  # type: ignore[no-untyped-def]
+        self.session, self.dog, self.keys = session, dog, keys
+        self.watched = dog.watched[0]
+        self._names = load_arm("mtm").joint_names
+
+    def command(self, t_s: float) -> None:
+        js = codec.encode_joint_state(round(t_s * 1e9), self._names, [], [], np.zeros(7))
+        self._put(self.keys.mtm.servo_jf, js)
+
+    def state(self, t_s: float, name: str) -> None:
+        payload = codec.encode_operating_state(round(t_s * 1e9), name, True, False)
+        self._put(self.keys.mtm.operating_state, payload)
+
+    def _put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload)
+        self.dog.step(0.0)
+
+
+@contextlib.contextmanager
+def _stepped_watchdog(namespace: str) -> Iterator[_SteppedWatchdog]:
+    keys = Keys(namespace=namespace)
+    with open_session(loopback_router_settings(free_loopback_port())) as session:
+        with Node("watchdog", None, keys, session=session, ordered=True) as node:
+            yield _SteppedWatchdog(session, WatchdogService(node), keys)
+
+
 def test_a_state_heard_before_a_restarted_clock_is_confirmed_is_taken_once_it_is() -> None:
     # Review finding: after the arm's clock went back, an "ENABLED" stamped on the new
     # clock, heard before its first commands, was refused as a replay for good (the
     # dVRK sends states on change only): the watch stood down and never held. It is kept
     # and judged again once the new clock's commands confirm it.
-    keys = Keys(namespace="test_watchdog_state_restart")
-    mtm = load_arm("mtm")
-    with open_session(loopback_router_settings(free_loopback_port())) as session:
-        with Node("watchdog", None, keys, session=session, ordered=True) as node:
-            dog = WatchdogService(node)
-            watched = dog.watched[0]
-
-            def put(key: str, payload: bytes) -> None:
-                session.put(key, payload)
-                dog.step(0.0)
-
-            def command(stamp_ns: int) -> bytes:
-                return codec.encode_joint_state(stamp_ns, mtm.joint_names, [], [], np.zeros(7))
-
-            put(keys.mtm.servo_jf, command(100_000_000_000))
-            put(
-                keys.mtm.operating_state,
-                codec.encode_operating_state(100_000_000_000, "DISABLED", True, False),
-            )
-            assert watched.watch.arm_ready is False
-            put(
-                keys.mtm.operating_state,
-                codec.encode_operating_state(3_000_000_000, "ENABLED", True, False),
-            )
-            assert watched.state.rejected == 1 and watched.watch.arm_ready is False
-            put(keys.mtm.servo_jf, command(3_001_000_000))
-            put(keys.mtm.servo_jf, command(3_002_000_000))  # the new clock, confirmed
-            assert watched.clock.restarts == 1 and watched.watch.arm_ready is True
-            assert watched.watch.armed
+    with _stepped_watchdog("test_watchdog_state_restart") as rig:
+        watched = rig.watched
+        rig.command(100.0)
+        rig.state(100.0, "DISABLED")
+        assert watched.watch.arm_ready is False
+        rig.state(3.0, "ENABLED")
+        assert watched.state.rejected == 1 and watched.watch.arm_ready is False
+        rig.command(3.001)
+        rig.command(3.002)  # the new clock, confirmed
+        assert watched.clock.restarts == 1 and watched.watch.arm_ready is True
+        assert watched.watch.armed
 
 
 @pytest.mark.parametrize("case", ["replayed_pair", "old_clock_state"])
@@ -374,40 +388,17 @@ def test_a_refused_disabled_is_never_revived_by_a_restart(case: str) -> None:
     # "DISABLED" stamped 90 s, and after a real restart to 3 s an old clock's "DISABLED"
     # (98 s, now far ahead) was taken; the watch stood down and never held. Only a state
     # that lets the arm be commanded, stamped on the new clock, is judged again.
-    keys = Keys(namespace=f"test_watchdog_revive_{case}")
-    mtm = load_arm("mtm")
-    with open_session(loopback_router_settings(free_loopback_port())) as session:
-        with Node("watchdog", None, keys, session=session, ordered=True) as node:
-            dog = WatchdogService(node)
-            watched = dog.watched[0]
-
-            def put(key: str, payload: bytes) -> None:
-                session.put(key, payload)
-                dog.step(0.0)
-
-            def command(t_s: float) -> None:
-                js = codec.encode_joint_state(
-                    round(t_s * 1e9), mtm.joint_names, [], [], np.zeros(7)
-                )
-                put(keys.mtm.servo_jf, js)
-
-            def state(t_s: float, name: str) -> None:
-                put(
-                    keys.mtm.operating_state,
-                    codec.encode_operating_state(round(t_s * 1e9), name, True, False),
-                )
-
-            for k in range(1, 6):
-                command(100.0 + 0.001 * k)
-            old_t, again = (
-                (90.0, (90.0, 90.001)) if case == "replayed_pair" else (98.0, (3.0, 3.001))
-            )
-            state(old_t, "DISABLED")
-            assert watched.state.rejected == 1 and watched.watch.arm_ready is not False
-            for t in again:
-                command(t)
-            assert watched.clock.restarts == 1
-            assert watched.watch.arm_ready is not False and watched.watch.armed
+    with _stepped_watchdog(f"test_watchdog_revive_{case}") as rig:
+        watched = rig.watched
+        for k in range(1, 6):
+            rig.command(100.0 + 0.001 * k)
+        old_t, again = (90.0, (90.0, 90.001)) if case == "replayed_pair" else (98.0, (3.0, 3.001))
+        rig.state(old_t, "DISABLED")
+        assert watched.state.rejected == 1 and watched.watch.arm_ready is not False
+        for t in again:
+            rig.command(t)
+        assert watched.clock.restarts == 1
+        assert watched.watch.arm_ready is not False and watched.watch.armed
 
 
 def test_a_refused_enabled_is_judged_by_where_the_new_clock_stood_when_it_arrived() -> None:
