@@ -154,6 +154,30 @@ def test_the_dvrk_consoles_joint_names_are_taken_as_the_arms_own(
         runner.psm.servo_jp(q[::-1].copy(), names=console[::-1])
 
 
+def _hand_fed_server(runner: SimRunner) -> Any:
+    """A real-time SimServer around ``runner`` whose command inboxes are fed by hand
+    (:func:`_offer_mtm_command`), with no Zenoh session."""
+    from hal.crtk import codec
+    from hal.mujoco.zenoh_server import SimServer, _Command
+    from pvf.inbox import Inbox
+    from pvf.keys import Keys
+    from pvf.node import crtk_stamp_s
+    from pvf.zenoh_session import loopback_router_settings
+
+    server = SimServer(runner, loopback_router_settings(7447), Keys(), lockstep=False)
+    server._jf = _Command(Inbox("MTMR/servo_jf", codec.decode_joint_state, crtk_stamp_s))
+    server._jp = _Command(Inbox("PSM1/servo_jp", codec.decode_joint_state, crtk_stamp_s))
+    return server
+
+
+def _offer_mtm_command(server: Any, runner: SimRunner, k: int, payload: bytes) -> None:
+    """The servo_jf ``payload`` arrives, and the server applies what it may at tick ``k``."""
+    from pvf.channels import ReceivedSample
+
+    server._jf.inbox.channel.put(ReceivedSample("MTMR/servo_jf", payload, None, 0))
+    server._apply(server._jf, runner.mtm, k * 1e-3, k * 1e-3, "MTM servo_jf", effort=True)
+
+
 @pytest.mark.parametrize("lead_ms", [1, 25, 31, 5000])
 def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
     static_scenario: Scenario, lead_ms: int
@@ -162,17 +186,9 @@ def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
     # moved the stream's last stamp ahead, so every valid command after it was dropped,
     # uncounted, for the whole lead: the glitched torque stayed on the arm for 26 ticks.
     from hal.crtk import codec
-    from hal.mujoco.zenoh_server import SimServer, _Command
-    from pvf.channels import ReceivedSample
-    from pvf.inbox import Inbox
-    from pvf.keys import Keys
-    from pvf.node import crtk_stamp_s
-    from pvf.zenoh_session import loopback_router_settings
 
     with SimRunner(static_scenario) as runner:
-        server = SimServer(runner, loopback_router_settings(7447), Keys(), lockstep=False)
-        server._jf = _Command(Inbox("MTMR/servo_jf", codec.decode_joint_state, crtk_stamp_s))
-        server._jp = _Command(Inbox("PSM1/servo_jp", codec.decode_joint_state, crtk_stamp_s))
+        server = _hand_fed_server(runner)
         arm, names = runner.mtm, runner.mtm.joint_names
         ok, bad = np.zeros(7), np.zeros(7)
         ok[1], bad[1] = 0.1, 3.0  # [N m], both within ftmax
@@ -181,8 +197,7 @@ def test_a_command_stamped_after_the_tick_is_rejected_and_masks_nothing(
             glitch = k == 10
             stamp_ns = k * 1_000_000 + (lead_ms * 1_000_000 if glitch else 0)
             payload = codec.encode_joint_state(stamp_ns, names, [], [], bad if glitch else ok)
-            server._jf.inbox.channel.put(ReceivedSample("MTMR/servo_jf", payload, None, 0))
-            server._apply(server._jf, arm, k * 1e-3, k * 1e-3, "MTM servo_jf", effort=True)
+            _offer_mtm_command(server, runner, k, payload)
             applied.append(float(arm._plant.effort_command[1]))
         assert 3.0 not in applied
         assert applied[10:] == [0.1] * 49  # the next valid command at once, every tick
@@ -198,17 +213,9 @@ def test_commands_the_arm_refuses_do_not_keep_the_watchdog_from_holding(
     # last valid torque for as long as it came. Now it ages the last one applied: held
     # once the watchdog's 30 ms have passed since then, as with no commands at all.
     from hal.crtk import codec
-    from hal.mujoco.zenoh_server import SimServer, _Command
-    from pvf.channels import ReceivedSample
-    from pvf.inbox import Inbox
-    from pvf.keys import Keys
-    from pvf.node import crtk_stamp_s
-    from pvf.zenoh_session import loopback_router_settings
 
     with SimRunner(static_scenario) as runner:
-        server = SimServer(runner, loopback_router_settings(7447), Keys(), lockstep=False)
-        server._jf = _Command(Inbox("MTMR/servo_jf", codec.decode_joint_state, crtk_stamp_s))
-        server._jp = _Command(Inbox("PSM1/servo_jp", codec.decode_joint_state, crtk_stamp_s))
+        server = _hand_fed_server(runner)
         arm, names = runner.mtm, runner.mtm.joint_names
         tau = np.zeros(7)
         tau[1] = 0.1  # [N m]
@@ -217,8 +224,7 @@ def test_commands_the_arm_refuses_do_not_keep_the_watchdog_from_holding(
             payload = codec.encode_joint_state(
                 k * 1_000_000, names if good else names[:6], [], [], tau if good else tau[:6]
             )
-            server._jf.inbox.channel.put(ReceivedSample("MTMR/servo_jf", payload, None, 0))
-            server._apply(server._jf, arm, k * 1e-3, k * 1e-3, "MTM servo_jf", effort=True)
+            _offer_mtm_command(server, runner, k, payload)
             if k == 30:
                 assert not server._jf.holding  # within the watchdog: the torque stands
         assert server._jf.holding and server.stats.watchdog_holds > 0
