@@ -207,7 +207,7 @@ class MasterCore:
         self._t_prev = t_s
         self.observer.reset()
         self._tau = np.zeros(self.dynamics.n)
-        self.gate.k_rendered = 0.0
+        self.gate.rendered(t_s, 0.0, cut=False)
         terms = self.dynamics.terms(q, qd)
         x_m, zero = terms.x_m, np.zeros(3)
         if math.isfinite(sum(x_m.tolist())):

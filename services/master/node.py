@@ -154,7 +154,6 @@ class MasterService:
             keys.mtm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
         )
         self.readiness = ArmReadiness(state_in, self.events, config.require_arm_ready, "MTM", _log)
-        self.arm_ready = True  # this tick's readiness (telemetry)
         self.jf_pub = node.control_publisher(keys.mtm.servo_jf, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.master_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -216,8 +215,7 @@ class MasterService:
                 self.cmd, self.cmd_seq = command_from_msg(msg), msg.seq
                 self._engine_tank_j = msg.tank_energy_j
         q, qd = np.asarray(js.position), np.asarray(js.velocity)
-        self.arm_ready = self.readiness.update(t)
-        if self.arm_ready:
+        if self.readiness.update(t):
             out = self.core.step(t, q, qd, self.cmd)
             # Within the joints' limits already: the core saturates, so that the fixture
             # force it reports (and the tank accounts) is the one this torque renders.
@@ -233,6 +231,11 @@ class MasterService:
             self._publish_state(t, out)
             self._share_min, self._cut_k_min = 1.0, math.inf
         return True
+
+    @property
+    def arm_ready(self) -> bool:
+        """Whether the arm took commands at the last tick (its operating state)."""
+        return self.readiness.ready
 
     def _refusal(self, msg: FixtureCommandMsg, t: float) -> str:
         """Why the command ``msg`` may not become the one in hand at tick ``t`` [s], or "".

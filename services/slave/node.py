@@ -141,7 +141,6 @@ class SlaveService:
         self.readiness = ArmReadiness(
             state_in, self.events, self.cfg.require_arm_ready, "PSM", _log
         )
-        self.arm_ready = True  # this tick's readiness (telemetry)
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -178,8 +177,7 @@ class SlaveService:
             # gap in the stream) changes nothing here: the command is the slave's own.
             # (The old clock's MTM samples are passed over by _mtm_sample.)
             self._settling = SETTLE_SAMPLES
-        self.arm_ready = self.readiness.update(t)
-        if not self.arm_ready:
+        if not self.readiness.update(t):
             # Nothing commanded (the arm does what its own controller says), the teleop
             # off; when the arm is ready again, it settles and anchors afresh as after a
             # restart, from where the arm then is.
@@ -250,6 +248,11 @@ class SlaveService:
         if self.pacer.due(t):  # the measured tip, for telemetry only: at the state rate
             self._publish_state(t, out, ik.forward(q)[0])
         return True
+
+    @property
+    def arm_ready(self) -> bool:
+        """Whether the arm took commands at the last tick (its operating state)."""
+        return self.readiness.ready
 
     def _mtm_sample(self, t: float) -> JointStateData | None:
         """The MTM sample for the PSM sample stamped ``t`` [s]: in lockstep the one of the
