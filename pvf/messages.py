@@ -126,12 +126,15 @@ class MasterState(_ServiceState):
 
 
 class FixtureCommandMsg(_Msg):
-    """VF engine → master (200 Hz): f = k P (x_d − x) − 2 sqrt(m k) P ẋ, master frame."""
+    """VF engine → master (200 Hz): f = k P (x_d − x) − d P ẋ, master frame, with
+    d = max(2 sqrt(m k), damping_n_s_per_m)."""
 
     x_d_m: Position3
     projector: Mat3
     stiffness_n_per_m: float = Field(ge=0.0)
-    damping_n_s_per_m: float = Field(ge=0.0)
+    damping_n_s_per_m: float = Field(
+        ge=0.0, le=1e3, description="least damping on the constrained axes [N s/m]"
+    )
     tank_energy_j: Energy | None = Field(
         None,
         description="the engine's tank when it sent this [J]: the master keeps it for a "

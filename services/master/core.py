@@ -22,7 +22,7 @@ from services.master.impedance import ImpedanceParams, impedance_torque_split
 from services.master.observer import MomentumObserver
 from services.vf_engine.io_types import FixtureCommand
 from services.vf_engine.port import PortMeter, PortReport, PortSample
-from services.vf_engine.render import SpringLimits, render_fixture_force
+from services.vf_engine.render import SpringLimits, damping_gain, render_fixture_force
 
 Vec = NDArray[np.float64]
 
@@ -116,6 +116,8 @@ class MasterCore:
         self._ftmax = np.asarray(desc.ftmax, dtype=np.float64)  # joint torque limits [N m]
         self._neg_ftmax = -self._ftmax
         self.gate = CommandGate(c.command_timeout_s, c.stale_fade_s, c.max_stiffness_n_per_m)
+        # No command damps more than critically at the largest stiffness [N s/m].
+        self._max_damping = damping_gain(c.max_stiffness_n_per_m, c.mass_kg)
         self._x_finite: Vec | None = None  # the last finite handle position metered [m]
         # The compiled parts of the law are compiled (or loaded from their cache) now,
         # not in the first 1 kHz tick.
@@ -139,7 +141,11 @@ class MasterCore:
         r = self.observer.update(terms, qd, self._tau, dt)
         f_h = MomentumObserver.cartesian_force(terms, r)
         k, fresh = self.gate.stiffness(t_s, command)
-        if command is not None and k > 0.0:
+        # The charging damper (a floor on the damping) only from a fresh command: a stale
+        # one fades, and renders nothing computed from data that old.
+        d_min = 0.0 if command is None or not fresh else command.damping_n_s_per_m
+        d_min = min(d_min, self._max_damping)  # (NaN: 0 in the renderer)
+        if command is not None and (k > 0.0 or d_min > 0.0):
             rendered = render_fixture_force(
                 terms.x_m,
                 terms.xdot_m_per_s,
@@ -148,6 +154,7 @@ class MasterCore:
                 k,
                 self.config.mass_kg,
                 self._limits,
+                d_min,
             )
             f_vf, v, p = rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w
         else:

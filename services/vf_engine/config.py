@@ -63,6 +63,13 @@ class EngineConfig(BaseModel):
     curve_rho: float = Field(0.0, ge=-15.0, le=15.0, description="ALGLIB rho")
     min_curve_points: int = Field(8, ge=4, le=1000, description="points needed for a curve")
     tank_law: TankLaw = TankLaw.PORT
+    tank_charge_damping_n_s_per_m: float = Field(
+        5.0,
+        ge=0.0,
+        le=50.0,
+        description="least damping on the constrained axes while the tank holds the "
+        "stiffness, so that an empty tank refills even at zero stiffness [N s/m]; 0: none",
+    )
     tank_upper_j: float = Field(0.01, gt=0.0, le=1.0, description="T̄ [J]")
     tank_lower_j: float = Field(0.002, gt=0.0, le=1.0, description="ε [J]")
     tank_initial_j: float | None = Field(

@@ -32,7 +32,7 @@ from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_tracking import PoseTracking
-from services.vf_engine.render import damping_gain, spring_energy
+from services.vf_engine.render import charging_damping, spring_energy
 from services.vf_engine.saturation_cap import SaturationCap
 from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.tank import EnergyTank, TankLaw
@@ -56,7 +56,7 @@ class VFEngineCore:
             the first pose fit.
         restarted: This engine replaces one that ran (a supervisor restart). Its tank
             goes on from the predecessor's as the master kept it; if the master has none
-            (it restarted too), the tank starts at ε + BOOTSTRAP_J, not full: energy a
+            (it restarted too), the tank starts at ε, not full: energy a
             full tank would give the fixture was never taken in.
     """
 
@@ -167,7 +167,9 @@ class VFEngineCore:
                 life.fixture = cand.fixture  # the tank accepted (part of) the pose step
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
-        command = self._make_command(inp.t_s, cand, self._k, x_m)
+        # Ours only: the baselines are the laws as published.
+        held = self.tank.law is TankLaw.PORT and self._k < k_cand - 1e-9
+        command = self._make_command(inp.t_s, cand, self._k, x_m, held)
         if command is None:
             return self._zero_output(inp, "non-finite or far-off fixture command withheld")
         self._command = command
@@ -260,16 +262,21 @@ class VFEngineCore:
 
     # ------------------------------------------------------------- outputs
     def _make_command(
-        self, t: float, cand: Candidate | None, k: float, x_m: F3
+        self, t: float, cand: Candidate | None, k: float, x_m: F3, held: bool
     ) -> FixtureCommand | None:
         """The command to render, or ``None`` if any of its numbers is not finite or its
         point is beyond ±POSITION_LIMIT_M (a scale or anchor far off would put it there;
-        the wire refuses such a command, and building it had stopped the engine)."""
-        if cand is None or k <= 0.0:
+        the wire refuses such a command, and building it had stopped the engine).
+        ``held``: the tank held the stiffness, so the command carries the charging damper
+        (:func:`charging_damping`)."""
+        c = self.config
+        if cand is None:
             k = d = 0.0
-            x_d, P = (x_m, _ZERO_P) if cand is None else (cand.x_d_m, cand.projector)
+            x_d, P = x_m, _ZERO_P
         else:
-            x_d, P, d = cand.x_d_m, cand.projector, damping_gain(k, self.config.mass_kg)
+            k = max(k, 0.0)
+            x_d, P = cand.x_d_m, cand.projector
+            d = charging_damping(k, held, c.mass_kg, c.tank_charge_damping_n_s_per_m)
         # One sum: NaN and inf propagate through it (inf − inf is NaN).
         if not math.isfinite(k + sum(x_d) + sum(P)) or max(map(abs, x_d)) > POSITION_LIMIT_M:
             return None

@@ -83,14 +83,18 @@ class EngineInputs:
 
 @dataclass(frozen=True)
 class FixtureCommand:
-    """What the master renders until the next command: f = k P (x_d − x) − 2 sqrt(m k) P ẋ.
+    """What the master renders until the next command: f = k P (x_d − x) − d P ẋ, with
+    d = max(2 sqrt(m k), ``damping_n_s_per_m``) (render.py).
 
     Attributes:
         t_s: Time the command was computed, in [s].
         x_d_m: Attraction point (3,), master frame, in [m].
         projector: P (3, 3) onto the constrained axes, master frame.
         stiffness_n_per_m: k in [N/m].
-        damping_n_s_per_m: Critical damping 2 sqrt(m k) in [N s/m].
+        damping_n_s_per_m: The least damping d on the constrained axes, in [N s/m]:
+            critical 2 sqrt(m k), or the tank's charging damper while it holds the
+            stiffness (render.charging_damping). The master takes it from a fresh command
+            only, and no more than critical at its largest stiffness.
     """
 
     t_s: float

@@ -73,7 +73,7 @@ class EngineNodeConfig(BaseModel):
     restarted: bool = Field(
         False,
         description="replaces an engine that ran (set by `pvf vf` from $PVF_RESTARTS): "
-        "with no tank kept by the master, start at ε + BOOTSTRAP_J, not full",
+        "with no tank kept by the master, start at ε, not full",
     )
 
 

@@ -5,9 +5,10 @@ cost of a new command) call these functions, so the energy the tank pays for is 
 energy of exactly the spring that is rendered, saturation included.
 
 Fixture command in master space: attraction point x_d, stiffness k ≥ 0 acting through a
-projector P onto the constrained axes (K_vf = k P), damping D_vf = 2 sqrt(m k) P
-(critically damped per constrained axis). The damper acts on −ẋ (desired velocity 0),
-so it only dissipates.
+projector P onto the constrained axes (K_vf = k P), damping D_vf = d P with
+d = max(2 sqrt(m k), d_min) (critically damped per constrained axis; d_min is the tank's
+charging damper, see :func:`charging_damping`). The damper acts on −ẋ (desired velocity
+0), so it only dissipates.
 """
 
 from __future__ import annotations
@@ -65,6 +66,24 @@ def damping_gain(stiffness_n_per_m: float, mass_kg: float) -> float:
     return 2.0 * math.sqrt(max(stiffness_n_per_m, 0.0) * mass_kg)
 
 
+def charging_damping(
+    stiffness_n_per_m: float, held: bool, mass_kg: float, charge_n_s_per_m: float
+) -> float:
+    """The damping d [N s/m] a command asks for: critical at ``stiffness_n_per_m``, and at
+    least ``charge_n_s_per_m`` while the tank ``held`` the stiffness below what the law
+    asked.
+
+    Why the floor: the port law fills the tank only with energy the port dissipates, and a
+    critical damper vanishes with k. A tank that emptied while the stiffness fell to zero
+    (a fixture faded out with the tool on it, then a new one fading in away from the
+    tool) could then never pay for the first newton per metre, and the fixture never came
+    back. A small damper on the constrained axes refills it from the surgeon's own motion:
+    dissipation, so passive; 5 N s/m at 10 mm/s is 0.05 N.
+    """
+    d = damping_gain(stiffness_n_per_m, mass_kg)
+    return max(d, charge_n_s_per_m) if held else d
+
+
 def spring_energy(stiffness_n_per_m: float, rho_m: float, max_force_n: float) -> float:
     """Potential in [J] of a spring of stiffness k stretched by ρ, saturated at ``max_force_n``.
 
@@ -88,8 +107,10 @@ def render_fixture_force(
     stiffness_n_per_m: float,
     mass_kg: float,
     limits: SpringLimits,
+    min_damping_n_s_per_m: float = 0.0,
 ) -> RenderedForce:
-    """f_vf = sat(k P x̃) − sat(d P ẋ), with x̃ = x_d − x, all in the master base frame.
+    """f_vf = sat(k P x̃) − sat(d P ẋ), with x̃ = x_d − x, all in the master base frame,
+    d = max(2 sqrt(m k), ``min_damping_n_s_per_m``).
 
     Args:
         x_m: Handle position (3,) in [m].
@@ -99,6 +120,9 @@ def render_fixture_force(
         stiffness_n_per_m: k in [N/m], clipped to [0, max_stiffness].
         mass_kg: Rendered mass m used for critical damping, in [kg].
         limits: Force and stiffness saturations.
+        min_damping_n_s_per_m: Least damping on the constrained axes, in [N s/m] (a
+            command's charging damper, :func:`charging_damping`; non-finite or negative
+            counts as 0).
     """
     # float(): an int stiffness would be another kernel specialisation, compiled here.
     k = float(min(max(stiffness_n_per_m, 0.0), limits.max_stiffness_n_per_m))
@@ -110,8 +134,11 @@ def render_fixture_force(
             f"x_m {x.shape}, xdot_m_per_s {xdot.shape}, x_d_m {x_d.shape}, projector "
             f"{P.shape}: expected (3,), (3,), (3,) and (3, 3)"
         )
+    d_min = float(min_damping_n_s_per_m)
+    if not (d_min > 0.0 and math.isfinite(d_min)):
+        d_min = 0.0  # (the kernel's saturation would make inf damping 0 · inf = NaN)
     rho, power = _render(
-        x, xdot, x_d, P, k, damping_gain(k, mass_kg),
+        x, xdot, x_d, P, k, max(damping_gain(k, mass_kg), d_min),
         limits.max_spring_force_n, limits.max_damping_force_n, force,
     )  # fmt: skip
     return RenderedForce(

@@ -106,7 +106,14 @@ def run_synthetic(
             hand.stiffness_n_per_m * (p.target_m + wander - x) - hand.damping_n_s_per_m * v + tremor
         )
         rendered = render_fixture_force(
-            x, v, cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, mass, limits
+            x,
+            v,
+            cmd.x_d_m,
+            cmd.projector,
+            cmd.stiffness_n_per_m,
+            mass,
+            limits,
+            cmd.damping_n_s_per_m,
         )
         sample = PortSample(
             x.copy(), rendered.force_n, rendered.spring_energy_j, rendered.damping_power_w, dt_s

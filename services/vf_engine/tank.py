@@ -88,12 +88,6 @@ class TankStats:
     max_energy_j: float = -math.inf
 
 
-# Above ε, what an inherited tank keeps at least [J]: enough for the gate to render a small
-# stiffness again (a tank within its reserve of ε at zero stiffness stays there for good),
-# and two orders below T̄ − ε.
-BOOTSTRAP_J = 5e-5
-
-
 @dataclass
 class EnergyTank:
     """Discrete-time energy tank; see the module docstring for the laws.
@@ -168,10 +162,10 @@ class EnergyTank:
 
     def inherit(self, predecessor_j: float) -> None:
         """Go on from the tank of the engine this one replaces, ``predecessor_j`` [J]: never
-        above what this tank holds, and at least ε + :data:`BOOTSTRAP_J` (below that, at
-        zero stiffness, nothing could ever refill it: the port law fills the tank only
-        through a rendered spring). A restart then gives the fixture at most
-        BOOTSTRAP_J it never took in, where a full tank gave up to T̄ − ε.
+        above what this tank holds, nor below ε. A restart then gives the fixture nothing
+        it never took in, where a full tank gave up to T̄ − ε. (A tank at ε with zero
+        stiffness refills through the charging damper, render.charging_damping; before
+        it, the floor here was ε + 0.05 mJ, a gift, so that the fixture could come back.)
 
         Call it before the first report: ``predecessor_j`` is net of the spring the
         predecessor's last command renders (its committed tank), so the spring the master
@@ -190,8 +184,7 @@ class EnergyTank:
     def _inherit(self, predecessor_j: float) -> None:
         if self.law is TankLaw.NONE:
             return
-        floor = self.params.lower_j + BOOTSTRAP_J
-        self.energy_j = min(self.energy_j, max(predecessor_j, floor))
+        self.energy_j = min(self.energy_j, max(predecessor_j, self.params.lower_j))
         self._observe()
 
     def on_stiffness_change(self, quad_form_j_per_n_per_m: float, delta_k_n_per_m: float) -> None:

@@ -57,7 +57,7 @@ def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
     again = restarts != "0"
     assert served["vf_engine"].restarted is again  # type: ignore[attr-defined]
     assert served["slave"].restarted is again  # type: ignore[attr-defined]
-    assert ("starts at 2.05 mJ" in vf.output) is again
+    assert ("starts at 2 mJ" in vf.output) is again  # ε: a restart is given nothing
     assert ("the PSM holds until the clutch pedal" in slave.output) is again
 
 

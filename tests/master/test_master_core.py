@@ -110,6 +110,33 @@ def test_stale_command_fades_out_and_is_then_ignored():
     assert not last.command_fresh and np.all(last.f_vf_n == 0.0)
 
 
+def test_the_charging_damper_renders_from_a_fresh_command_only_and_bounded():
+    # A command at k = 0 with a damping floor (the tank's charging damper): a fresh one
+    # damps the constrained axes, a stale one renders nothing at all, and an absurd floor
+    # is taken no higher than critical at the largest stiffness. Handle at 1 cm/s along x
+    # (set through qd so that J qd has an x part); tolerance 1e-9 N.
+    from services.master.core import MasterConfig, MasterCore
+    from services.vf_engine.io_types import FixtureCommand
+    from services.vf_engine.render import damping_gain
+
+    config = MasterConfig()
+    P = np.diag([1.0, 0.0, 0.0])
+    for d_cmd, expect_d in ((5.0, 5.0), (1e3, damping_gain(config.max_stiffness_n_per_m, 1.5))):
+        core = MasterCore(load_arm("mtm"), config)
+        q, qd = Q0.copy(), np.zeros(7)
+        terms = core.dynamics.terms(q, qd)
+        qd = np.linalg.pinv(terms.J) @ np.array([0.01, 0.0, 0.0])  # (7,)
+        xdot = core.dynamics.terms(q, qd).xdot_m_per_s
+        cmd = FixtureCommand(0.0, terms.x_m, P, 0.0, d_cmd)
+        core.step(0.0, q, qd, None)  # a first tick: nothing computed before it renders
+        fresh = core.step(0.001, q, qd, FixtureCommand(0.001, terms.x_m, P, 0.0, d_cmd))
+        assert fresh.command_fresh
+        assert fresh.f_vf_n[0] == pytest.approx(-expect_d * xdot[0], abs=1e-9)
+        assert fresh.f_vf_n[0] < 0.0 and np.all(fresh.f_vf_n[1:] == 0.0)
+        stale = core.step(0.2, q, qd, cmd)  # 200 ms old: stale
+        assert not stale.command_fresh and np.all(stale.f_vf_n == 0.0)
+
+
 def test_a_command_stamped_in_the_future_is_never_rendered():
     from services.master.core import MasterCore
     from services.vf_engine.io_types import FixtureCommand

@@ -50,8 +50,9 @@ def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0, tips=None):
     for k in range(len(x)):
         t = k * DT
         r = render_fixture_force(
-            x[k], v[k], cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 1.5, core.config.limits
-        )
+            x[k], v[k], cmd.x_d_m, cmd.projector, cmd.stiffness_n_per_m, 1.5,
+            core.config.limits, cmd.damping_n_s_per_m,
+        )  # fmt: skip
         s = PortSample(x[k], r.force_n, r.spring_energy_j, r.damping_power_w, DT)
         ledger.add(s)
         report = meter.add(s)
@@ -233,31 +234,26 @@ def test_a_master_whose_joints_cut_the_fixture_caps_the_engine_at_what_it_render
 
 
 def test_an_engine_restarted_on_an_empty_tank_renders_again():
-    # The predecessor's tank (kept by the master) was at ε: the new engine goes on from
-    # ε + 0.05 mJ, not from a full tank, and still renders (a small stiffness that its
-    # tank can pay), where a tank left at ε with zero stiffness never could.
+    # The predecessor's tank (kept by the master) was at ε: the new engine goes on from ε,
+    # not from a full tank, and renders again once the hand moves: the charging damper
+    # refills the tank from the hand's motion (in contact, 2 ± 2 mm (master) beside the
+    # line). Before it, a tank left at ε stayed at 0 N/m for good, and restarts were
+    # given 0.05 mJ above ε that no port paid in.
+    n = 6000
+    t = np.arange(n) * DT
+    x = np.column_stack(
+        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), np.zeros(n), np.full(n, -0.004)]
+    )
+    v = np.gradient(x, DT, axis=0)
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
-    core = VFEngineCore(STIFF_AT_ONCE, initial_line=line)
-    meter, ks = PortMeter(), []
-    x = np.array([0.0, 0.0, -0.004])  # in contact, 1 mm beside the line
-    f = np.array([0.0, 0.0, 2.0])
-    for k in range(1000):
-        report = meter.add(PortSample(x, np.zeros(3), 0.0, 0.0, 0.005))
-        inp = EngineInputs(
-            k * 0.005, Mode.POSE, False, report, np.zeros(3), tm.to_slave(x), True, f, tm
-        )
-        if k == 0:
-            inp = dataclasses.replace(inp, predecessor_tank_j=STIFF_AT_ONCE.tank_lower_j)
-            ks.append(core.step(inp).command.stiffness_n_per_m)
-            assert core.tank.energy_j < STIFF_AT_ONCE.tank_lower_j + 1e-4  # not full again
-            continue
-        ks.append(core.step(inp).command.stiffness_n_per_m)
-    # It renders again: a stiffness whose spring (5 mm off in master space) the 0.05 mJ
-    # pays, ½ k ρ² ≤ 5e-5 J → k ≤ 4 N/m while the hand rests; it grows once the hand moves
-    # and the damper's work refills the tank (a tank left at ε stayed at 0 N/m for good).
-    assert max(ks) > 1.0  # [N/m]
-    assert core.tank.energy_j >= STIFF_AT_ONCE.tank_lower_j - 1e-12
+    core = VFEngineCore(STIFF_AT_ONCE, initial_line=line, restarted=True)
+    core.tank.inherit(STIFF_AT_ONCE.tank_lower_j)  # as step() does with the master's echo
+    assert core.tank.energy_j == STIFF_AT_ONCE.tank_lower_j  # not full again, no gift
+    ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
+    assert max(s.k_n_per_m for s in states) > 100.0  # [N/m]
+    assert min(s.tank_energy_j for s in states) >= STIFF_AT_ONCE.tank_lower_j - 1e-12
+    assert ledger.margin_min_j >= -MARGIN_TOL_J
 
 
 @pytest.mark.parametrize(
@@ -274,8 +270,6 @@ def test_a_restarted_engine_whose_predecessors_tank_is_lost_starts_at_the_floor(
 ):
     # Review finding: an engine restarted together with the master started full, giving
     # the fixture up to T̄ − ε = 8 mJ it never took in.
-    from services.vf_engine.tank import BOOTSTRAP_J
-
     tm = TeleopMap(scale=0.2)
     core = VFEngineCore(STIFF_AT_ONCE, restarted=restarted)
     report = PortMeter().add(PortSample(np.zeros(3), np.zeros(3), 0.0, 0.0, 0.005))
@@ -286,6 +280,39 @@ def test_a_restarted_engine_whose_predecessors_tank_is_lost_starts_at_the_floor(
     core.step(inp)
     want = {
         "full": STIFF_AT_ONCE.tank_upper_j,
-        "floor": STIFF_AT_ONCE.tank_lower_j + BOOTSTRAP_J,
+        "floor": STIFF_AT_ONCE.tank_lower_j,
     }.get(expected, expected)
     assert abs(core.tank.energy_j - want) < 1e-15  # [J]
+
+
+def test_an_empty_tank_at_zero_stiffness_refills_through_its_charging_damper():
+    # Constructed: the tank at ε and the stiffness at 0 (a fixture faded out with the tool
+    # on it, the next fading in away from it), the hand 2 ± 2 mm (master) off the line,
+    # moving along it. Without the charging damper nothing could ever pay for the first
+    # N/m: the port law fills the tank only with what the port dissipates.
+    n = 8000
+    t = np.arange(n) * DT
+    x = np.column_stack(
+        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), 0.02 * np.sin(2 * np.pi * 0.2 * t),
+         np.full(n, -0.004)]
+    )  # fmt: skip
+    v = np.gradient(x, DT, axis=0)
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    empty = STIFF_AT_ONCE.model_copy(
+        update={"tank_initial_j": STIFF_AT_ONCE.tank_lower_j, "pose_gain_position_per_s": 1e-3}
+    )
+    results = {}
+    for charge in (0.0, empty.tank_charge_damping_n_s_per_m):
+        config = empty.model_copy(update={"tank_charge_damping_n_s_per_m": charge})
+        core = VFEngineCore(config, initial_line=line)
+        ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
+        results[charge] = (ledger, states, core)
+    _, stuck, _ = results[0.0]
+    assert max(s.k_n_per_m for s in stuck) == 0.0  # what the damper is for
+    assert stuck[-1].k_desired_n_per_m == pytest.approx(600.0)
+    ledger, states, core = results[empty.tank_charge_damping_n_s_per_m]
+    assert states[-1].k_n_per_m > 500.0  # back at (near) K_max
+    assert min(s.tank_energy_j for s in states) >= core.config.tank_lower_j - 1e-12
+    assert core.tank.stats.underflows == 0
+    assert ledger.margin_min_j >= -MARGIN_TOL_J

@@ -215,7 +215,8 @@ def test_an_initial_tank_energy_outside_its_bounds_is_rejected_naming_the_fields
     ("law", "predecessor_j", "expected_j"),
     [
         (TankLaw.PORT, 0.004, 0.004),  # goes on from the engine it replaces
-        (TankLaw.PORT, 0.002, None),  # at ε: kept BOOTSTRAP_J above it, else stuck at k = 0
+        (TankLaw.PORT, 0.002, 0.002),  # at ε: stays there (the charging damper refills it)
+        (TankLaw.PORT, 0.001, 0.002),  # never below ε
         (TankLaw.PORT, 0.5, 0.010),  # never above what a tank can hold
         (TankLaw.PAPER, 0.003, 0.003),
         (TankLaw.NONE, 0.003, 0.0),  # no tank, nothing to inherit
@@ -224,13 +225,8 @@ def test_an_initial_tank_energy_outside_its_bounds_is_rejected_naming_the_fields
 def test_a_restarted_engine_goes_on_from_its_predecessors_tank(law, predecessor_j, expected_j):
     # Review finding: each restart of the engine started a full tank again, up to
     # T̄ − ε = 8 mJ that no port paid in. Exact to 1e-15 J.
-    from services.vf_engine.tank import BOOTSTRAP_J
-
     tank = EnergyTank(law=law)
     tank.inherit(predecessor_j)
-    if expected_j is None:
-        expected_j = tank.params.lower_j + BOOTSTRAP_J
-        assert 0.0 < BOOTSTRAP_J <= 0.01 * (tank.params.upper_j - tank.params.lower_j)
     assert tank.energy_j == pytest.approx(expected_j, abs=1e-15)
 
 
@@ -257,14 +253,13 @@ def test_a_successor_does_not_pay_again_for_the_spring_its_predecessor_paid_for(
 
 
 def test_a_tank_whose_predecessor_is_lost_pays_for_a_loaded_spring():
-    # Nobody is known to have paid for it: charged, from the floor (ε + BOOTSTRAP_J).
-    from services.vf_engine.tank import BOOTSTRAP_J
-
+    # Nobody is known to have paid for it: charged, from the floor (ε); the tank is then
+    # below ε, and says so.
     tank = EnergyTank()
     tank.inherit_lost()
     tank.account(_loaded_spring_report(0.001))
-    floor = tank.params.lower_j + BOOTSTRAP_J
-    assert tank.energy_j == pytest.approx(floor - 0.001, abs=1e-15)
+    assert tank.energy_j == pytest.approx(tank.params.lower_j - 0.001, abs=1e-15)
+    assert tank.stats.underflows == 1
 
 
 def test_a_first_engine_pays_for_a_spring_already_loaded():

@@ -71,6 +71,16 @@ def test_malformed_payloads_are_rejected_naming_the_field(field, value, needle):
         decode(MasterState, raw)
 
 
+def test_a_fixture_command_damping_beyond_its_bound_is_rejected_naming_it():
+    # The master takes the damping as a floor (the tank's charging damper) and bounds it
+    # itself; the wire refuses what no engine sends (its config allows ≤ 50 N s/m).
+    cmd = _valid_examples()[FixtureCommandMsg]
+    data = json.loads(encode(cmd))
+    data["damping_n_s_per_m"] = 2e3
+    with pytest.raises(MessageError, match="damping_n_s_per_m"):
+        decode(FixtureCommandMsg, json.dumps(data).encode())
+
+
 def test_non_finite_is_rejected_even_when_json_allows_it():
     raw = encode(MASTER).replace(b'"x_m":[0.1', b'"x_m":[Infinity')
     with pytest.raises(MessageError, match="x_m"):
