@@ -44,8 +44,12 @@ class ArmReadiness:
 
     def update(self, t_s: float) -> bool:
         """Whether the arm's state (the newest stamped at or before ``t_s`` [s]) lets it be
-        commanded now; a change to "not ready" is logged once."""
-        st = self.inbox.poll_through(t_s, *self.events)
+        commanded now; a change to "not ready" is logged once. A not-ready state taken
+        with a later ready one in one tick (a stalled loop) counts for this tick: the arm
+        may have moved meanwhile (homing, its own clutch), and the service settles on
+        where it is (review finding: the old hold setpoint, 0.3 rad off, was commanded in
+        one step)."""
+        st = self.inbox.poll_through(t_s, *self.events, latch=_not_ready)
         ready = st is None or not self.required or takes_commands(st)
         if st is not None and self.ready and not ready:
             self.log.warning(
@@ -54,3 +58,7 @@ class ArmReadiness:
             )  # fmt: skip
         self.ready = ready
         return ready
+
+
+def _not_ready(state: OperatingStateData) -> bool:
+    return not takes_commands(state)

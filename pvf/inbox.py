@@ -23,6 +23,9 @@ T = TypeVar("T")
 # the newest reason among a node's inboxes is then read off, not tracked by its reader.
 _REJECTIONS = itertools.count(1)
 Decoder = Callable[[bytes], T]
+# An event in force stamped up to this far past the tick [s] (a console stamping its
+# pedals a little after the arm's sample) is still on the tick's clock.
+ORDER_SLACK_S = 0.1
 
 
 @dataclass
@@ -49,6 +52,7 @@ class Inbox(Generic[T]):
     rejected: int = 0
     last_error: str = ""
     rejected_order: int = 0
+    _through_s: float | None = field(default=None, init=False, repr=False)  # last tick [s]
 
     def poll(self) -> T | None:
         """Decode the newest pending sample, if any; return the newest valid value."""
@@ -135,36 +139,57 @@ class Inbox(Generic[T]):
         return self.stamp_s
 
     def poll_through(
-        self, t_s: float, same_clock_s: float, replay_s: float | None = None
+        self,
+        t_s: float,
+        same_clock_s: float,
+        replay_s: float | None = None,
+        latch: Callable[[T], bool] | None = None,
     ) -> T | None:
         """Take, in order, every queued sample stamped at or before ``t_s`` [s]; return the
-        newest value taken (or the previous one).
+        value in force at this tick: the newest taken (or the previous one), unless
+        ``latch`` says one taken now must be seen (below).
 
-        For event streams on a lockstep clock (pedals): the producer may run a few ticks
-        ahead, and an event stamped after this tick must wait for its own tick, or whether
-        it is seen would depend on scheduling. A sample stamped more than ``same_clock_s``
-        [s] after ``t_s`` cannot come from this clock (e.g. an operator stamping wall-clock
-        time against a simulated clock) and is taken at once (``same_clock_s`` = 0: every
-        queued sample is taken now). Events within one tick collapse to the newest (a
-        press and release in one tick read as released). With ``same_clock_s`` > 0, a
-        sample stamped more than that before ``t_s`` is an old event replayed (on this
-        clock, events are taken at their own tick): counted as rejected, never applied (a
-        replayed "released" let the PSM follow while the clutch was held: fault campaign
-        finding). ``replay_s`` [s] sets that bound apart from ``same_clock_s`` (real time:
-        nothing waits, yet a "released" or "DISABLED" stamped 10 s before the arm's own
-        sample is no event of now: fuzz finding); None: ``same_clock_s`` if > 0, else no
-        bound. Needs a FIFO channel and ``stamp_s``.
+        For event streams (pedals, operating states), stamped on the loop's clock:
+        - In lockstep the producer may run a few ticks ahead, and an event stamped after
+          this tick must wait for its own tick, or whether it is seen would depend on
+          scheduling. A sample stamped more than ``same_clock_s`` [s] after ``t_s`` cannot
+          come from this clock (e.g. an operator stamping wall-clock time against a
+          simulated clock) and is taken at once (``same_clock_s`` = 0: every queued
+          sample is taken now).
+        - An old event replayed is refused and counted: one stamped more than
+          ``replay_s`` [s] before the tick this inbox was last polled through (a replayed
+          "released" let the PSM follow while the clutch was held; an old "DISABLED"
+          stopped the master: fault and fuzz findings). Measured from the last tick, not
+          this one: after a gap in the loop's stream, an event sent during the gap is
+          late, not old (measured from this tick, a press held through a 1 s gap was
+          refused, and the PSM followed while the clutch was held: review finding).
+          ``replay_s`` None: ``same_clock_s`` if > 0, else no bound.
+        - So is one stamped before the event in force, if that one is on this tick's
+          clock (stamped no later than ``t_s`` + ORDER_SLACK_S; a restarted clock's
+          events are then judged by the bound above alone): a reordered or replayed
+          "released" overrode a newer "pressed" (review finding). Not without a replay
+          bound: the stamps then come from clocks this one says nothing of.
+        - Events taken in one tick collapse to the newest, unless one of them satisfies
+          ``latch`` (e.g. a press, a loss of presence, a not-ready state) and the newest
+          does not: that one is in force for this tick, the newest from the next. A
+          press and release in one tick (a stalled loop) then still clutches, and the
+          teleoperation anchors again (review finding: read as released, the PSM
+          followed the repositioning).
+        Needs a FIFO channel and ``stamp_s``.
         """
         if replay_s is None:
             replay_s = same_clock_s if same_clock_s > 0.0 else math.inf
         stamp = self.stamp_s
         if stamp is None or not self.channel.in_order:
             raise TypeError(f"inbox {self.key!r}: poll_through needs a FIFO channel and stamps")
+        ref_s = t_s if self._through_s is None else min(t_s, self._through_s)
+        self._through_s = t_s
+        latched: T | None = None
         while True:
             if self.pending is None:
                 raw = self.channel.take()
                 if raw is None:
-                    return self.value
+                    break
                 value = self._decode(raw.payload)
                 if value is None:
                     continue
@@ -172,20 +197,33 @@ class Inbox(Generic[T]):
             value, received_ns = self.pending
             at = stamp(value)
             if t_s < at <= t_s + same_clock_s:
-                return self.value  # its tick has not come yet: it stays pending
+                break  # its tick has not come yet: it stays pending
             self.pending = None
-            if at < t_s - replay_s:
-                self.reject(f"event stamped {at:.6f} s is older than this tick ({t_s:.6f} s)")
+            if at < ref_s - replay_s:
+                self.reject(f"event stamped {at:.6f} s is older than the last tick ({ref_s:.6f} s)")
+                continue
+            held = self.value
+            ordered = replay_s < math.inf  # (no bound: stamps of other clocks, unordered)
+            if ordered and held is not None and at < stamp(held) <= t_s + ORDER_SLACK_S:
+                self.reject(
+                    f"event stamped {at:.6f} s is older than the one in force ({stamp(held):.6f} s)"
+                )
                 continue
             self.value = value
             self.received_mono_s = received_ns * 1e-9
+            if latch is not None and latch(value):
+                latched = value
+        value = self.value
+        if latched is not None and value is not None and not latch(value):  # type: ignore[misc]
+            return latched
+        return value
 
     def clear(self) -> None:
         """Forget the value and drop what is queued, undecoded (a clock restart: what
         was sent on the old clock means nothing on the new one)."""
         while self.channel.take() is not None:
             pass
-        self.value, self.pending = None, None
+        self.value, self.pending, self._through_s = None, None, None
         self.received_mono_s = -float("inf")
 
     @property

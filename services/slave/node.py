@@ -19,6 +19,7 @@ from hal.crtk.codec import (
     encode_joint_state,
     pedal_pressed,
 )
+from hal.crtk.data import JoyData
 from hal.models.description import load_arm
 from pvf.arm_readiness import ArmReadiness
 from pvf.messages import SlaveState, encode, mat3, vec3
@@ -201,17 +202,25 @@ class SlaveService:
         if self.q_hold is None or (settling and self._settling == 0):
             self.q_hold = q.copy()  # (a joint beyond its limit walks back: see PsmIK)
         mtm = self._mtm_sample(t)
+        # After a gap in the PSM's stream (a jump) the teleop disables for the tick and
+        # anchors again: whatever happened meanwhile (a clutch cycle, presence lost and
+        # regained) may not all have been heard (review finding: the PSM followed the
+        # repositioning of a clutch cycle inside a 0.3 s gap).
         fresh = (
             not settling
+            and admission is not Admission.JUMP
             and mtm is not None
             and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)
         )
-        clutch_joy = self.clutch_in.poll_through(t, *self.events)
+        # A press (or a loss of presence) taken in one tick with a later release counts
+        # for this tick: the teleop then anchors again at the next (latched, see
+        # Inbox.poll_through).
+        clutch_joy = self.clutch_in.poll_through(t, *self.events, latch=pedal_pressed)
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
         # sends pedals only on change): following then could drag the PSM along while
         # the MTM is being repositioned, so it holds until it hears the pedal.
         clutch = pedal_pressed(clutch_joy) or (clutch_joy is None and cfg.restarted)
-        present = pedal_pressed(self.present_in.poll_through(t, *self.events))
+        present = pedal_pressed(self.present_in.poll_through(t, *self.events, latch=_absent))
         # Without this tick's MTM sample (a lockstep wait that timed out), the teleop still
         # sees the last one, not fresh: it disables, and re-anchors when the stream comes
         # back. Skipping the update kept it following, and the PSM then lurched by the
@@ -299,3 +308,7 @@ def teleop_map_or_identity(
     if out is not None:
         return out.teleop_map
     return TeleopMap(scale, R_sm, np.zeros(3), p_psm)
+
+
+def _absent(joy: JoyData) -> bool:
+    return not pedal_pressed(joy)

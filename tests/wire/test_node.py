@@ -29,6 +29,11 @@ TIMEOUT_S = 5.0
 def _fifo_inbox(stamps_ms: list[int]) -> Inbox[codec.JointStateData]:
     box: Inbox[codec.JointStateData] = Inbox("k", codec.decode_joint_state, crtk_stamp_s)
     box.channel = FifoChannel()
+    return _refill(box, stamps_ms)
+
+
+def _refill(box: Inbox[codec.JointStateData], stamps_ms: list[int]) -> Inbox[codec.JointStateData]:
+    """``box`` with samples stamped ``stamps_ms`` [ms] queued."""
     for ms in stamps_ms:
         payload = codec.encode_joint_state(ms * 1_000_000, [], [float(ms)])
         box.channel.put(ReceivedSample("k", payload, None, 0))
@@ -93,10 +98,10 @@ def test_poll_through_refuses_an_old_event_replayed_on_this_clock() -> None:
     # Fault campaign finding: a "released" 4 s old, replayed while the clutch was held,
     # was applied (the PSM followed 0.8 s while clutched). Within the window behind the
     # tick an event is still applied (same_clock_s = 50 ms here).
-    box = _fifo_inbox([4000, 1000, 3990])  # stamps [ms], seen at the tick of 4.0 s
+    box = _fifo_inbox([1000, 3990])  # stamps [ms], seen at the tick of 4.0 s
     got = box.poll_through(4.0, same_clock_s=0.05)
     assert got is not None and got.stamp_ns == 3_990_000_000  # 10 ms late: applied
-    assert box.rejected == 1 and "older than this tick" in box.last_error
+    assert box.rejected == 1 and "older than the last tick" in box.last_error
     # Real time (same_clock_s = 0): stamps of other hosts' clocks say nothing; all taken.
     box = _fifo_inbox([4000, 1000])
     assert box.poll_through(4.0, same_clock_s=0.0).stamp_ns == 1_000_000_000  # type: ignore[union-attr]
@@ -116,7 +121,52 @@ def test_real_time_events_are_taken_at_once_but_an_old_one_replayed_is_refused()
     box = _fifo_inbox([14_000, 5_000, 14_500, 20_000])  # stamps [ms], seen at 15.0 s
     got = box.poll_through(15.0, *window)
     assert got is not None and got.stamp_ns == 20_000_000_000  # ahead: not waited for
-    assert box.rejected == 1 and "older than this tick" in box.last_error  # the 5 s one
+    assert box.rejected == 1 and "older than the last tick" in box.last_error  # the 5 s one
+
+
+def test_an_event_sent_during_a_gap_of_the_loops_stream_is_late_not_old() -> None:
+    # Review finding: measured from the tick that ends a 1.2 s gap, a clutch press sent
+    # during it (and held) was refused as a replay, and the PSM followed while the clutch
+    # was held. The bound runs from the last tick polled (0.05 s here).
+    from pvf.node import event_window
+
+    box = _fifo_inbox([])
+    assert box.poll_through(0.05, *event_window(lockstep=False)) is None
+    box = _refill(box, [60])  # the press, stamped 60 ms, taken at the tick of 1.29 s
+    got = box.poll_through(1.29, *event_window(lockstep=False))
+    assert got is not None and got.stamp_ns == 60_000_000 and box.rejected == 0
+
+
+def test_an_event_older_than_the_one_in_force_is_refused_unless_the_clock_restarted() -> None:
+    # Review finding: a "released" stamped 0.1 s, arriving after a "pressed" of 0.6 s,
+    # overrode it. On a restarted clock (the event in force stamped after the tick) the
+    # new clock's events are judged by the replay bound alone.
+    from pvf.node import event_window
+
+    window = event_window(lockstep=False)
+    box = _fifo_inbox([600, 100])
+    got = box.poll_through(0.65, *window)
+    assert got is not None and got.stamp_ns == 600_000_000
+    assert box.rejected == 1 and "older than the one in force" in box.last_error
+    restarted = _fifo_inbox([60_000])
+    restarted.poll_through(60.0, *window)
+    restarted = _refill(restarted, [900])  # the clock back at 1 s: a new event at 0.9 s
+    got = restarted.poll_through(1.0, *window)
+    assert got is not None and got.stamp_ns == 900_000_000 and restarted.rejected == 0
+
+
+def test_a_latched_event_is_in_force_for_its_tick_before_the_newest() -> None:
+    # Review finding: a press and a release taken in one tick (a stalled loop) read as
+    # released, and the teleop never anchored again. Latched on the press: the press is
+    # in force at this tick, the release from the next.
+    box = _fifo_inbox([100, 200])
+    def pressed(v):  # (here: the 100 ms sample stands for the press)
+        return v.stamp_ns == 100_000_000
+
+    got = box.poll_through(0.3, 0.0, 1.0, latch=pressed)
+    assert got is not None and got.stamp_ns == 100_000_000
+    got = box.poll_through(0.301, 0.0, 1.0, latch=pressed)
+    assert got is not None and got.stamp_ns == 200_000_000
 
 
 def test_poll_through_counts_a_bad_sample_and_needs_a_stamped_fifo() -> None:

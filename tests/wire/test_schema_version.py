@@ -29,18 +29,19 @@ from pvf.messages import (
     decode,
 )
 
-# Recorded with SCHEMA_VERSION = 4 (see fingerprint()).
-FINGERPRINTS_V4 = {
-    "MasterState": "7d6cc18289a7",
-    "FixtureCommandMsg": "b0b5c4eadef4",
-    "TrocarState": "8d619918d4d4",
-    "SlaveState": "0ec5aed1b6f0",
-    "ModeCommand": "1530bd9c84bc",
-    "TareCommand": "433b89f1405e",
-    "VFState": "65f9d47b9076",
-    "FixtureGeometry": "6b5e30eab47d",
-    "SimTick": "7a2f45e0a3a8",
-    "SimTruth": "9ac6949ebbd1",
+# Recorded with SCHEMA_VERSION = 5 (see fingerprint()); every model's changes with the
+# version field's Literal, FixtureCommandMsg's with its damping bound.
+FINGERPRINTS_V5 = {
+    "MasterState": "c7a5c495b42b",
+    "FixtureCommandMsg": "59ac5d0b8422",
+    "TrocarState": "4d220f33c5d8",
+    "SlaveState": "cc01915e99e4",
+    "ModeCommand": "b7d476e92973",
+    "TareCommand": "9e675881d1c5",
+    "VFState": "a6b747afb413",
+    "FixtureGeometry": "363ab4fc93dc",
+    "SimTick": "2773b8335076",
+    "SimTruth": "40ec654320be",
 }
 
 
@@ -75,9 +76,9 @@ def fingerprint(model: type[_Msg]) -> str:
 
 
 def test_wire_forms_are_those_recorded_for_this_version():
-    assert SCHEMA_VERSION == 4, "a new version: record FINGERPRINTS_V<n> for it here"
+    assert SCHEMA_VERSION == 5, "a new version: record FINGERPRINTS_V<n> for it here"
     found = {model.__name__: fingerprint(model) for model in ALL_MESSAGES}
-    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V4.get(name) != fp}
+    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V5.get(name) != fp}
     assert not changed, (
         f"wire form changed for {sorted(changed)}: bump SCHEMA_VERSION in pvf/messages.py, "
         f"keep the versions still readable in READABLE_VERSIONS, and record {changed}"
@@ -125,3 +126,18 @@ def test_a_version_1_state_without_the_later_fields_is_read_with_their_defaults(
 def test_other_versions_are_rejected_by_their_version(version: int):
     with pytest.raises(MessageError, match=r"MasterState: v: "):
         decode(MasterState, _master_json(v=version))
+
+
+def test_a_version_4_fixture_command_is_read_and_its_damping_taken_as_a_floor():
+    # Version 4 sent the critical damping 2 sqrt(m k), unused by its masters; version 5
+    # takes the field as the least damping rendered, so a version 4 command renders the
+    # critical damping it always did.
+    from pvf.messages import FixtureCommandMsg
+
+    raw = json.dumps(
+        {"v": 4, "t_s": 1.0, "seq": 0, "x_d_m": [0.0, 0.0, 0.0],
+         "projector": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], "stiffness_n_per_m": 600.0,
+         "damping_n_s_per_m": 60.0}
+    ).encode()  # fmt: skip
+    msg = decode(FixtureCommandMsg, raw)
+    assert msg.v == 4 and msg.damping_n_s_per_m == 60.0
