@@ -66,7 +66,8 @@ class SlaveConfig(BaseModel):
     require_arm_ready: bool = Field(
         True,
         description="command the PSM only while its operating_state says ENABLED, homed "
-        "and not busy, once one is heard (before: as ready; False: ignore it)",
+        "and not busy, and follow the MTM only while its own says so, once one is heard "
+        "(before: as ready; False: ignore both)",
     )
     restarted: bool = Field(
         False,
@@ -142,6 +143,16 @@ class SlaveService:
         self.readiness = ArmReadiness(
             state_in, self.events, self.cfg.require_arm_ready, "PSM", _log
         )
+        # The MTM's too, as the dVRK's PSM teleoperation requires of both arms: an MTM
+        # homing, disabled or moving on its own is no surgeon's hand to follow (review
+        # finding: the PSM followed an MTM homing by itself). Not ready, it is no fresh
+        # source: the teleop disables and anchors afresh once it is ready again.
+        mtm_state_in = node.inbox(
+            keys.mtm.operating_state, decode_operating_state, crtk_stamp_s, fifo=True
+        )
+        self.mtm_readiness = ArmReadiness(
+            mtm_state_in, self.events, self.cfg.require_arm_ready, "MTM", _log
+        )
         self.jp_pub = node.control_publisher(keys.psm.servo_jp, lockstep)
         self.state_pub = node.control_publisher(keys.pvf.slave_state, lockstep)
         self.pacer = StatePacer(lockstep)
@@ -206,8 +217,10 @@ class SlaveService:
         # anchors again: whatever happened meanwhile (a clutch cycle, presence lost and
         # regained) may not all have been heard (review finding: the PSM followed the
         # repositioning of a clutch cycle inside a 0.3 s gap).
+        mtm_ready = self.mtm_readiness.update(t)
         fresh = (
             not settling
+            and mtm_ready
             and admission is not Admission.JUMP
             and mtm is not None
             and is_fresh(t, crtk_stamp_s(mtm), cfg.master_timeout_s)

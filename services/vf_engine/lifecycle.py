@@ -89,20 +89,34 @@ class FixtureLifecycle:
         """Keep the tool tip as an interaction point while in contact.
 
         ``outside``: the tool is beyond the fixture's vanishing radius. A contact that
-        starts there is work in a new region (SPEC §3.6), so the pose fit restarts from
-        its points rather than averaging them with the region left behind.
+        starts there, away from the newest pose point too, is work in a new region (SPEC
+        §3.6), so the pose fit restarts from its points rather than averaging them with
+        the region left behind. Near it, the tool only lifted off for a moment: judged by
+        the line alone, which has not come to a new region yet, every brief lift there
+        threw the region's own points away, and the line never came (review finding: one
+        20 ms lift a second kept the stiffness at 0 for good).
         """
         onset = inp.contact and not self._contact_prev
         self._contact_prev = inp.contact
         if not inp.contact:
             return
-        if onset and outside and self._mode is Mode.POSE:
+        if onset and outside and self._mode is Mode.POSE and self._away_from_points(inp):
             self.pose_points.clear()
             self.pose_target = None
             self.pose_lock.release()
         self.pose_points.offer(inp.slave_tip_m, inp.contact_force_n)
         if self._phase is Phase.RECORDING:
             self.drawing.offer(inp.slave_tip_m, inp.contact_force_n)
+
+    def _away_from_points(self, inp: EngineInputs) -> bool:
+        """Whether the tip is beyond the vanishing radius (in slave terms) from the newest
+        pose point, or there is none."""
+        last = self.pose_points.last_m
+        if last is None:
+            return True
+        x0, x1, x2 = np.asarray(inp.slave_tip_m, dtype=np.float64).tolist()
+        d = math.sqrt((x0 - last[0]) ** 2 + (x1 - last[1]) ** 2 + (x2 - last[2]) ** 2)
+        return d > self.config.vanish_radius_m * inp.teleop.scale
 
     def update(self, inp: EngineInputs, k_applied: float) -> bool:
         """Follow the mode and the pedal; swap fixtures only at zero applied stiffness.

@@ -44,8 +44,9 @@ from services.config_types import IDENTITY_ROW_MAJOR, Position3, RotationRowMajo
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
+from services.vf_engine.curve import Curve
 from services.vf_engine.errors import VFError
-from services.vf_engine.fixture import Fixture, FixtureKind
+from services.vf_engine.fixture import Fixture
 from services.vf_engine.io_types import EngineInputs, EngineOutput, Mode
 from services.vf_engine.line import LineFixture
 from services.vf_engine.port import PortReport
@@ -75,6 +76,16 @@ class EngineNodeConfig(BaseModel):
         description="replaces an engine that ran (set by `pvf vf` from $PVF_RESTARTS): "
         "with no tank kept by the master, start at ε, not full",
     )
+
+
+def fixture_points(core: VFEngineCore, fx: Fixture) -> np.ndarray:
+    """The points (N, 3) [m], slave frame, published with ``fx``: a curve's own (kept)
+    points, for the newest drawing may be another's (a tap after a release, the fitted
+    curve resuming, had published it with none: review finding); a line's, those of the
+    pose fit it tracks."""
+    if isinstance(fx.geometry, Curve):
+        return fx.geometry.points
+    return core.life.pose_points.points(last=core.config.pose_points)
 
 
 def _initial_line(cfg: EngineNodeConfig) -> LineFixture | None:
@@ -183,10 +194,7 @@ class EngineService:
         self._published, self._t_published = fx, t_s
         s = np.linspace(0.0, 1.0, self.cfg.geometry_samples)
         samples = [np.asarray(fx.geometry.position(u)).reshape(3) for u in s]
-        if fx.kind is FixtureKind.CURVE:
-            pts = core.drawing_points()
-        else:  # the points of the pose fit it tracks
-            pts = core.life.pose_points.points(last=core.config.pose_points)
+        pts = fixture_points(core, fx)
         if not (_on_the_wire(samples) and _on_the_wire(pts)):
             # Telemetry only, and never a reason to stop: a line fitted to tips near the
             # wire's bound reached past it, and building the message stopped the engine

@@ -61,6 +61,11 @@ class InteractionRecorder:
         self.total_recorded += 1
         return True
 
+    @property
+    def last_m(self) -> tuple[float, float, float] | None:
+        """The newest kept point [m] (slave frame), or None."""
+        return self._last_xyz
+
     def clear(self) -> None:
         """Forget every point (a new drawing starts)."""
         self._points.clear()

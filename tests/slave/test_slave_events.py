@@ -171,3 +171,23 @@ def test_an_arm_busy_and_ready_again_during_a_stall_is_commanded_where_it_is() -
     after = rig.commands()[n_before:]
     assert after, "the slave commands again once settled"
     assert np.max(np.abs(after[0] - moved)) < 1e-12  # not the old setpoint 0.3 rad away
+
+
+def test_the_psm_does_not_follow_an_mtm_that_is_not_ready() -> None:
+    # Review finding: only the PSM's operating state was read, and the PSM followed an MTM
+    # homing by itself (24.5 mm). The dVRK teleoperates only while both arms are ready;
+    # once the MTM is, the teleoperation anchors afresh where it then is.
+    rig = _Rig()
+    tip0 = rig.tip_m()
+    busy = codec.encode_operating_state(50 * MS, "ENABLED", False, True)
+    rig.node.send(rig.k.mtm.operating_state, busy)
+    for ms in range(50, 200):
+        rig.tick(ms, yaw_rad=0.3 * min(1.0, (ms - 50) / 100))  # the MTM moves on its own
+    assert rig.slave.teleop.state.value != "following"
+    assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9
+    ready = codec.encode_operating_state(200 * MS, "ENABLED", True, False)
+    rig.node.send(rig.k.mtm.operating_state, ready)
+    for ms in range(200, 260):
+        rig.tick(ms, yaw_rad=0.3)
+    assert rig.slave.teleop.state.value == "following"
+    assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored again, not dragged along

@@ -17,6 +17,7 @@ import pytest
 from services.slave.teleop_map import TeleopMap
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.core import VFEngineCore
+from services.vf_engine.fixture import FixtureKind
 from services.vf_engine.io_types import EngineInputs, EngineOutput, FixtureCommand, Mode
 from services.vf_engine.line import LineFixture, fit_line_pose
 from services.vf_engine.port import PortMeter, PortSample
@@ -290,3 +291,62 @@ def test_off_chosen_during_or_after_a_clutch_never_renders_stiffer_than_when_cho
     k_off = loop.k[-(800 - off_at) :]
     assert max(k_off) <= k_at_choice + 1e-9, (k_at_choice, max(k_off))
     assert loop.k[-1] == 0.0
+
+
+def test_a_resumed_curve_is_published_with_its_own_points():
+    # Review finding: a release fits curve 2; a coag tap before it swaps in clears the
+    # drawing and fits nothing, and curve 2 resumes; its telemetry then carried the tap's
+    # (empty) drawing as its points, and Fig. 5's "fitted curves with their points" lied.
+    from services.vf_engine.node import fixture_points
+
+    loop = Loop()
+    loop.draw_and_release(settle_ticks=700)  # curve 1, faded in
+    for y in np.linspace(0.04, -0.04, 200):  # a second curve, drawn ...
+        loop.tick(np.array([0.0, y, 0.01]), Mode.GEOMETRY, True, contact=True)
+    loop.tick(HOLD, Mode.GEOMETRY, False)  # ... and released: it waits for the swap
+    loop.tick(HOLD, Mode.GEOMETRY, True)  # a one-tick tap, no contact
+    for _ in range(700):
+        loop.tick(HOLD, Mode.GEOMETRY, False)
+    fx = loop.core.fixture
+    assert fx is not None and fx.kind is FixtureKind.CURVE
+    assert len(loop.core.drawing_points()) == 0  # the tap's drawing
+    pts = fixture_points(loop.core, fx)
+    assert len(pts) >= 10 and np.array_equal(pts, fx.geometry.points)
+    assert np.max(np.abs(pts[:, 0])) < 0.01  # the straight stroke's points, slave frame
+
+
+def _stroke_tip(i: int, x_m: float) -> np.ndarray:
+    """Tool tip (3,) [m], slave frame, of VF tick ``i``: 6 mm/s back and forth along y at
+    ``x_m``, 1 mm into the tissue."""
+    u = (i % 2000) * 3e-5
+    y = -0.03 + u if (i // 2000) % 2 == 0 else 0.03 - u
+    return np.array([x_m, y, -0.001])
+
+
+def test_pose_mode_comes_to_a_new_region_worked_with_brief_lifts():
+    # Review finding: each contact onset beyond the line (still at the old region) was
+    # read as a new region and threw the points away, so with one 5 ms lift every 200 ms
+    # the line never came: 2 points, stiffness 0 for good. Work at x = 20 mm (slave), the
+    # predefined line at 0; tolerance 1 mm on where the line ends.
+    loop = Loop(line=LineFixture(np.zeros(3), np.eye(3), 0.12))
+    for i in range(4000):
+        tip = _stroke_tip(i, 0.02)
+        loop.tick(loop.tm.to_master(tip), Mode.POSE, False, contact=i % 40 != 39, tip=tip)
+    fx = loop.core.fixture
+    assert fx is not None and abs(fx.geometry.origin_xyz[0] - 0.02) < 1e-3
+    assert max(loop.k) == pytest.approx(600.0)
+
+
+def test_a_contact_begun_far_from_the_newest_point_and_the_line_restarts_the_fit():
+    # The new region of SPEC §3.6 is still one: after work at x = 0, a touch 18 mm away
+    # (beyond the line's vanishing radius and the newest point's) starts the fit afresh.
+    loop = Loop(line=LineFixture(np.zeros(3), np.eye(3), 0.12))
+    for i in range(1500):
+        tip = _stroke_tip(i, 0.0)
+        loop.tick(loop.tm.to_master(tip), Mode.POSE, False, contact=True, tip=tip)
+    assert len(loop.core.life.pose_points) > 20
+    away = np.array([0.018, 0.0, 0.0])
+    loop.tick(loop.tm.to_master(away), Mode.POSE, False, contact=False, tip=away)  # lifted
+    touch = np.array([0.018, 0.0, -0.001])
+    loop.tick(loop.tm.to_master(touch), Mode.POSE, False, contact=True, tip=touch)
+    assert len(loop.core.life.pose_points) == 1 and loop.core.life.pose_target is None

@@ -160,6 +160,7 @@ def test_a_latched_event_is_in_force_for_its_tick_before_the_newest() -> None:
     # released, and the teleop never anchored again. Latched on the press: the press is
     # in force at this tick, the release from the next.
     box = _fifo_inbox([100, 200])
+
     def pressed(v):  # (here: the 100 ms sample stands for the press)
         return v.stamp_ns == 100_000_000
 
