@@ -108,11 +108,20 @@ def register(app: typer.Typer) -> None:
         from services.trocar_sensor.config import TrocarConfig
         from services.trocar_sensor.node import TrocarService
 
-        run_guarded(
-            lambda: _serve(
-                TrocarService, TrocarConfig, connect, namespace, config, lockstep, rt_priority
-            )
-        )
+        def body() -> None:
+            cfg = load_config(TrocarConfig, config)
+            restarts = _supervisor_restarts()
+            if restarts:
+                # The tool may be in tissue: a tare now would learn its force as the bias.
+                cfg = cfg.model_copy(update={"restarted": True})
+                typer.echo(
+                    f"trocar_sensor: restart {restarts}: no bias is known; no contact is "
+                    "reported (no points recorded) until `pvf tare` with the tool free",
+                    err=True,
+                )
+            _serve_with(TrocarService, cfg, connect, namespace, lockstep, rt_priority)
+
+        run_guarded(body)
 
     @app.command()
     def vf(

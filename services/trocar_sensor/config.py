@@ -59,6 +59,13 @@ class TrocarConfig(BaseModel):
         "that shows the sample before it stamped ahead (counted in future_stamps)",
     )
 
+    restarted: bool = Field(
+        False,
+        description="replaces a trocar service that ran (set by `pvf trocar` from "
+        "$PVF_RESTARTS): the tool may be in tissue, so no tare at start, and no contact is "
+        "reported until a commanded tare (`pvf tare`, the tool free) gives a bias",
+    )
+
     @model_validator(mode="after")
     def _hysteresis(self) -> TrocarConfig:
         if not self.contact_off_n < self.contact_on_n:

@@ -98,7 +98,16 @@ class TrocarCore:
     @property
     def in_contact(self) -> bool:
         """Whether contact is detected now (after hysteresis and debouncing)."""
-        return self._contact
+        return self._contact and not self.untared
+
+    @property
+    def untared(self) -> bool:
+        """No bias is known: a restarted service before its first tare. Its contact says
+        nothing (the raw force may be the sensor's bias, or a tissue force a tare at start
+        would have learnt as one: review finding, a restart pressing 2 N into tissue then
+        reported contact in free air), so none is reported, and a commanded tare is not
+        refused by it."""
+        return self.config.restarted and self.tares_taken == 0
 
     @property
     def taring(self) -> bool:
@@ -120,7 +129,8 @@ class TrocarCore:
         """
         now = _Detector(self._filtered, self._since, self._contact, self._norm, self._raw_norm)
         # The last sample may be an outlier stamped ahead: the state before it counts too.
-        if any(self._refuses_tare(d) for d in (now, self._jump_snapshot) if d is not None):
+        judged = (now, self._jump_snapshot) if not self.untared else ()
+        if any(self._refuses_tare(d) for d in judged if d is not None):
             self.tares_refused += 1
             return False
         self._tare_buf = []
@@ -180,7 +190,7 @@ class TrocarCore:
         self._t_prev = t_s
         norm = self._norm = _vnorm(self._filtered)
         self._detect(t_s, norm, gap_s)
-        return TrocarOutput(t_s, self._filtered.copy(), norm, self._contact, False)
+        return TrocarOutput(t_s, self._filtered.copy(), norm, self.in_contact, False)
 
     def reject(self, reason: str) -> None:
         """Count a sample rejected for ``reason``.

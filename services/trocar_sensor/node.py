@@ -18,7 +18,8 @@ SERVICE = "trocar_sensor"
 
 class TrocarService:
     """The trocar sensor's loop body on an open node: :meth:`step` serves one sample.
-    Tares at start (the first ``tare_samples`` steady samples). Its input is the
+    Tares at start (the first ``tare_samples`` steady samples), unless it replaces one that
+    ran (``TrocarConfig.restarted``: then no contact until a commanded tare). Its input is the
     simulator's raw wrench only, so it never waits for another stream (``wait_s`` is not
     used)."""
 
@@ -34,7 +35,8 @@ class TrocarService:
         keys = node.keys
         self.node = node
         self.core = TrocarCore(config or TrocarConfig())
-        self.core.tare()
+        if not self.core.config.restarted:  # (restarted: the tool may be in tissue)
+            self.core.tare()
         # FIFO: the filter and the contact debounce must see every sample, in order.
         self.raw = node.inbox(keys.trocar.measured_cf, decode_wrench, crtk_stamp_s, fifo=True)
         # Validated like every input: a payload that is not a TareCommand is rejected and

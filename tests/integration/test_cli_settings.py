@@ -34,7 +34,7 @@ def test_zenoh_errors_lose_their_rust_source_location():
 
 
 @pytest.mark.parametrize("restarts", ["0", "2"])
-def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
+def test_a_supervisor_restart_reaches_the_engine_the_slave_and_the_trocar(
     restarts: str, monkeypatch: pytest.MonkeyPatch
 ):
     # Diff review: the wiring from $PVF_RESTARTS (set by the compose script) to the
@@ -53,7 +53,12 @@ def test_a_supervisor_restart_reaches_the_engine_and_the_slave(
     monkeypatch.setenv("PVF_RESTARTS", restarts)
     vf = CliRunner().invoke(app, ["vf"])
     slave = CliRunner().invoke(app, ["slave", "--scenario", "default"])
+    trocar = CliRunner().invoke(app, ["trocar"])
     assert vf.exit_code == 0 and slave.exit_code == 0, vf.output + slave.output
+    assert trocar.exit_code == 0, trocar.output
+    # (review finding: a restarted trocar tared at start, learning a tissue force as bias)
+    assert served["trocar_sensor"].restarted is (restarts != "0")  # type: ignore[attr-defined]
+    assert ("no contact is reported" in trocar.output) is (restarts != "0")
     again = restarts != "0"
     assert served["vf_engine"].restarted is again  # type: ignore[attr-defined]
     assert served["slave"].restarted is again  # type: ignore[attr-defined]

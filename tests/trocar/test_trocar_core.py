@@ -377,3 +377,26 @@ def test_an_outlier_in_a_tare_window_leaves_it_with_the_next_sample():
     feed(core, 1.0 + (n // 2) * DT, [[0, 0, 0.2]] * (n - n // 2))
     assert core.future_stamps == 1 and core.tares_taken == 2 and core.tares_aborted == 0
     np.testing.assert_allclose(core.bias_n, [0, 0, 0.2], atol=1e-12)
+
+
+def test_a_restarted_trocar_reports_no_contact_until_a_commanded_tare():
+    # Review finding: restarted by the compose script while the tool pressed 2 N into
+    # tissue, the start-up tare learnt that force as the bias, and the service reported
+    # contact in free air after lift-off (points recorded off the tissue). Restarted, it
+    # does not tare at start; until a commanded tare it reports no contact, and that tare
+    # is taken even though the untared force reads as a contact. Sensor bias 0.3 N on z.
+    bias = np.array([0.0, 0.0, 0.3])
+    core = TrocarCore(TrocarConfig(restarted=True))
+    assert core.untared
+    outs = feed(core, 0.0, [bias + PRESS_2N] * 400)  # in tissue
+    assert not any(o.contact for o in outs) and core.tares_taken == 0
+    outs = feed(core, 0.4, [bias] * 100)  # lifted off
+    assert not any(o.contact for o in outs)
+    assert core.tare()  # the operator tares with the tool free
+    feed(core, 0.5, [bias] * core.config.tare_samples)
+    assert core.tares_taken == 1 and not core.untared
+    assert np.linalg.norm(core.bias_n - bias) < 1e-12
+    outs = feed(core, 2.0, [bias + PRESS_2N] * 100)
+    assert outs[-1].contact  # contact again, against the right bias
+    outs = feed(core, 2.1, [bias] * 100)
+    assert not outs[-1].contact
