@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from services.config_types import POSITION_LIMIT_M
 from services.vf_engine import newton_projection, so3
 from services.vf_engine.candidate import Candidate, render_candidate
+from services.vf_engine.charging import ChargingDamper
 from services.vf_engine.config import EngineConfig
 from services.vf_engine.energy_budget import reserve_j, stiffness_for_energy
 from services.vf_engine.engagement import Engagement
@@ -32,7 +33,7 @@ from services.vf_engine.lifecycle import FixtureLifecycle
 from services.vf_engine.line import LineFixture
 from services.vf_engine.nearest import NearestPoint
 from services.vf_engine.pose_tracking import PoseTracking
-from services.vf_engine.render import charging_damping, spring_energy
+from services.vf_engine.render import command_damping, spring_energy
 from services.vf_engine.saturation_cap import SaturationCap
 from services.vf_engine.shaping import spatial_beta
 from services.vf_engine.tank import EnergyTank, TankLaw
@@ -85,6 +86,7 @@ class VFEngineCore:
         self.pose = PoseTracking(c)
         self._outside_prev = False  # last tick: a fixture, and the tool beyond its reach
         self._cap = SaturationCap()  # while the master's joints cut the fixture
+        self.charger = ChargingDamper(c.tank_charge_damping_n_s_per_m, c.tank_lower_j)
         # Now, not at the first query on a curve fitted while running, or the first
         # pose-mode tick.
         newton_projection.compile_kernels()
@@ -158,6 +160,10 @@ class VFEngineCore:
             beta_t *= factor
         k_d = beta_s * beta_t * c.k_max_n_per_m if cand is not None else 0.0
         k_cand = self._track_stiffness(k_d, dt)
+        if life.phase in FADING_OUT:
+            # A fading fixture only weakens: (27) lagging a rising k_d kept rising towards
+            # the falling one until they met (18 → 43 N/m in mode off: review finding).
+            k_cand = min(k_cand, self._k)
         if self.tank.law is TankLaw.PORT:  # ours; the baselines are the laws as published
             k_cand = self._cap.limit(inp.t_s, inp.master_cut_stiffness_n_per_m, k_cand)
         k_new, cand, scale = self._gate(fx, x_m, inp, cand, k_cand, last.spring_energy_j)
@@ -168,8 +174,9 @@ class VFEngineCore:
         self._k = k_new if cand is not None else 0.0
         self._k_d_prev = k_d
         # Ours only: the baselines are the laws as published.
-        held = self.tank.law is TankLaw.PORT and self._k < k_cand - 1e-9
-        command = self._make_command(inp.t_s, cand, self._k, x_m, held)
+        held = self.tank.law is TankLaw.PORT and cand is not None and self._k < k_cand - 1e-9
+        floor = self.charger.floor(held, self.tank.energy_j, self._k)
+        command = self._make_command(inp.t_s, cand, self._k, x_m, floor)
         if command is None:
             return self._zero_output(inp, "non-finite or far-off fixture command withheld")
         self._command = command
@@ -262,21 +269,19 @@ class VFEngineCore:
 
     # ------------------------------------------------------------- outputs
     def _make_command(
-        self, t: float, cand: Candidate | None, k: float, x_m: F3, held: bool
+        self, t: float, cand: Candidate | None, k: float, x_m: F3, floor: float
     ) -> FixtureCommand | None:
         """The command to render, or ``None`` if any of its numbers is not finite or its
         point is beyond ±POSITION_LIMIT_M (a scale or anchor far off would put it there;
         the wire refuses such a command, and building it had stopped the engine).
-        ``held``: the tank held the stiffness, so the command carries the charging damper
-        (:func:`charging_damping`)."""
-        c = self.config
+        ``floor``: the charging damper's damping [N s/m] (charging.py), or 0."""
         if cand is None:
             k = d = 0.0
             x_d, P = x_m, _ZERO_P
         else:
             k = max(k, 0.0)
             x_d, P = cand.x_d_m, cand.projector
-            d = charging_damping(k, held, c.mass_kg, c.tank_charge_damping_n_s_per_m)
+            d = command_damping(k, self.config.mass_kg, floor)
         # One sum: NaN and inf propagate through it (inf − inf is NaN).
         if not math.isfinite(k + sum(x_d) + sum(P)) or max(map(abs, x_d)) > POSITION_LIMIT_M:
             return None

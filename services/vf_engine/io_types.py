@@ -93,7 +93,7 @@ class FixtureCommand:
         stiffness_n_per_m: k in [N/m].
         damping_n_s_per_m: The least damping d on the constrained axes, in [N s/m]:
             critical 2 sqrt(m k), or the tank's charging damper while it holds the
-            stiffness (render.charging_damping). The master takes it from a fresh command
+            stiffness (charging.py). The master takes it from a fresh command
             only, and no more than critical at its largest stiffness.
     """
 

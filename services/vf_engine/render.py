@@ -7,7 +7,7 @@ energy of exactly the spring that is rendered, saturation included.
 Fixture command in master space: attraction point x_d, stiffness k ≥ 0 acting through a
 projector P onto the constrained axes (K_vf = k P), damping D_vf = d P with
 d = max(2 sqrt(m k), d_min) (critically damped per constrained axis; d_min is the tank's
-charging damper, see :func:`charging_damping`). The damper acts on −ẋ (desired velocity
+charging damper, see charging.py). The damper acts on −ẋ (desired velocity
 0), so it only dissipates.
 """
 
@@ -66,22 +66,12 @@ def damping_gain(stiffness_n_per_m: float, mass_kg: float) -> float:
     return 2.0 * math.sqrt(max(stiffness_n_per_m, 0.0) * mass_kg)
 
 
-def charging_damping(
-    stiffness_n_per_m: float, held: bool, mass_kg: float, charge_n_s_per_m: float
+def command_damping(
+    stiffness_n_per_m: float, mass_kg: float, floor_n_s_per_m: float = 0.0
 ) -> float:
     """The damping d [N s/m] a command asks for: critical at ``stiffness_n_per_m``, and at
-    least ``charge_n_s_per_m`` while the tank ``held`` the stiffness below what the law
-    asked.
-
-    Why the floor: the port law fills the tank only with energy the port dissipates, and a
-    critical damper vanishes with k. A tank that emptied while the stiffness fell to zero
-    (a fixture faded out with the tool on it, then a new one fading in away from the
-    tool) could then never pay for the first newton per metre, and the fixture never came
-    back. A small damper on the constrained axes refills it from the surgeon's own motion:
-    dissipation, so passive; 5 N s/m at 10 mm/s is 0.05 N.
-    """
-    d = damping_gain(stiffness_n_per_m, mass_kg)
-    return max(d, charge_n_s_per_m) if held else d
+    least ``floor_n_s_per_m`` (the tank's charging damper, :mod:`charging`)."""
+    return max(damping_gain(stiffness_n_per_m, mass_kg), floor_n_s_per_m)
 
 
 def spring_energy(stiffness_n_per_m: float, rho_m: float, max_force_n: float) -> float:
@@ -121,7 +111,7 @@ def render_fixture_force(
         mass_kg: Rendered mass m used for critical damping, in [kg].
         limits: Force and stiffness saturations.
         min_damping_n_s_per_m: Least damping on the constrained axes, in [N s/m] (a
-            command's charging damper, :func:`charging_damping`; non-finite or negative
+            command's charging damper, charging.py; non-finite or negative
             counts as 0).
     """
     # float(): an int stiffness would be another kernel specialisation, compiled here.

@@ -164,7 +164,7 @@ class EnergyTank:
         """Go on from the tank of the engine this one replaces, ``predecessor_j`` [J]: never
         above what this tank holds, nor below ε. A restart then gives the fixture nothing
         it never took in, where a full tank gave up to T̄ − ε. (A tank at ε with zero
-        stiffness refills through the charging damper, render.charging_damping; before
+        stiffness refills through the charging damper, charging.py; before
         it, the floor here was ε + 0.05 mJ, a gift, so that the fixture could come back.)
 
         Call it before the first report: ``predecessor_j`` is net of the spring the

@@ -316,3 +316,55 @@ def test_an_empty_tank_at_zero_stiffness_refills_through_its_charging_damper():
     assert min(s.tank_energy_j for s in states) >= core.config.tank_lower_j - 1e-12
     assert core.tank.stats.underflows == 0
     assert ledger.margin_min_j >= -MARGIN_TOL_J
+
+
+def test_the_charging_damper_stops_when_a_noisy_velocity_makes_it_drain_the_tank():
+    # Review finding: a zero-order-hold damper fed a finite-difference velocity of noisy
+    # positions does net work on the hand, and nothing gated the floor: with the hand
+    # still (10 µm of position noise per axis, seed 0) the tank fell to 1 mJ below zero in
+    # 6 s. Now the floor stops in the hold as soon as the tank falls under it with the
+    # stiffness not rising; what drained before it stopped is bounded (here 3.2 µJ;
+    # asserted below 10 µJ) and counted as an underflow, not hidden.
+    n = 6000
+    rng = np.random.default_rng(0)
+    x = np.tile([0.007, 0.0, -0.004], (n, 1)) + rng.normal(0.0, 1e-5, (n, 3))
+    v = np.vstack([np.zeros((1, 3)), np.diff(x, axis=0) / DT])  # backward differences
+    tm = TeleopMap(scale=0.2)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    empty = STIFF_AT_ONCE.model_copy(update={"tank_initial_j": STIFF_AT_ONCE.tank_lower_j})
+    core = VFEngineCore(empty, initial_line=line)
+    ledger, states = drive(core, x, v, tm, lambda t: Mode.POSE, lambda t: False)
+    tank = np.array([s.tank_energy_j for s in states])
+    assert core.charger.stops == 1
+    assert tank.min() > empty.tank_lower_j - 1e-5  # [J]
+    assert np.all(np.diff(tank[len(tank) // 2 :]) == 0.0)  # stopped: nothing drains on
+    assert ledger.margin_min_j >= -MARGIN_TOL_J  # the books stay exact either way
+
+
+@pytest.mark.parametrize("tank_j", [0.002, 0.010])  # empty (charging), full (tracking lag)
+def test_a_fixture_fading_out_never_renders_stiffer_than_when_the_fade_began(tank_j):
+    # Review finding: (27) lagging a rising k_d went on rising towards the falling one
+    # after mode off was chosen (18 → 43 N/m with the tank refilling, 52 → 59 N/m from the
+    # lag alone). A fading fixture only weakens. Hand 2 ± 2 mm (master) beside the line.
+    n, off_at = 2000, 0.6
+    t = np.arange(n) * DT
+    x = np.column_stack(
+        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), 0.02 * np.sin(2 * np.pi * 0.2 * t),
+         np.full(n, -0.004)]
+    )  # fmt: skip
+    v = np.gradient(x, DT, axis=0)
+    line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
+    config = STIFF_AT_ONCE.model_copy(
+        update={"tank_initial_j": tank_j, "pose_gain_position_per_s": 1e-3}
+    )
+    core = VFEngineCore(config, initial_line=line)
+
+    def mode(tt: float) -> Mode:
+        return Mode.POSE if tt < off_at else Mode.OFF
+
+    _, states = drive(core, x, v, TeleopMap(scale=0.2), mode, lambda tt: False)
+    ks = np.array([s.k_n_per_m for s in states])
+    i = int(np.searchsorted([s.t_s for s in states], off_at))
+    assert ks[i - 1] > 1.0  # the fixture was rendering when off was chosen
+    assert ks[i:].max() <= ks[i - 1] + 1e-9  # [N/m]
+    assert np.all(np.diff(ks[i:]) <= 1e-9)

@@ -9,7 +9,7 @@ import pytest
 
 from services.vf_engine.render import (
     SpringLimits,
-    charging_damping,
+    command_damping,
     damping_gain,
     render_fixture_force,
     spring_energy,
@@ -66,12 +66,12 @@ def test_wrong_shapes_are_refused_before_the_kernel_indexes_them(bad):
         )
 
 
-def test_the_charging_damper_is_a_floor_only_while_the_tank_holds():
+def test_a_commands_damping_is_critical_or_the_charging_floor_whichever_is_more():
     crit = damping_gain(600.0, 1.5)  # 60 N s/m
-    assert charging_damping(600.0, True, 1.5, 5.0) == crit  # above the floor: critical
-    assert charging_damping(0.0, True, 1.5, 5.0) == 5.0
-    assert charging_damping(0.0, False, 1.5, 5.0) == 0.0  # not held: none at k = 0
-    assert charging_damping(1.0, False, 1.5, 5.0) == damping_gain(1.0, 1.5)
+    assert command_damping(600.0, 1.5, 5.0) == crit  # above the floor: critical
+    assert command_damping(0.0, 1.5, 5.0) == 5.0
+    assert command_damping(0.0, 1.5) == 0.0  # no floor: none at k = 0
+    assert command_damping(1.0, 1.5) == damping_gain(1.0, 1.5)
 
 
 @pytest.mark.parametrize("d_min", [math.nan, math.inf, -3.0])
