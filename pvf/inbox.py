@@ -26,6 +26,11 @@ Decoder = Callable[[bytes], T]
 # An event in force stamped up to this far past the tick [s] (a console stamping its
 # pedals a little after the arm's sample) is still on the tick's clock.
 ORDER_SLACK_S = 0.1
+# Events of two publishers (the console, `pvf pedal` on another host) whose clocks differ
+# by up to this [s] are taken in the order they come: refused for being stamped before the
+# one in force, a console's press after a `pvf pedal` release from a host 80 ms ahead was
+# lost, the PSM following through the whole clutch hold (review finding).
+ORDER_SKEW_S = 0.1
 
 
 @dataclass
@@ -164,10 +169,11 @@ class Inbox(Generic[T]):
           late, not old (measured from this tick, a press held through a 1 s gap was
           refused, and the PSM followed while the clutch was held: review finding).
           ``replay_s`` None: ``same_clock_s`` if > 0, else no bound.
-        - So is one stamped before the event in force, if that one is on this tick's
-          clock (stamped no later than ``t_s`` + ORDER_SLACK_S; a restarted clock's
-          events are then judged by the bound above alone): a reordered or replayed
-          "released" overrode a newer "pressed" (review finding). Not without a replay
+        - So is one stamped more than ORDER_SKEW_S before the event in force (two
+          publishers' clocks may differ by that), if that one is on this tick's clock
+          (stamped no later than ``t_s`` + ORDER_SLACK_S; a restarted clock's events are
+          then judged by the bound above alone): a reordered or replayed "released"
+          overrode a newer "pressed" (review finding). Not without a replay
           bound: the stamps then come from clocks this one says nothing of.
         - Events taken in one tick collapse to the newest, unless one of them satisfies
           ``latch`` (e.g. a press, a loss of presence, a not-ready state) and the newest
@@ -204,11 +210,13 @@ class Inbox(Generic[T]):
                 continue
             held = self.value
             ordered = replay_s < math.inf  # (no bound: stamps of other clocks, unordered)
-            if ordered and held is not None and at < stamp(held) <= t_s + ORDER_SLACK_S:
-                self.reject(
-                    f"event stamped {at:.6f} s is older than the one in force ({stamp(held):.6f} s)"
-                )
-                continue
+            if ordered and held is not None:
+                at_held = stamp(held)
+                if at < at_held - ORDER_SKEW_S and at_held <= t_s + ORDER_SLACK_S:
+                    self.reject(
+                        f"event stamped {at:.6f} s is older than the one in force ({at_held:.6f} s)"
+                    )
+                    continue
             self.value = value
             self.received_mono_s = received_ns * 1e-9
             if latch is not None and latch(value):

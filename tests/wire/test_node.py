@@ -148,6 +148,10 @@ def test_an_event_older_than_the_one_in_force_is_refused_unless_the_clock_restar
     got = box.poll_through(0.65, *window)
     assert got is not None and got.stamp_ns == 600_000_000
     assert box.rejected == 1 and "older than the one in force" in box.last_error
+    # Two publishers (the console, `pvf pedal` on a host 80 ms ahead): taken as they come.
+    skewed = _fifo_inbox([100_080, 100_050])
+    got = skewed.poll_through(100.05, *window)
+    assert got is not None and got.stamp_ns == 100_050_000_000 and skewed.rejected == 0
     restarted = _fifo_inbox([60_000])
     restarted.poll_through(60.0, *window)
     restarted = _refill(restarted, [900])  # the clock back at 1 s: a new event at 0.9 s
