@@ -58,13 +58,18 @@ class RestartPolicy(_Strict):
         # YAML 1.1 reads a bare `no` as false; that is what the writer meant.
         return "no" if value is False else value
 
-    def restarts_after(self, exit_code: int) -> bool:
-        """Whether the policy restarts a service that exited with ``exit_code``."""
-        return self.policy == "always" or (self.policy == "on-failure" and exit_code != 0)
+    def restarts_after(self, failed: bool) -> bool:
+        """Whether the policy restarts a service that exited, ``failed`` or not."""
+        return self.policy == "always" or (self.policy == "on-failure" and failed)
 
     def delay_s(self, restart: int) -> float:
         """Wait in [s] before restart number ``restart`` (1-based)."""
-        return min(self.backoff_max_s, self.backoff_s * self.backoff_factor ** (restart - 1))
+        delay = self.backoff_s
+        for _ in range(restart - 1):  # (a power overflowed past the cap: review finding)
+            delay *= self.backoff_factor
+            if delay >= self.backoff_max_s:
+                break
+        return min(self.backoff_max_s, delay)
 
 
 class Readiness(_Strict):
@@ -83,8 +88,18 @@ class Readiness(_Strict):
     @field_validator("tcp")
     @classmethod
     def _tcp_endpoint(cls, value: str | None) -> str | None:
-        if value is not None and parse_endpoint(value).protocol != "tcp":
+        if value is None:
+            return None
+        ep = parse_endpoint(value)
+        if ep.protocol != "tcp":
             raise ValueError(f"{value!r}: readiness probes tcp/<host>:<port> endpoints only")
+        if not ep.is_loopback:
+            # The supervisor starts processes on its own host: what it waits for listens
+            # there (review finding: a remote host was probed, against loopback-only).
+            raise ValueError(
+                f"{value!r}: a readiness probe is on this host; valid: a loopback host "
+                "(127.0.0.1, ::1, localhost)"
+            )
         return value
 
     @model_validator(mode="after")
@@ -109,6 +124,10 @@ class ServiceSpec(_Strict):
     ready: Readiness | None = None  # None: ready as soon as it is started
     restart: RestartPolicy = RestartPolicy()
     required: bool = True  # its failure stops everything and fails the run
+    # Meant to exit (a one-off step): exit 0 is its success. Otherwise a service that
+    # exits has failed, whatever its code: the pvf verbs exit 0 on SIGTERM, and a stray
+    # `kill` of the master left the run going on without one (review finding).
+    one_shot: bool = False
     env: dict[str, str] = Field(default_factory=dict)
     stop_grace_s: float = Field(5.0, gt=0.0, le=120.0)  # SIGTERM → SIGKILL
 

@@ -14,6 +14,8 @@ import zenoh
 from pvf.keys import Keys
 from pvf.zenoh_session import ZenohSettings, build_config, live_services
 
+OPEN_TIMEOUT_MS = 1000  # [ms]; a loopback handshake takes a few
+
 
 class LivelinessWatch:
     """Tracks live service tokens; :meth:`try_open` until it returns True, then
@@ -25,7 +27,12 @@ class LivelinessWatch:
         keys: Keys,
         on_change: Callable[[str, bool], None],
     ):
-        self.settings = ZenohSettings(mode="client", connect=connect)
+        # A short handshake wait: the watch opens on the supervisor's loop, and something
+        # on the port that accepts TCP but speaks no Zenoh held it 10 s per attempt, past
+        # the readiness timeout and Ctrl-C (review finding).
+        self.settings = ZenohSettings(
+            mode="client", connect=connect, open_timeout_ms=OPEN_TIMEOUT_MS
+        )
         self.keys = keys
         self._on_change = on_change
         self._session: zenoh.Session | None = None

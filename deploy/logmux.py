@@ -22,6 +22,7 @@ class LogMux:
     def __init__(self, out: TextIO, names: list[str], colour: bool | None = None):
         self._out = out
         self._lock = threading.Lock()
+        self.lines = 0  # lines written so far (how a drain tells a pump still copying)
         self._width = max(len(n) for n in [*names, SUPERVISOR])
         if colour is None:
             colour = _isatty(out) and not os.environ.get("NO_COLOR")
@@ -35,6 +36,7 @@ class LogMux:
             code = _RED if error else self._colour.get(name, _BOLD)
             prefix = f"\x1b[{code}m{prefix}\x1b[0m"
         with self._lock:
+            self.lines += 1
             try:
                 self._out.write(f"{prefix} {text.rstrip()}\n")
                 self._out.flush()

@@ -33,6 +33,7 @@ class ServiceRun:
     restarts: int = 0
     deadline: float = math.inf  # readiness deadline, time.monotonic() [s]
     restart_at: float = math.inf  # when to start it again, time.monotonic() [s]
+    _log: LogMux | None = field(default=None, repr=False)  # where its pumps write
 
     @property
     def token(self) -> str | None:
@@ -66,6 +67,7 @@ class ServiceRun:
         popen = spawn(argv, env)
         log.say(f"started {self.name} (pid {popen.pid}): {shown}")  # before its output
         self.popen = popen
+        self._log = log
         self.pumps = [log.pump(self.name, p) for p in (popen.stdout, popen.stderr) if p]
         self.state = "starting"
         ready = self.spec.ready
@@ -89,7 +91,15 @@ class ServiceRun:
             return False
 
     def drain(self) -> None:
-        """Wait (up to 2 s per pipe) for the pumps to copy its exited process's last lines."""
+        """Wait for the pumps to copy its exited process's last lines: for as long as they
+        copy, and 2 s more per pipe (a pipe a stray grandchild holds open never ends).
+        (Cut at 2 s, a slow reader lost a child's last thousand lines, its traceback or
+        summary, and the verdict came before them: review finding.)"""
+        log = self._log
         for pump in self.pumps:  # the child's last lines come before our verdict on it
-            pump.join(timeout=2.0)
+            while pump.is_alive():
+                copied = log.lines if log is not None else 0
+                pump.join(timeout=2.0)
+                if log is None or log.lines == copied:
+                    break  # no line in 2 s: held open, not copying
         self.pumps = []

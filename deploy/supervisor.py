@@ -235,24 +235,26 @@ class Supervisor:
             self.log.say(f"{svc.name} exited ({how}); --until {svc.name}: stopping the others")
             return shell_code(code)
         policy = svc.spec.restart
-        if policy.restarts_after(code) and svc.restarts < policy.max_restarts:
+        failed = code != 0 or not svc.spec.one_shot  # (the supervisor did not stop it)
+        if policy.restarts_after(failed) and svc.restarts < policy.max_restarts:
             svc.restarts += 1
             delay = policy.delay_s(svc.restarts)
             svc.state, svc.restart_at = "backoff", time.monotonic() + delay
             self.log.say(
                 f"{svc.name} exited ({how}); restart {svc.restarts}/{policy.max_restarts} "
                 f"in {delay:g} s ({policy.policy})",
-                error=code != 0,
+                error=failed,
             )
             return None
         svc.state = "exited"
-        if code == 0:
+        if not failed:
             self.log.say(f"{svc.name} exited ({how})")
             return None
         tried = f", after {svc.restarts} restart(s)" if svc.restarts else ""
+        what = "failed" if code != 0 else "stopped unasked"
         if svc.spec.required:
-            return self._fail(f"required service {svc.name} failed ({how}{tried})")
-        self.log.say(f"{svc.name} failed ({how}{tried}); not required, carrying on", error=True)
+            return self._fail(f"required service {svc.name} {what} ({how}{tried})")
+        self.log.say(f"{svc.name} {what} ({how}{tried}); not required, carrying on", error=True)
         return None
 
     def _fail(self, message: str) -> int:

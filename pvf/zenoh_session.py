@@ -121,6 +121,8 @@ class ZenohSettings(BaseModel):
     # A router without connect endpoints otherwise waits this long (zenoh default 500 ms)
     # in open(); 0 makes a loopback router open in ~2 ms.
     scouting_delay_ms: int | None = Field(default=None, ge=0)
+    # How long opening a session waits for a peer's handshake [ms]; None: zenoh's 10 s.
+    open_timeout_ms: int | None = Field(default=None, ge=1, le=60_000)
     loopback_only: bool = False
     tls: TlsSettings | None = None
 
@@ -192,6 +194,8 @@ class ZenohSettings(BaseModel):
         }
         if self.scouting_delay_ms is not None:
             entries["scouting/delay"] = self.scouting_delay_ms
+        if self.open_timeout_ms is not None:
+            entries["transport/unicast/open_timeout"] = self.open_timeout_ms
         if self.tls is not None:
             for name, value in self.tls.model_dump().items():
                 if value is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -259,9 +260,10 @@ def _plot(log: Path, out: Path | None) -> None:
         with log.open("rb") as f:
             records = make_reader(f).iter_metadata()
             meta = {k: v for rec in records for k, v in rec.metadata.items()}
-    except McapError as exc:
+    except (McapError, struct.error) as exc:  # (struct: a file of a few bytes, review)
+        why = "too short" if isinstance(exc, struct.error) else type(exc).__name__
         raise CLIError(
-            f"{log} is not a readable MCAP file ({type(exc).__name__}: truncated, or another "
+            f"{log} is not a readable MCAP file ({why}: truncated, or another "
             "format); `mcap recover` may rescue a log cut off by a crash"
         ) from None
     name = meta.get("experiment")

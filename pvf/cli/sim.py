@@ -83,7 +83,7 @@ def _run(
     n_ticks = round((duration if duration is not None else sc.duration_s) / sc.dt_s)
     runner = SimRunner(sc)
     keys = keys_for(namespace if namespace is not None else namespace_default())
-    wanted = tuple(s for s in require.split(",") if s)
+    wanted = required_services(require)
     # With no controllers to wait for, a lockstep sim runs free (as fast as it steps).
     with stop_on_signals() as stop, contextlib.ExitStack() as stack:
         server = enter_listening(
@@ -124,3 +124,12 @@ def _run(
         )
         + (f"; last error: {stats.last_error}" if stats.last_error else "")
     )
+
+
+def required_services(text: str) -> tuple[str, ...]:
+    """The service names of ``--require`` (comma-separated), stripped and checked as the
+    key chunks they are: ' slave' could never come up, and the wait timed out (review
+    finding)."""
+    from pvf.keys import validate_chunk
+
+    return tuple(validate_chunk(s.strip(), "--require") for s in text.split(",") if s.strip())

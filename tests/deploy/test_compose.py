@@ -97,6 +97,9 @@ def test_rt_priority_variables_reach_every_command_and_are_off_by_default() -> N
         # Valid syntax, but no address to connect to (it was a traceback, after the banner):
         (lambda t: t.update(zenoh={"connect": ["tcp/0.0.0.0:7447"]}), "zenoh.connect"),
         (lambda t: t.update(namespace="a/*"), "namespace"),
+        # Review finding: a readiness probe of another host was accepted.
+        (lambda t: t["services"]["a"].update(ready={"tcp": "tcp/192.0.2.10:7448"}),
+         "services.a.ready.tcp"),
         (lambda t: t["services"]["a"]["program"].append("${NOPE}"), "services.a.program.3"),
         (lambda t: t["services"]["a"]["program"].append("${PORT"), "services.a.program.3"),
     ],
@@ -188,6 +191,53 @@ def test_on_failure_restarts_with_backoff_then_fails_the_run() -> None:
     assert "restart 1/2 in 0.01 s" in text and "restart 2/2 in 0.02 s" in text, text
     assert all(f"restarts {n}" in text for n in (0, 1, 2)), text
     assert "required service a failed (exit code 3, after 2 restart(s))" in text, text
+
+
+def test_a_required_service_that_exits_unasked_is_restarted_or_fails_the_run() -> None:
+    # Review finding: the pvf verbs exit 0 on SIGTERM, and a stray `kill` of the master
+    # ("exited (exit code 0)") left the run going on without one. A service exits as a
+    # success only if it is meant to (one_shot).
+    restart = {"policy": "on-failure", "max_restarts": 1, "backoff_s": 0.01}
+    body = "import sys; print('up', flush=True); sys.exit(0)"
+    out = io.StringIO()
+    assert run_compose(parse_compose(tree(a=prog(body, restart=restart)), {}), out=out) == 1
+    text = out.getvalue()
+    assert "restart 1/1 in 0.01 s" in text, text
+    assert "required service a stopped unasked (exit code 0, after 1 restart(s))" in text, text
+    done = prog(body, restart=restart, one_shot=True)
+    out = io.StringIO()
+    assert run_compose(parse_compose(tree(a=done), {}), out=out) == 0, out.getvalue()
+    assert "restart" not in out.getvalue()
+
+
+class _SlowOut(io.StringIO):
+    """A terminal slower than the child writes (0.2 ms a line)."""
+
+    def write(self, text: str) -> int:
+        time.sleep(2e-4)  # (the slowness under test, not a synchronisation)
+        return super().write(text)
+
+
+def test_a_childs_last_lines_reach_a_slow_terminal_before_the_verdict() -> None:
+    # Review finding: the drain gave each pipe 2 s, and a slow reader lost the last
+    # thousand of 30 000 lines (a traceback, a summary), printed after the verdict.
+    body = "import sys\nfor i in range(15000): print(i)\nprint('LAST', flush=True)"
+    out = _SlowOut()
+    assert run_compose(parse_compose(tree(a=prog(body, one_shot=True)), {}), out=out) == 0
+    text = out.getvalue()
+    last = re.search(r"^a +\| LAST$", text, re.MULTILINE)
+    assert last is not None and len(re.findall(r"^a +\| ", text, re.MULTILINE)) == 15001
+    assert last.start() < text.index("a exited"), text[-500:]
+
+
+def test_the_backoff_stops_at_its_cap_however_many_restarts() -> None:
+    # Review finding: backoff_factor ** (restart − 1) overflowed (a traceback) before the
+    # cap applied, every field within its range.
+    from deploy.config import RestartPolicy
+
+    policy = RestartPolicy(policy="always", max_restarts=1000, backoff_s=0.5, backoff_factor=10)
+    assert policy.delay_s(1) == 0.5 and policy.delay_s(2) == min(5.0, policy.backoff_max_s)
+    assert policy.delay_s(1000) == policy.backoff_max_s
 
 
 def test_readiness_timeout_names_who_is_missing_and_stops_the_rest() -> None:
@@ -336,7 +386,7 @@ def _sleepers(tmp_path: Path) -> Path:
     t = tree(
         sleeper=prog("import time; print('up', flush=True); time.sleep(600)"),
         parent={"program": ["sh", "-c", "sleep 600 & echo grandchild $!; wait"]},
-        leaver={"program": ["sh", "-c", "sleep 600 & echo leftover $!"]},  # exits at once
+        leaver={"program": ["sh", "-c", "sleep 600 & echo leftover $!"], "one_shot": True},
     )
     path = tmp_path / "sleepers.yaml"
     path.write_text(yaml.safe_dump(t))
@@ -387,3 +437,19 @@ def test_every_shipped_compose_file_is_valid(path: Path) -> None:
 
     compose = load_compose(path, {"MODE": "realtime"})
     assert compose.services
+
+
+def test_the_liveliness_watch_waits_at_most_a_second_for_a_handshake() -> None:
+    # Review finding: the watch opens its session on the supervisor's loop with zenoh's
+    # 10 s handshake wait, so a port that accepts TCP and says nothing held readiness
+    # timeouts and Ctrl-C 10 s per attempt. The wait reaches zenoh's configuration, which
+    # takes it (a key it did not know would raise here).
+    from deploy.liveliness import OPEN_TIMEOUT_MS, LivelinessWatch
+    from pvf.keys import Keys
+    from pvf.zenoh_session import build_config
+
+    watch = LivelinessWatch(("tcp/127.0.0.1:7447",), Keys(), lambda name, alive: None)
+    entries = watch.settings.config_entries()
+    assert entries["transport/unicast/open_timeout"] == OPEN_TIMEOUT_MS <= 1000
+    config = build_config(watch.settings)
+    assert "1000" in config.get_json("transport/unicast/open_timeout")

@@ -151,11 +151,13 @@ def test_plot_rejects_a_log_that_is_not_an_experiment(tmp_path):
 
     from pvf.cli.main import app
 
-    bogus = tmp_path / "x.mcap"
-    bogus.write_bytes(b"not an mcap")
-    res = CliRunner().invoke(app, ["plot", str(bogus)])
-    assert res.exit_code == 2
-    assert f"error: {bogus} is not a readable MCAP file" in res.output, res.output
+    # (b"abcde": too short for a record header, a struct.error: a traceback in review)
+    for content in (b"not an mcap", b"abcde"):
+        bogus = tmp_path / "x.mcap"
+        bogus.write_bytes(content)
+        res = CliRunner().invoke(app, ["plot", str(bogus)])
+        assert res.exit_code == 2
+        assert f"error: {bogus} is not a readable MCAP file" in res.output, res.output
 
 
 def _children(pid: int) -> set[int]:

@@ -247,3 +247,13 @@ def test_a_summary_nested_too_deeply_is_one_line_naming_it(tmp_path: Path) -> No
     assert res.exit_code == 2, res.output
     assert f"{bad}: not a readable summary (nested too deeply)" in res.output
     assert "Traceback" not in res.output
+
+
+def test_sim_require_names_are_stripped_and_checked():
+    from pvf.cli.sim import required_services
+    from pvf.keys import InvalidKeyError
+
+    assert required_services("master, slave,,vf_engine ") == ("master", "slave", "vf_engine")
+    assert required_services("") == ()
+    with pytest.raises(InvalidKeyError, match="--require 'sl ave'"):
+        required_services("master, sl ave")
