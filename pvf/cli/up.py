@@ -3,12 +3,14 @@ through :mod:`deploy.compose` and ``deploy/compose.yaml``."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from types import ModuleType
 
 import typer
 
+from pvf.cli.common import ENV_ENDPOINT, ENV_NAMESPACE
 from pvf.cli.errors import CLIError, run_guarded
 
 
@@ -64,7 +66,9 @@ def register(app: typer.Typer) -> None:
                 if value is not None
             }
             try:
-                config = c.load_compose(compose, {**given, **c.parse_assignments(values)})
+                assigned = c.parse_assignments(values)
+                given.update(_from_environment(given, assigned))
+                config = c.load_compose(compose, {**given, **assigned})
             except c.ComposeError as exc:
                 raise CLIError(str(exc)) from None
             target = ("sim" if "sim" in config.services else None) if until is None else until
@@ -89,6 +93,25 @@ def register(app: typer.Typer) -> None:
         code = run_guarded(body)
         if code:
             raise typer.Exit(code=code)
+
+
+def _from_environment(given: dict[str, str], assigned: dict[str, str]) -> dict[str, str]:
+    """The compose variables ``$PVF_NAMESPACE`` and ``$PVF_ZENOH`` set, where the command
+    line did not: the operator verbs (status, pedal, mode) of the same shell look there,
+    and a system started elsewhere had them say that nothing answered (review finding)."""
+    out: dict[str, str] = {}
+    namespace = os.environ.get(ENV_NAMESPACE)
+    if namespace is not None and "NAMESPACE" not in assigned:
+        out["NAMESPACE"] = namespace
+    endpoint = os.environ.get(ENV_ENDPOINT, "").strip()
+    if endpoint and "PORT" not in given and not {"ROUTER", "HOST", "PORT"} & set(assigned):
+        if "," in endpoint:
+            raise CLIError(
+                f"{ENV_ENDPOINT}={endpoint!r}: pvf up's simulator listens on one endpoint; "
+                f"give one, or --port / --set ROUTER=..."
+            )
+        out["ROUTER"] = endpoint
+    return out
 
 
 def _banner(values: dict[str, str], connect: tuple[str, ...], namespace: str) -> str:

@@ -257,3 +257,26 @@ def test_sim_require_names_are_stripped_and_checked():
     assert required_services("") == ()
     with pytest.raises(InvalidKeyError, match="--require 'sl ave'"):
         required_services("master, sl ave")
+
+
+def test_pvf_up_takes_the_namespace_and_router_the_operator_verbs_look_at(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Review finding: `pvf up` ignored $PVF_NAMESPACE and $PVF_ZENOH, which `pvf status`,
+    # `pedal` and `mode` of the same shell honour: they looked elsewhere and said that
+    # nothing answered. The command line still wins (--port).
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    monkeypatch.setenv("PVF_NAMESPACE", "lab1")
+    monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:7450")
+    res = CliRunner().invoke(app, ["up", "--check"])
+    assert res.exit_code == 0, res.output
+    assert "watch: tcp/127.0.0.1:7450, namespace 'lab1'" in res.output
+    assert "--listen tcp/127.0.0.1:7450" in res.output
+    res = CliRunner().invoke(app, ["up", "--port", "7460", "--check"])
+    assert res.exit_code == 0 and "watch: tcp/127.0.0.1:7460, namespace 'lab1'" in res.output
+    monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:7450,tcp/127.0.0.1:7451")
+    res = CliRunner().invoke(app, ["up", "--check"])
+    assert res.exit_code == 2 and "listens on one endpoint" in res.output
