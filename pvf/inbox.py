@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
@@ -58,6 +59,8 @@ class Inbox(Generic[T]):
     last_error: str = ""
     rejected_order: int = 0
     _through_s: float | None = field(default=None, init=False, repr=False)  # last tick [s]
+    # Stamps of the events taken last [s] (duplicates are refused).
+    _applied: deque[float] = field(default_factory=lambda: deque(maxlen=16), init=False, repr=False)
 
     def poll(self) -> T | None:
         """Decode the newest pending sample, if any; return the newest valid value."""
@@ -189,6 +192,8 @@ class Inbox(Generic[T]):
         if stamp is None or not self.channel.in_order:
             raise TypeError(f"inbox {self.key!r}: poll_through needs a FIFO channel and stamps")
         ref_s = t_s if self._through_s is None else min(t_s, self._through_s)
+        if self._through_s is not None and t_s < self._through_s:
+            self._applied.clear()  # the loop's clock went back: stamps of the old one
         self._through_s = t_s
         latched: T | None = None
         while True:
@@ -217,6 +222,13 @@ class Inbox(Generic[T]):
                         f"event stamped {at:.6f} s is older than the one in force ({at_held:.6f} s)"
                     )
                     continue
+            if ordered and at in self._applied:
+                # The same event again (a bridge delivering it twice): within the skew
+                # allowed above, a late duplicate of a "released" overrode a newer
+                # "pressed" (review finding).
+                self.reject(f"event stamped {at:.6f} s was already taken")
+                continue
+            self._applied.append(at)
             self.value = value
             self.received_mono_s = received_ns * 1e-9
             if latch is not None and latch(value):
@@ -232,6 +244,7 @@ class Inbox(Generic[T]):
         while self.channel.take() is not None:
             pass
         self.value, self.pending, self._through_s = None, None, None
+        self._applied.clear()
         self.received_mono_s = -float("inf")
 
     @property

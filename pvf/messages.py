@@ -34,7 +34,8 @@ SCHEMA_VERSION = 5
 # (MAX_POSITION_M, MAX_ENERGY_J): version 3 messages within them parse as version 4.
 # Version 5 bounds FixtureCommandMsg.damping_n_s_per_m (≤ 1e3), now the least damping the
 # master renders (the tank's charging damper), where version 4 sent the critical damping
-# of the stiffness, unused: version 4 commands parse as version 5 and render as before.
+# of the stiffness, unused: version 4 commands parse as version 5 and render as before;
+# and adds TrocarState.untared (defaulted).
 READABLE_VERSIONS = (1, 2, 3, 4, 5)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 
@@ -157,6 +158,11 @@ class TrocarState(_Msg):
     norm_n: float = Field(ge=0.0)
     contact: bool
     taring: bool
+    untared: bool = Field(
+        False,
+        description="no bias known (a restarted service before a commanded tare): no "
+        "contact is reported",
+    )
     rejected: Int64 = Field(ge=0)
     tares_taken: Int64 = Field(0, ge=0)
     tares_refused: Int64 = Field(0, ge=0, description="asked for while in or near contact")

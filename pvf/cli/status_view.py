@@ -134,6 +134,7 @@ def _trocar_line(raw: bytes) -> str:
     return (
         f"  trocar: contact {s.contact}, |f| {s.norm_n:.2f} N"
         + (", taring" if s.taring else "")
+        + (", untared (no contact until `pvf tare`)" if s.untared else "")
         + (f", values {age_ms:.0f} ms old" if age_ms != 0.0 else "")  # < 0: another clock
         + f", rejected {s.rejected}"
         + (f" ({s.wrong_frame} in a wrong frame)" if s.wrong_frame else "")

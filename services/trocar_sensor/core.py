@@ -282,7 +282,12 @@ class TrocarCore:
             self._tare_buf = None
         else:
             self.tares_aborted += 1
-            self._tare_buf = None if self.tares_taken else []  # no bias yet: again
+            # No bias yet: the start-up tare tries again. Not a restarted service's
+            # commanded one: its next window could open on a press (review finding: the
+            # window aborted by a touch began again in it, and learnt 2.3 N of tissue as
+            # the bias); it stays untared, and the operator tares again.
+            again = not self.tares_taken and not self.config.restarted
+            self._tare_buf = [] if again else None
         self._filtered = None  # the filter restarts on the new (or old) bias
         self._since = -math.inf
 

@@ -95,6 +95,7 @@ class TrocarService:
             norm_n=held.norm_n,
             contact=held.contact,
             taring=held.taring,
+            untared=core.untared,
             rejected=core.rejected + self._inbox_rejected,
             tares_taken=core.tares_taken,
             tares_refused=core.tares_refused,

@@ -400,3 +400,21 @@ def test_a_restarted_trocar_reports_no_contact_until_a_commanded_tare():
     assert outs[-1].contact  # contact again, against the right bias
     outs = feed(core, 2.1, [bias] * 100)
     assert not outs[-1].contact
+
+
+def test_a_restarted_trocars_tare_aborted_by_a_touch_does_not_begin_again_on_it():
+    # Review finding: the start-up tare's "no bias yet: collect again" applied to a
+    # restarted service's commanded tare, whose next window opened on the press that
+    # aborted it, and learnt 2.3 N of tissue as the bias. Seed 0, noise σ = 20 mN.
+    rng = np.random.default_rng(0)
+    bias = np.array([0.0, 0.0, 0.3])
+    core = TrocarCore(TrocarConfig(restarted=True))
+    feed(core, 0.0, bias + rng.normal(0.0, 0.02, (300, 3)))
+    assert core.tare()
+    ramp = np.linspace(0.0, 1.0, 50)[:, None] * PRESS_2N
+    press = np.vstack([bias + 0 * ramp[:100], bias + ramp, np.tile(bias + PRESS_2N, (600, 1))])
+    feed(core, 0.3, press + rng.normal(0.0, 0.02, press.shape))
+    assert core.tares_aborted == 1 and core.tares_taken == 0 and core.untared
+    assert not core.taring
+    outs = feed(core, 1.1, bias + rng.normal(0.0, 0.02, (300, 3)))  # lifted off
+    assert not any(o.contact for o in outs)

@@ -220,3 +220,27 @@ def test_a_wrong_frame_sample_restarts_the_contact_debounce() -> None:
         for k in range(216, 228):
             t.put(k, 2.0)
         assert t.svc.core.in_contact  # confirmed by consecutive valid samples
+
+
+def test_a_restarted_trocar_says_it_is_untared_and_reports_no_contact_until_tared() -> None:
+    # Review finding: a restarted service (the compose script's $PVF_RESTARTS) tared at
+    # start, in tissue; now it does not, and its state says why it reports no contact.
+    with served(TrocarConfig(restarted=True)) as t:
+        for k in range(1, 300):
+            t.put(k, 2.3)  # pressing (2 N of tissue on a 0.3 N bias)
+        pressing = _state_near(t, 0.295)
+        assert t.svc.core.tare()  # the operator's `pvf tare`, the tool lifted
+        for k in range(300, 520):
+            t.put(k, 0.3)
+        for k in range(520, 600):
+            t.put(k, 2.3)
+        tared = _state_near(t, 0.595)
+    assert pressing.untared and not pressing.contact and pressing.tares_taken == 0
+    assert not tared.untared and tared.contact and tared.tares_taken == 1
+
+
+def _state_near(t: Served, t_s: float):  # type: ignore[no-untyped-def]
+    """The newest state published at or before ``t_s`` [s] (within 1 µs), once it came."""
+    assert wait_until(lambda: any(s.t_s <= t_s + 1e-6 for s in t.states), TIMEOUT_S)
+    assert wait_until(lambda: t.states[-1].t_s >= t_s - 0.006, TIMEOUT_S)
+    return max((s for s in t.states if s.t_s <= t_s + 1e-6), key=lambda s: s.t_s)

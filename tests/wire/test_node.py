@@ -152,6 +152,12 @@ def test_an_event_older_than_the_one_in_force_is_refused_unless_the_clock_restar
     skewed = _fifo_inbox([100_080, 100_050])
     got = skewed.poll_through(100.05, *window)
     assert got is not None and got.stamp_ns == 100_050_000_000 and skewed.rejected == 0
+    # Review finding: within that skew, a late duplicate of a release (9.95 s, after the
+    # press of 10.0 s) overrode the press. The same stamp again is refused.
+    dup = _fifo_inbox([9_950, 10_000, 9_950])
+    got = dup.poll_through(10.1, *window)
+    assert got is not None and got.stamp_ns == 10_000_000_000
+    assert dup.rejected == 1 and "already taken" in dup.last_error
     restarted = _fifo_inbox([60_000])
     restarted.poll_through(60.0, *window)
     restarted = _refill(restarted, [900])  # the clock back at 1 s: a new event at 0.9 s

@@ -30,11 +30,11 @@ from pvf.messages import (
 )
 
 # Recorded with SCHEMA_VERSION = 5 (see fingerprint()); every model's changes with the
-# version field's Literal, FixtureCommandMsg's with its damping bound.
+# version field's Literal, FixtureCommandMsg's with its damping bound, TrocarState's untared.
 FINGERPRINTS_V5 = {
     "MasterState": "c7a5c495b42b",
     "FixtureCommandMsg": "59ac5d0b8422",
-    "TrocarState": "4d220f33c5d8",
+    "TrocarState": "03681c42fa15",
     "SlaveState": "cc01915e99e4",
     "ModeCommand": "b7d476e92973",
     "TareCommand": "9e675881d1c5",
