@@ -43,6 +43,7 @@ services:
                "${SIM_RT_PRIORITY:+--rt-priority}", "${SIM_RT_PRIORITY}" ]
     ready: { liveliness: sim, timeout_s: "${READY_TIMEOUT_S}" }
     restart: { policy: "no" }
+    one_shot: true          # it ends, exit 0, once its duration is up: a success
 
   master:
     command: [ master, "--${MODE}", --connect, "${ROUTER}",

@@ -42,7 +42,8 @@ class _Strict(BaseModel):
 class RestartPolicy(_Strict):
     """When a service that exited is started again, how often, and how long after.
 
-    ``no``: never; ``on-failure``: after a non-zero exit; ``always``: after any exit.
+    ``no``: never; ``on-failure``: after a failure (a non-zero exit, or any exit of a
+    service not ``one_shot``); ``always``: after any exit.
     The k-th restart waits ``min(backoff_max_s, backoff_s * backoff_factor**(k-1))`` [s].
     """
 
@@ -260,9 +261,13 @@ def pvf_verbs() -> frozenset[str]:
 
 
 def load_compose(
-    path: Path | None = None, values: Mapping[str, str] | None = None
+    path: Path | None = None,
+    values: Mapping[str, str] | None = None,
+    defaults: Mapping[str, str] | None = None,
 ) -> ComposeConfig:
     """Read, substitute and validate a compose file (default: ``deploy/compose.yaml``).
+    ``values`` override its ``vars`` (an undeclared one is an error); ``defaults`` do
+    so only for the variables it declares, under ``values`` (``pvf up``'s environment).
 
     Raises:
         ComposeError: naming the file and the field, e.g. ``services.sim.ready.timeout_s``.
@@ -274,7 +279,11 @@ def load_compose(
         raise ComposeError(f"cannot read compose file {path}: {exc}") from None
     if not isinstance(raw, dict):
         raise ComposeError(f"{path}: expected a mapping at the top, got {type(raw).__name__}")
-    return parse_compose(raw, values or {}, source=str(path))
+    declared = raw.get("vars")
+    soft = {
+        k: v for k, v in (defaults or {}).items() if isinstance(declared, dict) and k in declared
+    }
+    return parse_compose(raw, {**soft, **(values or {})}, source=str(path))
 
 
 def parse_compose(

@@ -22,7 +22,6 @@ class LogMux:
     def __init__(self, out: TextIO, names: list[str], colour: bool | None = None):
         self._out = out
         self._lock = threading.Lock()
-        self.lines = 0  # lines written so far (how a drain tells a pump still copying)
         self._width = max(len(n) for n in [*names, SUPERVISOR])
         if colour is None:
             colour = _isatty(out) and not os.environ.get("NO_COLOR")
@@ -36,7 +35,6 @@ class LogMux:
             code = _RED if error else self._colour.get(name, _BOLD)
             prefix = f"\x1b[{code}m{prefix}\x1b[0m"
         with self._lock:
-            self.lines += 1
             try:
                 self._out.write(f"{prefix} {text.rstrip()}\n")
                 self._out.flush()
@@ -47,17 +45,30 @@ class LogMux:
         """A line from the supervisor itself."""
         self.line(SUPERVISOR, text, error)
 
-    def pump(self, name: str, pipe: IO[bytes]) -> threading.Thread:
-        """Start a daemon thread copying ``pipe``'s lines until EOF; returns the thread."""
+    def pump(self, name: str, pipe: IO[bytes]) -> Pump:
+        """Start a daemon thread copying ``pipe``'s lines until EOF; returns it."""
+        pump = Pump(self, name, pipe)
+        pump.start()
+        return pump
 
-        def run() -> None:
-            with pipe:
-                for raw in iter(pipe.readline, b""):
-                    self.line(name, raw.decode("utf-8", errors="replace"))
 
-        thread = threading.Thread(target=run, name=f"log-{name}", daemon=True)
-        thread.start()
-        return thread
+class Pump(threading.Thread):
+    """A daemon thread copying one pipe's lines to a :class:`LogMux` until EOF.
+
+    Attributes:
+        lines: Lines copied so far (how a drain tells this pump still copying).
+    """
+
+    def __init__(self, log: LogMux, name: str, pipe: IO[bytes]) -> None:
+        super().__init__(name=f"log-{name}", daemon=True)
+        self.log, self.service, self.pipe = log, name, pipe
+        self.lines = 0
+
+    def run(self) -> None:
+        with self.pipe:
+            for raw in iter(self.pipe.readline, b""):
+                self.log.line(self.service, raw.decode("utf-8", errors="replace"))
+                self.lines += 1
 
 
 def _isatty(out: TextIO) -> bool:

@@ -11,14 +11,16 @@ import os
 import shlex
 import socket
 import subprocess
-import threading
 import time
 from dataclasses import dataclass, field
 
 from deploy.config import ComposeConfig, ServiceSpec
-from deploy.logmux import LogMux
+from deploy.logmux import LogMux, Pump
 from deploy.process import spawn
 from pvf.zenoh_session import parse_endpoint
+
+# The longest a drain waits for an exited process's last lines [s] (see drain()).
+DRAIN_MAX_S = 10.0
 
 
 @dataclass
@@ -29,11 +31,10 @@ class ServiceRun:
     spec: ServiceSpec
     state: str = "pending"  # pending | starting | ready | backoff | exited
     popen: subprocess.Popen[bytes] | None = None
-    pumps: list[threading.Thread] = field(default_factory=list)
+    pumps: list[Pump] = field(default_factory=list)
     restarts: int = 0
     deadline: float = math.inf  # readiness deadline, time.monotonic() [s]
     restart_at: float = math.inf  # when to start it again, time.monotonic() [s]
-    _log: LogMux | None = field(default=None, repr=False)  # where its pumps write
 
     @property
     def token(self) -> str | None:
@@ -67,7 +68,6 @@ class ServiceRun:
         popen = spawn(argv, env)
         log.say(f"started {self.name} (pid {popen.pid}): {shown}")  # before its output
         self.popen = popen
-        self._log = log
         self.pumps = [log.pump(self.name, p) for p in (popen.stdout, popen.stderr) if p]
         self.state = "starting"
         ready = self.spec.ready
@@ -91,15 +91,16 @@ class ServiceRun:
             return False
 
     def drain(self) -> None:
-        """Wait for the pumps to copy its exited process's last lines: for as long as they
-        copy, and 2 s more per pipe (a pipe a stray grandchild holds open never ends).
-        (Cut at 2 s, a slow reader lost a child's last thousand lines, its traceback or
-        summary, and the verdict came before them: review finding.)"""
-        log = self._log
+        """Wait for the pumps to copy its exited process's last lines: for as long as each
+        copies, 2 s more per pipe, and DRAIN_MAX_S in all (a pipe that a stray grandchild
+        holds open, and writes to, never ends; the supervisor's one loop, and its
+        signals, wait here: review finding). Cut at 2 s, a slow reader had lost a child's
+        last thousand lines, its traceback or summary, printed after the verdict."""
+        deadline = time.monotonic() + DRAIN_MAX_S
         for pump in self.pumps:  # the child's last lines come before our verdict on it
             while pump.is_alive():
-                copied = log.lines if log is not None else 0
-                pump.join(timeout=2.0)
-                if log is None or log.lines == copied:
-                    break  # no line in 2 s: held open, not copying
+                copied = pump.lines
+                pump.join(timeout=min(2.0, max(deadline - time.monotonic(), 0.0)))
+                if pump.lines == copied or time.monotonic() >= deadline:
+                    break  # no line in 2 s (held open, not copying), or time is up
         self.pumps = []

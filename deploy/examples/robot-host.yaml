@@ -30,6 +30,7 @@ services:
                "${DURATION:+--duration}", "${DURATION}" ]
     ready: { liveliness: sim, timeout_s: "${READY_TIMEOUT_S}" }
     restart: "no"
+    one_shot: true      # ends with its duration: a success
 
   gateway:
     # Connects to the simulator's router on loopback; listens on tls/<this host>:7448.

@@ -67,8 +67,8 @@ def register(app: typer.Typer) -> None:
             }
             try:
                 assigned = c.parse_assignments(values)
-                given.update(_from_environment(given, assigned))
-                config = c.load_compose(compose, {**given, **assigned})
+                env = _from_environment(given, assigned)
+                config = c.load_compose(compose, {**given, **assigned}, defaults=env)
             except c.ComposeError as exc:
                 raise CLIError(str(exc)) from None
             target = ("sim" if "sim" in config.services else None) if until is None else until
@@ -96,21 +96,23 @@ def register(app: typer.Typer) -> None:
 
 
 def _from_environment(given: dict[str, str], assigned: dict[str, str]) -> dict[str, str]:
-    """The compose variables ``$PVF_NAMESPACE`` and ``$PVF_ZENOH`` set, where the command
-    line did not: the operator verbs (status, pedal, mode) of the same shell look there,
-    and a system started elsewhere had them say that nothing answered (review finding)."""
+    """The compose variables NAMESPACE and ROUTER from ``$PVF_NAMESPACE`` and
+    ``$PVF_ZENOH`` where the command line did not set them, for a file that declares them:
+    the operator verbs (status, pedal, mode) of the same shell look there, and a system
+    started elsewhere had them say that nothing answered (review finding)."""
     out: dict[str, str] = {}
     namespace = os.environ.get(ENV_NAMESPACE)
     if namespace is not None and "NAMESPACE" not in assigned:
         out["NAMESPACE"] = namespace
-    endpoint = os.environ.get(ENV_ENDPOINT, "").strip()
-    if endpoint and "PORT" not in given and not {"ROUTER", "HOST", "PORT"} & set(assigned):
-        if "," in endpoint:
+    text = os.environ.get(ENV_ENDPOINT, "")
+    endpoints = [e.strip() for e in text.split(",") if e.strip()]  # (as the verbs read it)
+    if endpoints and "PORT" not in given and not {"ROUTER", "HOST", "PORT"} & set(assigned):
+        if len(endpoints) > 1:
             raise CLIError(
-                f"{ENV_ENDPOINT}={endpoint!r}: pvf up's simulator listens on one endpoint; "
+                f"{ENV_ENDPOINT}={text!r}: pvf up's simulator listens on one endpoint; "
                 f"give one, or --port / --set ROUTER=..."
             )
-        out["ROUTER"] = endpoint
+        out["ROUTER"] = endpoints[0]
     return out
 
 

@@ -230,6 +230,16 @@ def test_a_childs_last_lines_reach_a_slow_terminal_before_the_verdict() -> None:
     assert last.start() < text.index("a exited"), text[-500:]
 
 
+@pytest.mark.parametrize("path", ["deploy/compose.yaml", "deploy/examples/robot-host.yaml"])
+def test_the_shipped_simulators_end_as_a_success(path: str) -> None:
+    # Review finding: once an unasked exit counted as a failure, a simulator ending with
+    # its duration failed every run not ended by --until sim (`pvf up --until ''`).
+    import yaml as _yaml
+
+    raw = _yaml.safe_load((ROOT / path).read_text())
+    assert raw["services"]["sim"]["one_shot"] is True
+
+
 def test_the_backoff_stops_at_its_cap_however_many_restarts() -> None:
     # Review finding: backoff_factor ** (restart − 1) overflowed (a traceback) before the
     # cap applied, every field within its range.

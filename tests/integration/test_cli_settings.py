@@ -280,3 +280,33 @@ def test_pvf_up_takes_the_namespace_and_router_the_operator_verbs_look_at(
     monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:7450,tcp/127.0.0.1:7451")
     res = CliRunner().invoke(app, ["up", "--check"])
     assert res.exit_code == 2 and "listens on one endpoint" in res.output
+
+
+def test_pvf_up_applies_the_environment_only_to_variables_the_file_declares(
+    monkeypatch: pytest.MonkeyPatch, tmp_path
+) -> None:
+    # Review finding: with $PVF_ZENOH or $PVF_NAMESPACE set, `pvf up --compose FILE`
+    # failed ("unknown variable(s) ROUTER given on the command line") for a file that
+    # declares neither, as the shipped examples do.
+    import sys
+
+    import yaml
+    from typer.testing import CliRunner
+
+    from pvf.cli.main import app
+
+    compose = tmp_path / "c.yaml"
+    compose.write_text(
+        yaml.safe_dump(
+            {
+                "vars": {"PORT": "7447"},
+                "zenoh": {"connect": ["tcp/127.0.0.1:${PORT}"]},
+                "services": {"a": {"program": [sys.executable, "-c", "pass"]}},
+            }
+        )
+    )
+    monkeypatch.setenv("PVF_NAMESPACE", "lab1")
+    monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:7450,")  # (a trailing comma: one endpoint)
+    res = CliRunner().invoke(app, ["up", "--compose", str(compose), "--check"])
+    assert res.exit_code == 0, res.output
+    assert "watch: tcp/127.0.0.1:7447" in res.output  # its own: it declares no ROUTER
