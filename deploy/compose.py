@@ -25,7 +25,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from deploy.config import DEFAULT_COMPOSE, ComposeConfig, ComposeError, load_compose
+from deploy.config import (
+    DEFAULT_COMPOSE,
+    ComposeConfig,
+    ComposeError,
+    declared_vars,
+    load_compose,
+)
 from deploy.preflight import problems
 from deploy.supervisor import Supervisor
 
@@ -33,6 +39,7 @@ __all__ = [
     "DEFAULT_COMPOSE",
     "ComposeConfig",
     "ComposeError",
+    "declared_vars",
     "describe",
     "load_compose",
     "parse_assignments",

@@ -260,6 +260,17 @@ def pvf_verbs() -> frozenset[str]:
     return frozenset(names - {"up"})
 
 
+def declared_vars(path: Path | None = None) -> frozenset[str]:
+    """The variables a compose file declares (its ``vars:``); none if it cannot be read
+    (:func:`load_compose` then says why)."""
+    try:
+        raw = yaml.safe_load((DEFAULT_COMPOSE if path is None else path).read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return frozenset()
+    declared = raw.get("vars") if isinstance(raw, dict) else None
+    return frozenset(declared) if isinstance(declared, dict) else frozenset()
+
+
 def load_compose(
     path: Path | None = None,
     values: Mapping[str, str] | None = None,

@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from hal.crtk import recent
 from services.config_types import POSITION_LIMIT_M
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 # Version 1 grew, unbumped, from its second form (e5df418) on by defaulted fields only
 # (the services' input health, the master's meter id, fixture share and engine tank, the
 # command's tank, the trocar's counters, the fixture origin): each of its messages parses
@@ -34,9 +34,10 @@ SCHEMA_VERSION = 5
 # (MAX_POSITION_M, MAX_ENERGY_J): version 3 messages within them parse as version 4.
 # Version 5 bounds FixtureCommandMsg.damping_n_s_per_m (≤ 1e3), now the least damping the
 # master renders (the tank's charging damper), where version 4 sent the critical damping
-# of the stiffness, unused: version 4 commands parse as version 5 and render as before;
-# and adds TrocarState.untared (defaulted).
-READABLE_VERSIONS = (1, 2, 3, 4, 5)
+# of the stiffness, unused: version 4 commands parse as version 5 and render as before.
+# Version 6 adds TrocarState.untared (defaulted): version 5 messages parse as version 6
+# (a version 5 reader refuses a version 6 TrocarState by its version, not field by field).
+READABLE_VERSIONS = (1, 2, 3, 4, 5, 6)
 MAX_ERROR_CHARS = 256  # of a reason on the wire (every last_error field)
 
 # Every integer fits an int64 (what ROS 2, numpy and the logs' readers hold): an unbounded
@@ -69,7 +70,7 @@ class MessageError(ValueError):
 class _Msg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    v: Literal[1, 2, 3, 4, 5] = 5  # SCHEMA_VERSION; accepted: READABLE_VERSIONS
+    v: Literal[1, 2, 3, 4, 5, 6] = 6  # SCHEMA_VERSION; accepted: READABLE_VERSIONS
     t_s: float = Field(description="sample time [s] on the system clock (sim or robot)")
     seq: Int64 = Field(ge=0, description="per-publisher sequence number")
 

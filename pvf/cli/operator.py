@@ -214,10 +214,14 @@ def register(app: typer.Typer) -> None:
             if ended.tares_taken > started.tares_taken:
                 typer.echo("trocar: tared (the sensor's bias was measured again)")
                 return
+            kept = (
+                "it stays untared: no contact is reported until a tare succeeds"
+                if ended.untared
+                else "the old bias stays"
+            )  # (a restarted service has no bias to keep: review finding)
             raise CLIError(
                 "the trocar service aborted the tare: the force changed while it measured "
-                "(the tool touched something); the old bias stays; keep the tool clear and "
-                "retry"
+                f"(the tool touched something); {kept}; keep the tool clear and retry"
             )
 
         run_guarded(body)

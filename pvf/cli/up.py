@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
             }
             try:
                 assigned = c.parse_assignments(values)
-                env = _from_environment(given, assigned)
+                env = _from_environment(given, assigned, c.declared_vars(compose))
                 config = c.load_compose(compose, {**given, **assigned}, defaults=env)
             except c.ComposeError as exc:
                 raise CLIError(str(exc)) from None
@@ -95,18 +95,21 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(code=code)
 
 
-def _from_environment(given: dict[str, str], assigned: dict[str, str]) -> dict[str, str]:
+def _from_environment(
+    given: dict[str, str], assigned: dict[str, str], declared: frozenset[str]
+) -> dict[str, str]:
     """The compose variables NAMESPACE and ROUTER from ``$PVF_NAMESPACE`` and
-    ``$PVF_ZENOH`` where the command line did not set them, for a file that declares them:
-    the operator verbs (status, pedal, mode) of the same shell look there, and a system
-    started elsewhere had them say that nothing answered (review finding)."""
+    ``$PVF_ZENOH``, for a file that ``declared`` them, where the command line did not set
+    them: the operator verbs (status, pedal, mode) of the same shell look there, and a
+    system started elsewhere had them say that nothing answered (review finding)."""
     out: dict[str, str] = {}
     namespace = os.environ.get(ENV_NAMESPACE)
-    if namespace is not None and "NAMESPACE" not in assigned:
+    if namespace is not None and "NAMESPACE" in declared and "NAMESPACE" not in assigned:
         out["NAMESPACE"] = namespace
     text = os.environ.get(ENV_ENDPOINT, "")
     endpoints = [e.strip() for e in text.split(",") if e.strip()]  # (as the verbs read it)
-    if endpoints and "PORT" not in given and not {"ROUTER", "HOST", "PORT"} & set(assigned):
+    taken = "PORT" in given or {"ROUTER", "HOST", "PORT"} & set(assigned)
+    if endpoints and "ROUTER" in declared and not taken:
         if len(endpoints) > 1:
             raise CLIError(
                 f"{ENV_ENDPOINT}={text!r}: pvf up's simulator listens on one endpoint; "

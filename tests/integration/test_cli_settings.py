@@ -306,7 +306,8 @@ def test_pvf_up_applies_the_environment_only_to_variables_the_file_declares(
         )
     )
     monkeypatch.setenv("PVF_NAMESPACE", "lab1")
-    monkeypatch.setenv("PVF_ZENOH", "tcp/127.0.0.1:7450,")  # (a trailing comma: one endpoint)
-    res = CliRunner().invoke(app, ["up", "--compose", str(compose), "--check"])
-    assert res.exit_code == 0, res.output
-    assert "watch: tcp/127.0.0.1:7447" in res.output  # its own: it declares no ROUTER
+    for endpoints in ("tcp/127.0.0.1:7450,", "tcp/127.0.0.1:7450,tcp/127.0.0.1:7451"):
+        monkeypatch.setenv("PVF_ZENOH", endpoints)  # (unused by this file: not judged)
+        res = CliRunner().invoke(app, ["up", "--compose", str(compose), "--check"])
+        assert res.exit_code == 0, res.output
+        assert "watch: tcp/127.0.0.1:7447" in res.output  # its own: it declares no ROUTER

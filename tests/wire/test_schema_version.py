@@ -29,19 +29,20 @@ from pvf.messages import (
     decode,
 )
 
-# Recorded with SCHEMA_VERSION = 5 (see fingerprint()); every model's changes with the
-# version field's Literal, FixtureCommandMsg's with its damping bound, TrocarState's untared.
-FINGERPRINTS_V5 = {
-    "MasterState": "c7a5c495b42b",
-    "FixtureCommandMsg": "59ac5d0b8422",
-    "TrocarState": "03681c42fa15",
-    "SlaveState": "cc01915e99e4",
-    "ModeCommand": "b7d476e92973",
-    "TareCommand": "9e675881d1c5",
-    "VFState": "a6b747afb413",
-    "FixtureGeometry": "363ab4fc93dc",
-    "SimTick": "2773b8335076",
-    "SimTruth": "40ec654320be",
+# Recorded with SCHEMA_VERSION = 6 (see fingerprint()): version 5 bounded
+# FixtureCommandMsg's damping, version 6 adds TrocarState.untared (each version changes
+# every model's fingerprint through the version field's Literal).
+FINGERPRINTS_V6 = {
+    "MasterState": "0e989d3ba034",
+    "FixtureCommandMsg": "15e87658416d",
+    "TrocarState": "98c0339a5ef4",
+    "SlaveState": "bb669c43a605",
+    "ModeCommand": "c806a51d6d65",
+    "TareCommand": "c25b5c5fcfdc",
+    "VFState": "9669b265d79f",
+    "FixtureGeometry": "5ed304242ecf",
+    "SimTick": "2c953882f6ea",
+    "SimTruth": "07e937b8bb9a",
 }
 
 
@@ -76,9 +77,9 @@ def fingerprint(model: type[_Msg]) -> str:
 
 
 def test_wire_forms_are_those_recorded_for_this_version():
-    assert SCHEMA_VERSION == 5, "a new version: record FINGERPRINTS_V<n> for it here"
+    assert SCHEMA_VERSION == 6, "a new version: record FINGERPRINTS_V<n> for it here"
     found = {model.__name__: fingerprint(model) for model in ALL_MESSAGES}
-    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V5.get(name) != fp}
+    changed = {name: fp for name, fp in found.items() if FINGERPRINTS_V6.get(name) != fp}
     assert not changed, (
         f"wire form changed for {sorted(changed)}: bump SCHEMA_VERSION in pvf/messages.py, "
         f"keep the versions still readable in READABLE_VERSIONS, and record {changed}"
@@ -141,3 +142,14 @@ def test_a_version_4_fixture_command_is_read_and_its_damping_taken_as_a_floor():
     ).encode()  # fmt: skip
     msg = decode(FixtureCommandMsg, raw)
     assert msg.v == 4 and msg.damping_n_s_per_m == 60.0
+
+
+def test_a_version_5_trocar_state_is_read_as_not_untared():
+    from pvf.messages import TrocarState
+
+    raw = json.dumps(
+        {"v": 5, "t_s": 1.0, "seq": 0, "force_n": [0.0, 0.0, 1.0], "norm_n": 1.0,
+         "contact": True, "taring": False, "rejected": 0}
+    ).encode()  # fmt: skip
+    msg = decode(TrocarState, raw)
+    assert msg.v == 5 and msg.untared is False
