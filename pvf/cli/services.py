@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import typer
+from pydantic import BaseModel
 
 from pvf.cli.common import (
     RT_PRIORITY,
@@ -67,15 +70,13 @@ def register(app: typer.Typer) -> None:
         from services.slave.node import SlaveConfig, SlaveService
 
         def load() -> SlaveConfig:
-            cfg = load_config(SlaveConfig, config)
-            restarts = _supervisor_restarts()
-            if restarts:
-                cfg = cfg.model_copy(update={"restarted": True})
-                typer.echo(
-                    f"slave: restart {restarts}: the clutch state is unknown; the PSM holds "
-                    "until the clutch pedal is pressed, released or tapped",
-                    err=True,
-                )
+            cfg = _restarted(
+                load_config(SlaveConfig, config),
+                lambda n: (
+                    f"slave: restart {n}: the clutch state is unknown; the PSM holds "
+                    "until the clutch pedal is pressed, released or tapped"
+                ),
+            )
             if scenario is None:
                 if "rotation_slave_from_master" not in cfg.model_fields_set:
                     # The identity would be taken for a registration: on a real dVRK the
@@ -109,16 +110,14 @@ def register(app: typer.Typer) -> None:
         from services.trocar_sensor.node import TrocarService
 
         def body() -> None:
-            cfg = load_config(TrocarConfig, config)
-            restarts = _supervisor_restarts()
-            if restarts:
-                # The tool may be in tissue: a tare now would learn its force as the bias.
-                cfg = cfg.model_copy(update={"restarted": True})
-                typer.echo(
-                    f"trocar_sensor: restart {restarts}: no bias is known; no contact is "
-                    "reported (no points recorded) until `pvf tare` with the tool free",
-                    err=True,
-                )
+            # (The tool may be in tissue: a tare now would learn its force as the bias.)
+            cfg = _restarted(
+                load_config(TrocarConfig, config),
+                lambda n: (
+                    f"trocar_sensor: restart {n}: no bias is known; no contact is "
+                    "reported (no points recorded) until `pvf tare` with the tool free"
+                ),
+            )
             _serve_with(TrocarService, cfg, connect, namespace, lockstep, rt_priority)
 
         run_guarded(body)
@@ -197,6 +196,19 @@ def register(app: typer.Typer) -> None:
 
 def _serve(service, model, connect, namespace, config, lockstep, rt_priority) -> None:  # type: ignore[no-untyped-def]
     _serve_with(service, load_config(model, config), connect, namespace, lockstep, rt_priority)
+
+
+_C = TypeVar("_C", bound=BaseModel)
+
+
+def _restarted(cfg: _C, say: Callable[[str], str]) -> _C:
+    """``cfg`` marked ``restarted`` if the compose supervisor restarted this service
+    ($PVF_RESTARTS), and what that means said on stderr (``say`` of the count)."""
+    restarts = _supervisor_restarts()
+    if not restarts:
+        return cfg
+    typer.echo(say(restarts), err=True)
+    return cfg.model_copy(update={"restarted": True})
 
 
 def _supervisor_restarts() -> str:

@@ -68,6 +68,17 @@ def drive(core, x, v, teleop, mode_at, coag_at, tissue_k=400.0, tips=None):
     return ledger, states
 
 
+def _beside_the_line(n, along_m=0.02):
+    """Master x, v (n, 3) of a hand in contact 2 ± 2 mm (at 0.7 Hz) beside the line at
+    master x = 5 mm, moving ± ``along_m`` along it at 0.2 Hz."""
+    t = np.arange(n) * DT
+    x = np.column_stack(
+        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), along_m * np.sin(2 * np.pi * 0.2 * t),
+         np.full(n, -0.004)]
+    )  # fmt: skip
+    return x, np.gradient(x, DT, axis=0)
+
+
 def pose_scenario(seed, law=TankLaw.PORT):
     rng = np.random.default_rng(seed)
     x, v = smooth_random_trajectory(rng, 12.0, amp_m=0.03, max_hz=1.5)
@@ -239,12 +250,7 @@ def test_an_engine_restarted_on_an_empty_tank_renders_again():
     # refills the tank from the hand's motion (in contact, 2 ± 2 mm (master) beside the
     # line). Before it, a tank left at ε stayed at 0 N/m for good, and restarts were
     # given 0.05 mJ above ε that no port paid in.
-    n = 6000
-    t = np.arange(n) * DT
-    x = np.column_stack(
-        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), np.zeros(n), np.full(n, -0.004)]
-    )
-    v = np.gradient(x, DT, axis=0)
+    x, v = _beside_the_line(6000, along_m=0.0)
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     core = VFEngineCore(STIFF_AT_ONCE, initial_line=line, restarted=True)
@@ -290,13 +296,7 @@ def test_an_empty_tank_at_zero_stiffness_refills_through_its_charging_damper():
     # on it, the next fading in away from it), the hand 2 ± 2 mm (master) off the line,
     # moving along it. Without the charging damper nothing could ever pay for the first
     # N/m: the port law fills the tank only with what the port dissipates.
-    n = 8000
-    t = np.arange(n) * DT
-    x = np.column_stack(
-        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), 0.02 * np.sin(2 * np.pi * 0.2 * t),
-         np.full(n, -0.004)]
-    )  # fmt: skip
-    v = np.gradient(x, DT, axis=0)
+    x, v = _beside_the_line(8000)
     tm = TeleopMap(scale=0.2)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     empty = STIFF_AT_ONCE.model_copy(
@@ -346,13 +346,8 @@ def test_a_fixture_fading_out_never_renders_stiffer_than_when_the_fade_began(tan
     # Review finding: (27) lagging a rising k_d went on rising towards the falling one
     # after mode off was chosen (18 → 43 N/m with the tank refilling, 52 → 59 N/m from the
     # lag alone). A fading fixture only weakens. Hand 2 ± 2 mm (master) beside the line.
-    n, off_at = 2000, 0.6
-    t = np.arange(n) * DT
-    x = np.column_stack(
-        [0.007 + 0.002 * np.sin(2 * np.pi * 0.7 * t), 0.02 * np.sin(2 * np.pi * 0.2 * t),
-         np.full(n, -0.004)]
-    )  # fmt: skip
-    v = np.gradient(x, DT, axis=0)
+    off_at = 0.6
+    x, v = _beside_the_line(2000)
     line = LineFixture(np.array([0.001, 0.0, 0.0]), np.eye(3), 0.1)
     config = STIFF_AT_ONCE.model_copy(
         update={"tank_initial_j": tank_j, "pose_gain_position_per_s": 1e-3}
