@@ -58,6 +58,7 @@ from hal.crtk.data import PoseData as PoseData
 from hal.crtk.data import TwistData as TwistData
 from hal.crtk.data import WrenchData as WrenchData
 from hal.crtk.data import pedal_pressed as pedal_pressed
+from hal.crtk.data import pedal_tapped as pedal_tapped
 from hal.crtk.errors import InvalidFieldError, MalformedMessageError, NonFiniteError
 from hal.crtk.rotations import QUATERNION_NORM_TOLERANCE as QUATERNION_NORM_TOLERANCE
 from hal.crtk.rotations import ROTATION_TOLERANCE as ROTATION_TOLERANCE

@@ -82,6 +82,11 @@ def pedal_pressed(joy: JoyData | None) -> bool:
     return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 1
 
 
+def pedal_tapped(joy: JoyData | None) -> bool:
+    """A dVRK pedal's quick tap (buttons[0] is 2): a press and a release in one event."""
+    return joy is not None and len(joy.buttons) > 0 and int(joy.buttons[0]) == 2
+
+
 def takes_commands(state: OperatingStateData) -> bool:
     """Whether an arm in this CRTK operating state takes servo commands: ENABLED, homed
     and not busy (homing, or moving on its own)."""

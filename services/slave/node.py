@@ -18,6 +18,7 @@ from hal.crtk.codec import (
     decode_pedal,
     encode_joint_state,
     pedal_pressed,
+    pedal_tapped,
 )
 from hal.crtk.data import JoyData
 from hal.models.description import load_arm
@@ -160,6 +161,7 @@ class SlaveService:
         self.gate = stream_gate(JOINT_STATE_MAX_LEAD_S)  # the PSM's stamps, as served
         self.q_hold: np.ndarray | None = None
         self._settling = 0  # samples still to keep the course before commanding again
+        self._clutch_seen: JoyData | None = None  # the clutch event in force at the last tick
 
     def step(self, wait_s: float) -> bool:
         """Serve the next PSM joint state, waiting up to ``wait_s`` [s] for one; return
@@ -228,11 +230,15 @@ class SlaveService:
         # A press (or a loss of presence) taken in one tick with a later release counts
         # for this tick: the teleop then anchors again at the next (latched, see
         # Inbox.poll_through).
-        clutch_joy = self.clutch_in.poll_through(t, *self.events, latch=pedal_pressed)
+        clutch_joy = self.clutch_in.poll_through(t, *self.events, latch=_clutching)
+        # A tap is a press and a release: clutched for the tick it comes, so that the
+        # teleop anchors afresh at the next (read as a release, it never did).
+        tapped = pedal_tapped(clutch_joy) and clutch_joy is not self._clutch_seen
+        self._clutch_seen = clutch_joy
         # A restarted slave cannot know whether the surgeon holds the clutch (the dVRK
         # sends pedals only on change): following then could drag the PSM along while
         # the MTM is being repositioned, so it holds until it hears the pedal.
-        clutch = pedal_pressed(clutch_joy) or (clutch_joy is None and cfg.restarted)
+        clutch = pedal_pressed(clutch_joy) or tapped or (clutch_joy is None and cfg.restarted)
         present = pedal_pressed(self.present_in.poll_through(t, *self.events, latch=_absent))
         # Without this tick's MTM sample (a lockstep wait that timed out), the teleop still
         # sees the last one, not fresh: it disables, and re-anchors when the stream comes
@@ -325,3 +331,7 @@ def teleop_map_or_identity(
 
 def _absent(joy: JoyData) -> bool:
     return not pedal_pressed(joy)
+
+
+def _clutching(joy: JoyData) -> bool:
+    return pedal_pressed(joy) or pedal_tapped(joy)

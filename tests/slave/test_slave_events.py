@@ -191,3 +191,18 @@ def test_the_psm_does_not_follow_an_mtm_that_is_not_ready() -> None:
         rig.tick(ms, yaw_rad=0.3)
     assert rig.slave.teleop.state.value == "following"
     assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored again, not dragged along
+
+
+def test_a_clutch_tap_anchors_the_teleoperation_again() -> None:
+    # A tap (Joy 2: a press and a release in one event) read as "released": the teleop
+    # never clutched, so a repositioning in it was followed. It clutches for the tick it
+    # comes, and anchors afresh at the next, where the MTM then is.
+    rig = _Rig()
+    for ms in range(50, 60):
+        rig.tick(ms)
+    tip0 = rig.tip_m()
+    rig.pedal("clutch", 60, 2)  # the tap, taken with the MTM already moved
+    for ms in range(60, 120):
+        rig.tick(ms, yaw_rad=0.3)
+    assert rig.slave.teleop.state.value == "following"
+    assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored afresh, not dragged along
