@@ -195,6 +195,7 @@ class Inbox(Generic[T]):
         if self._through_s is not None and t_s < self._through_s:
             self._applied.clear()  # the loop's clock went back: stamps of the old one
         self._through_s = t_s
+        ordered = replay_s < math.inf  # (no bound: stamps of other clocks, unordered)
         latched: T | None = None
         while True:
             if self.pending is None:
@@ -214,7 +215,6 @@ class Inbox(Generic[T]):
                 self.reject(f"event stamped {at:.6f} s is older than the last tick ({ref_s:.6f} s)")
                 continue
             held = self.value
-            ordered = replay_s < math.inf  # (no bound: stamps of other clocks, unordered)
             if ordered and held is not None:
                 at_held = stamp(held)
                 if at < at_held - ORDER_SKEW_S and at_held <= t_s + ORDER_SLACK_S:

@@ -64,8 +64,14 @@ def client_settings(connect: str | None) -> ZenohSettings:
     )
 
 
+def split_endpoints(text: str) -> tuple[str, ...]:
+    """The endpoints of a comma-separated list (``--connect``, ``$PVF_ZENOH``), stripped,
+    empty items dropped."""
+    return tuple(e.strip() for e in text.split(",") if e.strip())
+
+
 def _endpoints(text: str) -> tuple[str, ...]:
-    endpoints = tuple(e.strip() for e in text.split(",") if e.strip())
+    endpoints = split_endpoints(text)
     if not endpoints:  # ('' fell back to the default endpoint, unsaid: fuzz finding)
         raise CLIError(f"--connect {text!r}: no endpoint; give e.g. tcp/127.0.0.1:7447")
     return endpoints

@@ -10,7 +10,7 @@ from types import ModuleType
 
 import typer
 
-from pvf.cli.common import ENV_ENDPOINT, ENV_NAMESPACE
+from pvf.cli.common import ENV_ENDPOINT, ENV_NAMESPACE, split_endpoints
 from pvf.cli.errors import CLIError, run_guarded
 
 
@@ -107,7 +107,7 @@ def _from_environment(
     if namespace is not None and "NAMESPACE" in declared and "NAMESPACE" not in assigned:
         out["NAMESPACE"] = namespace
     text = os.environ.get(ENV_ENDPOINT, "")
-    endpoints = [e.strip() for e in text.split(",") if e.strip()]  # (as the verbs read it)
+    endpoints = split_endpoints(text)  # (as the verbs read it)
     taken = "PORT" in given or {"ROUTER", "HOST", "PORT"} & set(assigned)
     if endpoints and "ROUTER" in declared and not taken:
         if len(endpoints) > 1:

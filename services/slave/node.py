@@ -215,11 +215,11 @@ class SlaveService:
         if self.q_hold is None or (settling and self._settling == 0):
             self.q_hold = q.copy()  # (a joint beyond its limit walks back: see PsmIK)
         mtm = self._mtm_sample(t)
+        mtm_ready = self.mtm_readiness.update(t)  # (not ready: no hand to follow)
         # After a gap in the PSM's stream (a jump) the teleop disables for the tick and
         # anchors again: whatever happened meanwhile (a clutch cycle, presence lost and
         # regained) may not all have been heard (review finding: the PSM followed the
         # repositioning of a clutch cycle inside a 0.3 s gap).
-        mtm_ready = self.mtm_readiness.update(t)
         fresh = (
             not settling
             and mtm_ready

@@ -114,9 +114,8 @@ class FixtureLifecycle:
         last = self.pose_points.last_m
         if last is None:
             return True
-        x0, x1, x2 = np.asarray(inp.slave_tip_m, dtype=np.float64).tolist()
-        d = math.sqrt((x0 - last[0]) ** 2 + (x1 - last[1]) ** 2 + (x2 - last[2]) ** 2)
-        return d > self.config.vanish_radius_m * inp.teleop.scale
+        tip = np.asarray(inp.slave_tip_m, dtype=np.float64).tolist()
+        return math.dist(tip, last) > self.config.vanish_radius_m * inp.teleop.scale
 
     def update(self, inp: EngineInputs, k_applied: float) -> bool:
         """Follow the mode and the pedal; swap fixtures only at zero applied stiffness.

@@ -128,7 +128,7 @@ def render_fixture_force(
     if not (d_min > 0.0 and math.isfinite(d_min)):
         d_min = 0.0  # (the kernel's saturation would make inf damping 0 · inf = NaN)
     rho, power = _render(
-        x, xdot, x_d, P, k, max(damping_gain(k, mass_kg), d_min),
+        x, xdot, x_d, P, k, command_damping(k, mass_kg, d_min),
         limits.max_spring_force_n, limits.max_damping_force_n, force,
     )  # fmt: skip
     return RenderedForce(

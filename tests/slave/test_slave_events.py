@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from hal.crtk import codec
 from hal.models.description import load_arm
@@ -122,25 +123,32 @@ def test_a_clutch_pressed_during_a_gap_of_over_a_second_still_clutches() -> None
     assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9
 
 
-def test_a_clutch_cycle_inside_a_gap_anchors_the_teleoperation_again() -> None:
+@pytest.mark.parametrize(
+    ("events", "resume_ms"),
+    [
+        ((("clutch", 60, 1), ("clutch", 300, 0)), 350),  # a clutch cycle inside a gap
+        ((("operator_present", 60, 0), ("operator_present", 300, 1)), 350),  # presence too
+        # A tap (Joy 2: a press and a release in one event), in the stream: read as a
+        # release, the teleop never clutched, and the repositioning in it was followed.
+        ((("clutch", 60, 2),), 60),
+    ],
+    ids=["clutch cycle in a gap", "presence cycle in a gap", "clutch tap"],
+)
+def test_events_that_end_in_following_anchor_the_teleoperation_afresh(
+    events: tuple[tuple[str, int, int], ...], resume_ms: int
+) -> None:
+    # The MTM is repositioned (0.3 rad, ≈ 12 cm) while the events come; when the PSM's
+    # samples resume, the teleop follows again from where the MTM then is.
     rig = _Rig()
+    for ms in range(50, 60):
+        rig.tick(ms)
     tip0 = rig.tip_m()
-    rig.pedal("clutch", 60, 1)
-    rig.pedal("clutch", 300, 0)  # the MTM repositioned meanwhile, the PSM's stream silent
-    for ms in range(350, 450):
+    for which, ms, button in events:
+        rig.pedal(which, ms, button)
+    for ms in range(resume_ms, resume_ms + 100):
         rig.tick(ms, yaw_rad=0.3)
     assert rig.slave.teleop.state.value == "following"
     assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored afresh, not dragged along
-
-
-def test_a_presence_lost_and_regained_inside_a_gap_anchors_again() -> None:
-    rig = _Rig()
-    tip0 = rig.tip_m()
-    rig.pedal("operator_present", 60, 0)
-    rig.pedal("operator_present", 300, 1)
-    for ms in range(350, 450):
-        rig.tick(ms, yaw_rad=0.3)
-    assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9
 
 
 def test_an_old_release_arriving_after_a_newer_press_is_refused() -> None:
@@ -191,18 +199,3 @@ def test_the_psm_does_not_follow_an_mtm_that_is_not_ready() -> None:
         rig.tick(ms, yaw_rad=0.3)
     assert rig.slave.teleop.state.value == "following"
     assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored again, not dragged along
-
-
-def test_a_clutch_tap_anchors_the_teleoperation_again() -> None:
-    # A tap (Joy 2: a press and a release in one event) read as "released": the teleop
-    # never clutched, so a repositioning in it was followed. It clutches for the tick it
-    # comes, and anchors afresh at the next, where the MTM then is.
-    rig = _Rig()
-    for ms in range(50, 60):
-        rig.tick(ms)
-    tip0 = rig.tip_m()
-    rig.pedal("clutch", 60, 2)  # the tap, taken with the MTM already moved
-    for ms in range(60, 120):
-        rig.tick(ms, yaw_rad=0.3)
-    assert rig.slave.teleop.state.value == "following"
-    assert np.linalg.norm(rig.tip_m() - tip0) < 1e-9  # anchored afresh, not dragged along
